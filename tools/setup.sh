@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Installs the Debian packages mneu builds with. Idempotent: installs only what is missing.
+set -euo pipefail
+pkgs=(cmake g++ make libeigen3-dev libtbb-dev doctest-dev libnanoflann-dev libtinyobjloader-dev
+      libcli11-dev nlohmann-json3-dev libpng-dev libopenexr-dev)
+missing=()
+for p in "${pkgs[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
