@@ -133,15 +133,43 @@ Tensor<S> spread_coords(const MlpSpec& sp, const Tensor<S>& v) {
   return out;
 }
 
+// Softplus in place and its derivative s1 = sigmoid(beta z), PyTorch's threshold semantics
+// (beta z > threshold: z itself and derivative 1). Evaluated with Eigen's packet math in one pass: the
+// stable form max(z, 0) + log1p(exp(-|beta z|)) / beta has no overflow and no branch, and log1p is
+// taken as log(u) * e / (u - 1) with u = 1 + e (exact to rounding, e for u == 1). It agrees with
+// PyTorch's log1p(exp(beta z)) / beta to rounding.
 template <class S>
 void softplus_inplace(const MlpSpec& sp, Tensor<S>& z, Tensor<S>* s1) {
+  using namespace Eigen::internal;
+  using P = typename packet_traits<S>::type;
+  constexpr Index W = unpacket_traits<P>::size;
   const S beta = S(sp.beta), thr = S(sp.threshold), ib = S(1) / beta;
-  auto za = z.array();
-  auto bz = (za * beta).eval();
-  auto ex = bz.exp().eval();
-  auto past = (bz > thr).eval();
-  if (s1) s1->array() = past.select(S(1), ex / (S(1) + ex));
-  za = past.select(za, (S(1) + ex).log() * ib);
+  if (s1) s1->resize(z.rows(), z.cols());
+  S* zp = z.data();
+  S* sp1 = s1 ? s1->data() : nullptr;
+  const Index n = z.size();
+  const P vb = pset1<P>(beta), vt = pset1<P>(thr), vib = pset1<P>(ib), one = pset1<P>(S(1)), zero = pset1<P>(S(0));
+  Index i = 0;
+  for (; i + W <= n; i += W) {
+    const P x = ploadu<P>(zp + i);
+    const P bz = pmul(x, vb);
+    const P past = pcmp_lt(vt, bz);
+    const P e = pexp(pnegate(pabs(bz)));  // in (0, 1]
+    const P u = padd(one, e), d = psub(u, one);
+    const P l1p = pselect(pcmp_eq(d, zero), e, pdiv(pmul(plog(u), e), d));
+    const P spv = padd(pmax(x, zero), pmul(l1p, vib));
+    pstoreu(zp + i, pselect(past, x, spv));
+    if (sp1) {
+      const P inv = pdiv(one, u);  // sigmoid(|bz|) = 1/(1+e); sigmoid(-|bz|) = e/(1+e)
+      const P sig = pselect(pcmp_lt(bz, zero), pmul(e, inv), inv);
+      pstoreu(sp1 + i, pselect(past, one, sig));
+    }
+  }
+  for (; i < n; ++i) {
+    const S x = zp[i], bz = x * beta;
+    if (sp1) sp1[i] = bz > thr ? S(1) : S(1) / (S(1) + std::exp(-bz));
+    zp[i] = bz > thr ? x : std::max(x, S(0)) + std::log1p(std::exp(-std::abs(bz))) * ib;
+  }
 }
 
 template <class S>

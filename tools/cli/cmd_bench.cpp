@@ -1,0 +1,157 @@
+// mneu bench: benchmarks that print figures (never run as tests). `mneu bench mlp` times the NeuS SDF
+// network (39 -> 256 x 8, skip at 4 -> 257, softplus beta 100, weight norm) against a plain GEMM of
+// the same shapes measured in the same run.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <random>
+
+#include <nlohmann/json.hpp>
+
+#include "autodiff/backward.hpp"
+#include "autodiff/fused_mlp.hpp"
+#include "autodiff/ops.hpp"
+#include "core/parallel.hpp"
+#include "core/sysinfo.hpp"
+#include "tools/cli/common.hpp"
+
+namespace mneu::cli {
+namespace {
+
+using namespace mneu::ad;
+
+struct MlpOpts {
+  int batch = 8192;
+  int reps = 5;
+  bool json = false;
+};
+
+template <class F>
+double median_seconds(int reps, F&& f) {
+  f();  // warm-up
+  std::vector<double> t;
+  for (int i = 0; i < reps; ++i) {
+    const double t0 = now_seconds();
+    f();
+    t.push_back(now_seconds() - t0);
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
+}
+
+int bench_mlp(const MlpOpts& o, const Globals& g) {
+  const MlpSpec spec = MlpSpec::neus_sdf();
+  const int L = spec.layers();
+  std::mt19937_64 rng(g.seed + 1);
+  std::normal_distribution<float> n01(0, 1);
+  std::vector<Var<float>> gs, vs, bs;
+  double flops_fwd = 0;
+  for (int l = 0; l < L; ++l) {
+    Tensor<float> v(spec.dims[l], spec.in_dim(l));
+    for (Eigen::Index i = 0; i < v.size(); ++i) v.data()[i] = n01(rng) * std::sqrt(2.f / float(spec.dims[l]));
+    Tensor<float> gg = v.rowwise().norm();
+    vs.push_back(param(std::move(v)));
+    gs.push_back(param(std::move(gg)));
+    bs.push_back(param(Tensor<float>(Tensor<float>::Zero(1, spec.dims[l]))));
+    flops_fwd += 2.0 * o.batch * spec.in_dim(l) * spec.dims[l];
+  }
+  Tensor<float> x(o.batch, 3);
+  std::uniform_real_distribution<float> u(-1, 1);
+  for (Eigen::Index i = 0; i < x.size(); ++i) x.data()[i] = u(rng);
+  const Var<float> xv = constant(x);
+
+  // The ceiling: one plain GEMM per layer over the whole batch, split in equal row blocks per thread.
+  std::vector<Tensor<float>> P, W, Z(L);
+  for (int l = 0; l < L; ++l) {
+    P.push_back(Tensor<float>::Random(o.batch, spec.in_dim(l)));
+    W.push_back(Tensor<float>::Random(spec.dims[l], spec.in_dim(l)));
+    Z[l].resize(o.batch, spec.dims[l]);
+  }
+  const int threads = current_threads();
+  const std::size_t block = (std::size_t(o.batch) + threads - 1) / threads;
+  const double t_gemm = median_seconds(o.reps, [&] {
+    for (int l = 0; l < L; ++l)
+      parallel_chunks(std::size_t(o.batch), block, [&](std::size_t b, std::size_t e, std::size_t) {
+        Z[l].middleRows(Eigen::Index(b), Eigen::Index(e - b)).noalias() =
+            P[l].middleRows(Eigen::Index(b), Eigen::Index(e - b)) * W[l].transpose();
+      });
+  });
+
+  std::vector<Tensor<float>> Wn, Bn;
+  for (int l = 0; l < L; ++l) {
+    Wn.push_back(weight_norm(gs[l], vs[l]).value());
+    Bn.push_back(bs[l].value());
+  }
+  Tensor<float> out;
+  const double t_fwd = median_seconds(o.reps, [&] { mlp_infer(spec, Wn, Bn, x, false, out); });
+  auto zero = [&] {
+    for (auto* set : {&gs, &vs, &bs})
+      for (auto& p : *set) p.zero_grad();
+  };
+  auto weights = [&] {
+    std::vector<Var<float>> w;
+    for (int l = 0; l < L; ++l) w.push_back(weight_norm(gs[l], vs[l]));
+    return w;
+  };
+  const double t_fb = median_seconds(o.reps, [&] {
+    zero();
+    auto y = fused_mlp(spec, xv, weights(), bs, false);
+    backward(sum(slice_cols(y, 0, 1)));
+  });
+  const double t_eik = median_seconds(o.reps, [&] {
+    zero();
+    auto y = fused_mlp(spec, xv, weights(), bs, true);
+    auto gr = slice_cols(y, spec.d_out(), 3);
+    backward(mean(square(add_scalar(rownorm(gr), -1.f))));
+  });
+
+  // Nominal FLOPs: forward F; forward+backward 3F (forward, dX, dW); Eikonal 6F (forward, input-gradient
+  // pass, its two adjoint products, and the ordinary two).
+  const double gemm_gflops = flops_fwd / t_gemm * 1e-9;
+  struct Row {
+    const char* name;
+    double t, flops;
+  } rows[] = {{"gemm (same shapes)", t_gemm, flops_fwd},
+              {"forward (inference)", t_fwd, flops_fwd},
+              {"forward+backward", t_fb, 3 * flops_fwd},
+              {"eikonal (2nd order)", t_eik, 6 * flops_fwd}};
+  if (o.json) {
+    nlohmann::json j;
+    j["batch"] = o.batch;
+    j["threads"] = threads;
+    j["peak_rss_mb"] = double(peak_rss_bytes()) / 1048576.0;
+    for (const auto& r : rows) {
+      j["passes"][r.name] = {{"seconds", r.t},
+                             {"points_per_s", o.batch / r.t},
+                             {"gflops", r.flops / r.t * 1e-9},
+                             {"fraction_of_gemm", r.flops / r.t * 1e-9 / gemm_gflops}};
+    }
+    std::printf("%s\n", j.dump(2).c_str());
+    return 0;
+  }
+  std::printf("NeuS SDF network 39 -> 256 x 8 (skip 4) -> 257, batch %d, threads %d, median of %d\n", o.batch,
+              threads, o.reps);
+  std::printf("%-22s %10s %14s %10s %10s\n", "pass", "ms", "points/s", "GFLOP/s", "of GEMM");
+  for (const auto& r : rows)
+    std::printf("%-22s %10.2f %14.0f %10.1f %10.2f\n", r.name, r.t * 1e3, o.batch / r.t, r.flops / r.t * 1e-9,
+                r.flops / r.t * 1e-9 / gemm_gflops);
+  std::printf("peak RSS %.0f MB\n", double(peak_rss_bytes()) / 1048576.0);
+  return 0;
+}
+
+Register reg("bench", "benchmarks: figures printed, not tests", [](CLI::App& sub, Globals& g) -> Runner {
+  sub.require_subcommand(1);
+  auto o = std::make_shared<MlpOpts>();
+  CLI::App* mlp = sub.add_subcommand("mlp", "NeuS SDF network: forward, forward+backward, Eikonal vs GEMM");
+  mlp->add_option("--batch", o->batch, "points per batch")->capture_default_str()->check(CLI::PositiveNumber);
+  mlp->add_option("--reps", o->reps, "timed repetitions (median)")->capture_default_str()->check(CLI::PositiveNumber);
+  mlp->add_flag("--json", o->json, "print JSON");
+  mlp->fallthrough();
+  return [o, mlp, &g]() -> int {
+    if (mlp->parsed()) return bench_mlp(*o, g);
+    return 2;
+  };
+});
+
+}  // namespace
+}  // namespace mneu::cli
