@@ -1,0 +1,24 @@
+#pragma once
+// Runs the built mneu binary and captures its exit status and output (stdout and stderr together).
+#include <array>
+#include <cstdio>
+#include <string>
+#include <sys/wait.h>
+
+struct CliResult {
+  int status = -1;
+  std::string out;
+};
+
+inline CliResult run_cli(const std::string& args) {
+  CliResult r;
+  const std::string cmd = std::string(MNEU_CLI) + " " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  std::array<char, 4096> buf;
+  std::size_t n;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
+  const int st = pclose(p);
+  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
+}
