@@ -1,0 +1,64 @@
+#pragma once
+// field/render.hpp: NeuS's volume renderer (renderer.py of the reference), for inference and training.
+//
+// Per ray (origin o, direction d, NeuS space): near/far from the unit sphere (mid = -(o.d)/(d.d), +-1),
+// n_samples uniform samples (stratified jitter in training), then up_sample_steps rounds of
+// n_importance/up_sample_steps samples drawn from the weights of the current samples with
+// inv_s = 64 * 2^i (NeRF's deterministic inverse-CDF sampler), then render_core: alpha from the sdf at
+// mid-interval points with the cos-anneal ratio, background NeRF outside the unit sphere (n_outside
+// samples beyond far), weights = alpha * exclusive cumprod(1 - alpha + 1e-7).
+// Outputs per ray: colour (R, G, B display values), depth = sum(weights * mid-sample distance),
+// accumulated weight, normal = sum(weights * grad sdf) over samples inside the unit sphere.
+#include <cstdint>
+
+#include "autodiff/var.hpp"
+#include "core/tensor.hpp"
+#include "field/model.hpp"
+
+namespace mneu {
+
+struct RenderOptions {
+  int n_samples = 64;
+  int n_importance = 64;
+  int up_sample_steps = 4;
+  int n_outside = -1;             // background samples; -1 = 32 when the model has a background NeRF, else 0
+  bool perturb = false;           // stratified jitter (training)
+  bool white_background = false;  // colour += 1 - weight_sum
+  float cos_anneal_ratio = 1.f;   // 1 for every render of a trained model
+  int chunk_rays = 256;           // rays per task (fixed: results do not depend on threads)
+};
+
+struct RenderResult {
+  Tensorf rgb;         // N x 3
+  Tensorf depth;       // N x 1
+  Tensorf weight_sum;  // N x 1
+  Tensorf normal;      // N x 3
+};
+
+// rays: N x 6 (origin, direction; directions need not be unit: distances are in units of |d|, as NeuS).
+// Deterministic; with perturb the jitter of chunk c is seeded by (seed, c).
+RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt,
+                         std::uint64_t seed = 0);
+
+// Sample distances per ray after up-sampling (R x (n_samples + n_importance)) and the background
+// distances (R x n_outside), computed without the tape. Exposed for colour extraction and tests.
+struct RaySamples {
+  Tensorf z;      // sorted
+  Tensorf z_out;  // empty when n_outside == 0
+};
+RaySamples place_samples(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt,
+                         std::uint64_t seed, std::uint64_t chunk_index);
+
+// Training render with the tape: colour reaches every network, the Eikonal term is NeuS's
+// gradient_error (mean over samples with |x| < 1.2 of (|grad| - 1)^2).
+struct TrainRender {
+  ad::Var<float> rgb;         // R x 3
+  ad::Var<float> weight_sum;  // R x 1
+  ad::Var<float> eikonal;     // 1 x 1
+};
+TrainRender render_rays_train(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt,
+                              std::uint64_t seed);
+
+int resolved_outside(const NeusModel& model, const RenderOptions& opt);
+
+}  // namespace mneu
