@@ -1,0 +1,91 @@
+#pragma once
+// field/dataset.hpp: posed images for training, read from and written to disk.
+//
+// Cameras in a Dataset are always in NeuS space (the object inside the unit sphere); scale_mat maps NeuS
+// space to the dataset's world (world = scale_mat * neus, as NeuS's cameras_sphere.npz defines it), so a
+// mesh extracted in NeuS space goes back to the world with scale_mat.
+//
+// Formats:
+//  - NeRF-synthetic (Blender): read_nerf_synthetic / write_nerf_synthetic, this file.
+//  - NeuS / IDR (cameras_sphere.npz, image/, mask/): field/dataset_neus.cpp (declared there by its author).
+//  - The built-in procedural scene: make_scene_dataset / write_scene_dataset (NeRF-synthetic on disk).
+#include <Eigen/Core>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/image.hpp"
+#include "field/camera.hpp"
+#include "field/scene.hpp"
+
+namespace mneu {
+
+struct Dataset {
+  std::vector<Camera> cameras;  // NeuS space, OpenCV axes
+  // One per camera, RGB or RGBA, 8-bit display colours. The procedural scene writes round(255 * albedo),
+  // so byte / 255 recovers its albedo to 0.5/255 (NeuS's own loader divides by 256 instead).
+  std::vector<Image8> images;
+  std::vector<Image8> masks;    // empty, or one per image: 1 channel, 255 = object
+  Eigen::Matrix4d scale_mat = Eigen::Matrix4d::Identity();  // NeuS space -> world (similarity)
+  std::string kind;                // "nerf_synthetic", "scene", "neus", ...
+  std::vector<std::string> names;  // empty, or one per image: the file it came from (for messages)
+};
+
+// Camera poses between spaces for a similarity scale_mat = [s R0 | t] (s > 0, R0 a rotation):
+// centre' = scale_mat * centre and rotation' = R0 * rotation, so that c2w stays rigid. Intrinsics do not
+// change (rays are the same lines, lengths scaled by s). Throw Error if scale_mat is not a similarity.
+Eigen::Matrix4d pose_neus_to_world(const Eigen::Matrix4d& scale_mat, const Eigen::Matrix4d& c2w_neus);
+Eigen::Matrix4d pose_world_to_neus(const Eigen::Matrix4d& scale_mat, const Eigen::Matrix4d& c2w_world);
+
+// The normalization used when a transforms file does not carry its own ("mneu_scale_mat"), from world
+// camera-to-world poses in OpenCV axes (+z forward):
+// centre = the least-squares point nearest to all optical axes (the cameras' common look-at point),
+// scale = mean camera distance to that centre / kNeusCameraDistance; scale_mat = [scale I | centre].
+// For NeRF-synthetic (cameras at 4.03 looking at the origin) this is a pure scale by 1.61: the world
+// ball of radius 1.61 around the origin becomes the unit sphere (the objects' nominal box [-1.5, 1.5]^3
+// has its corners outside it; geometry there is left to NeuS's background model), and the cameras sit
+// at distance 2.5, as make_scene_dataset places them. Scale-free: a capture in millimetres
+// or off the origin normalizes the same. Throws Error if the optical axes are (nearly) parallel
+// (forward-facing captures have no common look-at point and are unsupported).
+inline constexpr double kNeusCameraDistance = 2.5;
+Eigen::Matrix4d estimate_scale_mat(const std::vector<Eigen::Matrix4d>& c2w_world);
+
+// Reads <dir>/transforms_<split>.json: camera_angle_x (or instant-ngp's fl_x, fl_y, cx, cy when present),
+// frames[i].file_path relative to dir (".png" appended when it has no extension) and
+// frames[i].transform_matrix (4x4 camera-to-world, OpenGL axes). fx = fy = 0.5 W / tan(0.5 camera_angle_x),
+// cx = W/2, cy = H/2. RGBA images keep their alpha and give masks = alpha; RGB images give no masks.
+// World -> NeuS by "mneu_scale_mat" (world = M * neus) if the file has it, else estimate_scale_mat.
+// Throws Error naming the file (and the frame) on: a missing or malformed transforms file (with the JSON
+// error's byte offset), missing keys, a missing or unreadable image, sizes or channel counts that differ
+// between frames, grey images, a transform matrix that is singular or not rigid.
+Dataset read_nerf_synthetic(const std::string& dir, const std::string& split = "train");
+
+// Writes <dir>/<split>/r_<i>.png and <dir>/transforms_<split>.json (creating directories), every file
+// atomically, the JSON last so that it never names an image not yet written. Images with masks are
+// written as RGBA with alpha = mask. Poses go to the world with scale_mat, which is stored as
+// "mneu_scale_mat" so that read_nerf_synthetic returns the same NeuS space. Throws Error if the cameras
+// do not share NeRF-synthetic intrinsics (one fov, fx = fy, principal point at the image centre) or
+// sizes disagree.
+void write_nerf_synthetic(const std::string& dir, const Dataset& ds, const std::string& split = "train");
+
+struct SceneDatasetOptions {
+  double radius = kNeusCameraDistance;  // camera distance from the origin, NeuS units
+  double fov_x = 0.9;  // radians: the whole unit sphere in view, the object (r <= 0.68) about half the width
+  bool white_background = false;
+  Eigen::Matrix4d scale_mat = Eigen::Matrix4d::Identity();  // world of the written files
+};
+
+// Renders the scene from the given cameras (NeuS space): RGBA images (render_scene) and their masks.
+Dataset make_scene_dataset(const ProceduralScene& scene, const std::vector<Camera>& cameras,
+                           const SceneDatasetOptions& opt = {});
+// `views` cameras on a Fibonacci sphere of opt.radius, its azimuth phase drawn from `seed`.
+Dataset make_scene_dataset(const ProceduralScene& scene, int views, int width, int height, std::uint64_t seed,
+                           const SceneDatasetOptions& opt = {});
+
+// A NeRF-synthetic dataset of the scene in dir: split "train" from make_scene_dataset(views = train_views)
+// and split "test" from an orbit at 30 degrees elevation (like the Blender test split) starting at a
+// seed-drawn azimuth: a turntable for evaluation whose views are not train views.
+void write_scene_dataset(const std::string& dir, const ProceduralScene& scene, int train_views, int test_views,
+                         int width, int height, std::uint64_t seed, const SceneDatasetOptions& opt = {});
+
+}  // namespace mneu

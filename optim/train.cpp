@@ -1,0 +1,166 @@
+#include "optim/train.hpp"
+
+#include <cmath>
+#include <numeric>
+
+#include "autodiff/backward.hpp"
+#include "autodiff/ops.hpp"
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "core/safetensors.hpp"
+#include "core/sysinfo.hpp"
+#include "optim/adam.hpp"
+
+namespace mneu::optim {
+
+using Eigen::Index;
+
+namespace {
+
+std::uint64_t mix(std::uint64_t a, std::uint64_t b) {
+  std::uint64_t z = a * 0x9E3779B97F4A7C15ull + b + 0x632BE59BD9B4E019ull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+// The image of iteration t: a permutation of the views per epoch, from (seed, epoch).
+int image_of(long t, std::size_t n, std::uint64_t seed) {
+  const long epoch = t / long(n), k = t % long(n);
+  std::vector<int> perm(n);
+  std::iota(perm.begin(), perm.end(), 0);
+  for (std::size_t i = n; i > 1; --i) std::swap(perm[i - 1], perm[mix(mix(seed, 0xE9), epoch * 1000003 + i) % i]);
+  return perm[k];
+}
+
+float pixel(const Image8& im, int x, int y, int c) { return float(im.at(x, y, std::min(c, im.channels - 1))) / 255.f; }
+
+void check_dataset(const Dataset& ds) {
+  if (ds.cameras.empty()) throw Error("train: the dataset has no images");
+  if (ds.images.size() != ds.cameras.size()) throw Error("train: cameras and images differ in number");
+  for (std::size_t i = 0; i < ds.images.size(); ++i)
+    if (ds.images[i].width != ds.cameras[i].width || ds.images[i].height != ds.cameras[i].height)
+      throw Error(ds.names.size() > i ? ds.names[i] : "image " + std::to_string(i), "",
+                  "image size differs from its camera's");
+}
+
+std::string adam_path(const std::string& model_path) { return model_path + ".adam"; }
+
+void save_checkpoint(const NeusModel& model, const Adam& adam, long iter, const std::string& path) {
+  SafeTensors st = adam.state();
+  st.metadata["iter"] = std::to_string(iter);
+  // The optimizer state first, the model last: a model file never names a later state than exists.
+  write_safetensors(adam_path(path), st);
+  save_model(model, path);
+}
+
+}  // namespace
+
+long train(NeusModel& model, const Dataset& ds, const TrainOptions& opt,
+           const std::function<void(const TrainProgress&)>& progress, bool resume) {
+  using namespace ad;
+  check_dataset(ds);
+  if (opt.iters <= 0) throw Error("train: iters must be positive");
+  const long warm = opt.warm_up >= 0 ? opt.warm_up : std::max<long>(1, opt.iters / 60);
+  const long anneal = opt.anneal_end >= 0 ? opt.anneal_end : std::max<long>(1, opt.iters / 6);
+  const bool use_mask = opt.use_mask && !ds.masks.empty();
+  Adam adam(model.params().all(), AdamOptions{.lr = opt.lr});
+  adam.set_schedule(neus_schedule(warm, opt.iters, opt.lr_alpha));
+  long start = 0;
+  if (resume) {
+    if (opt.checkpoint_path.empty()) throw Error("train: --resume needs a checkpoint path");
+    const SafeTensors st = read_safetensors(adam_path(opt.checkpoint_path));
+    NeusModel saved = load_model(opt.checkpoint_path);
+    for (const auto& p : saved.params().all()) model.params().at(p.name()).node->value = p.value();
+    adam.load_state(st, adam_path(opt.checkpoint_path));
+    start = std::stol(st.metadata.at("iter"));
+  }
+  RenderOptions ro = opt.render;
+  ro.perturb = true;
+  const double t0 = now_seconds();
+  long it = start;
+  for (; it < opt.iters; ++it) {
+    const int img = image_of(it, ds.images.size(), opt.seed);
+    const Camera& cam = ds.cameras[img];
+    const Image8& im = ds.images[img];
+    std::uint64_t s = mix(opt.seed, std::uint64_t(it));
+    Tensorf rays(opt.batch_rays, 6), rgb(opt.batch_rays, 3), mask(opt.batch_rays, 1);
+    for (int r = 0; r < opt.batch_rays; ++r) {
+      s = mix(s, 0x51);
+      const int px = int(s % std::uint64_t(cam.width));
+      const int py = int((s >> 32) % std::uint64_t(cam.height));
+      const Ray ray = cam.ray(px, py);
+      rays.row(r) << float(ray.origin.x()), float(ray.origin.y()), float(ray.origin.z()), float(ray.dir.x()),
+          float(ray.dir.y()), float(ray.dir.z());
+      for (int c = 0; c < 3; ++c) rgb(r, c) = pixel(im, px, py, c);
+      mask(r, 0) = use_mask ? (ds.masks[img].at(px, py, 0) > 127 ? 1.f : 0.f) : 1.f;
+    }
+    ro.cos_anneal_ratio = float(std::min(1.0, double(it) / double(anneal)));
+    adam.zero_grad();
+    const TrainRender tr = render_rays_train(model, rays, ro, mix(opt.seed, std::uint64_t(it) + 7));
+    const float mask_sum = mask.sum() + 1e-5f;
+    const Var<float> M = constant(mask);
+    const Var<float> err = mul(sub(tr.rgb, constant(rgb)), M);
+    const Var<float> color_loss = scale(sum(abs(err)), 1.f / mask_sum);
+    Var<float> loss = add(color_loss, scale(tr.eikonal, opt.eikonal_weight));
+    if (use_mask) {
+      const Var<float> w = clamp(tr.weight_sum, 1e-3f, 1.f - 1e-3f);
+      // BCE = -mean(m log w + (1 - m) log(1 - w))
+      const Var<float> bce = neg(mean(add(mul(M, log(w)), mul(constant(Tensorf((1.f - mask.array()).matrix())),
+                                                               log(add_scalar(neg(w), 1.f))))));
+      loss = add(loss, scale(bce, opt.mask_weight));
+    }
+    if (!std::isfinite(loss.item())) throw Error("train: loss became " + std::to_string(loss.item()) + " at iteration " + std::to_string(it));
+    backward(loss);
+    adam.step();
+    if (progress) {
+      TrainProgress p;
+      p.iter = it + 1;
+      p.iters = opt.iters;
+      p.loss = loss.item();
+      p.color_loss = color_loss.item();
+      p.eikonal = tr.eikonal.item();
+      const float mse = err.value().squaredNorm() / (mask_sum * 3.f);
+      p.psnr = 20.f * std::log10(1.f / std::sqrt(std::max(mse, 1e-12f)));
+      p.lr = adam.current_lr(0);
+      p.it_per_s = double(it + 1 - start) / (now_seconds() - t0);
+      progress(p);
+    }
+    if (!opt.checkpoint_path.empty() && opt.checkpoint_every > 0 && (it + 1) % opt.checkpoint_every == 0 &&
+        it + 1 < opt.iters)
+      save_checkpoint(model, adam, it + 1, opt.checkpoint_path);
+  }
+  if (!opt.checkpoint_path.empty()) save_checkpoint(model, adam, it, opt.checkpoint_path);
+  return it;
+}
+
+double evaluate_psnr(const NeusModel& model, const Dataset& ds, int downscale, int max_views, const RenderOptions& ro) {
+  check_dataset(ds);
+  double se = 0, n = 0;
+  const int views = std::min<int>(max_views, int(ds.cameras.size()));
+  for (int v = 0; v < views; ++v) {
+    const Camera& cam = ds.cameras[v];
+    std::vector<std::pair<int, int>> px;
+    for (int y = 0; y < cam.height; y += downscale)
+      for (int x = 0; x < cam.width; x += downscale)
+        if (ds.masks.empty() || ds.masks[v].at(x, y, 0) > 127) px.push_back({x, y});
+    Tensorf rays(Index(px.size()), 6);
+    for (std::size_t i = 0; i < px.size(); ++i) {
+      const Ray r = cam.ray(px[i].first, px[i].second);
+      rays.row(Index(i)) << float(r.origin.x()), float(r.origin.y()), float(r.origin.z()), float(r.dir.x()),
+          float(r.dir.y()), float(r.dir.z());
+    }
+    if (px.empty()) continue;
+    const RenderResult rr = render_rays(model, rays, ro);
+    for (std::size_t i = 0; i < px.size(); ++i)
+      for (int c = 0; c < 3; ++c) {
+        const double d = double(rr.rgb(Index(i), c)) - pixel(ds.images[v], px[i].first, px[i].second, c);
+        se += d * d;
+        n += 1;
+      }
+  }
+  if (n == 0) throw Error("evaluate: no pixels to compare");
+  return 10.0 * std::log10(1.0 / (se / n));
+}
+
+}  // namespace mneu::optim
