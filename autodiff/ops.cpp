@@ -38,16 +38,26 @@ Tensor<S> broadcast_to(const Tensor<S>& a, Index r, Index c) {
   return a.replicate(r / a.rows(), c / a.cols());
 }
 
-// Elementwise binary with broadcasting; f works on Eigen arrays.
+// Elementwise binary with broadcasting; f works on Eigen arrays. A row vector (1 x C) or column vector
+// (R x 1) second operand is applied row- or column-wise without materialising the broadcast.
 template <class S, class F>
 Tensor<S> bcast_apply(const char* op, const Tensor<S>& a, const Tensor<S>& b, F f) {
   Index r, c;
   bcast_shape(op, a, b, r, c);
-  if (a.rows() == r && a.cols() == c && b.rows() == r && b.cols() == c) return f(a.array(), b.array());
-  if (b.size() == 1 && a.rows() == r && a.cols() == c)
-    return f(a.array(), Tensor<S>::Constant(r, c, b(0, 0)).array());
+  if (a.rows() == r && a.cols() == c && b.rows() == r && b.cols() == c) return f(a.array(), b.array()).matrix();
+  if (a.rows() == r && a.cols() == c) {
+    if (b.size() == 1) return f(a.array(), Tensor<S>::Constant(r, c, b(0, 0)).array()).matrix();
+    Tensor<S> out(r, c);
+    if (b.rows() == 1) {
+      const auto brow = b.row(0).array();
+      for (Index i = 0; i < r; ++i) out.row(i) = f(a.row(i).array(), brow).matrix();
+    } else {
+      for (Index i = 0; i < r; ++i) out.row(i) = f(a.row(i).array(), Eigen::Array<S, 1, Eigen::Dynamic>::Constant(c, b(i, 0))).matrix();
+    }
+    return out;
+  }
   const Tensor<S> A = broadcast_to(a, r, c), B = broadcast_to(b, r, c);
-  return f(A.array(), B.array());
+  return f(A.array(), B.array()).matrix();
 }
 
 // Adjoint of a broadcast operand: sum the adjoint down to the operand's shape.
@@ -66,7 +76,7 @@ Var<S> mask_const(Tensor<S> m) { return constant(std::move(m)); }
 
 template <class S>
 Var<S> add(const Var<S>& a, const Var<S>& b) {
-  auto v = bcast_apply<S>("add", a.value(), b.value(), [](const auto& x, const auto& y) { return Tensor<S>(x + y); });
+  auto v = bcast_apply<S>("add", a.value(), b.value(), [](const auto& x, const auto& y) { return (x + y); });
   return make_op<S>("add", std::move(v), {a, b}, [](const Var<S>& g, const Var<S>&, const std::vector<Var<S>>& in) {
     return std::vector<Var<S>>{unbroadcast(g, in[0]), unbroadcast(g, in[1])};
   });
@@ -74,7 +84,7 @@ Var<S> add(const Var<S>& a, const Var<S>& b) {
 
 template <class S>
 Var<S> sub(const Var<S>& a, const Var<S>& b) {
-  auto v = bcast_apply<S>("sub", a.value(), b.value(), [](const auto& x, const auto& y) { return Tensor<S>(x - y); });
+  auto v = bcast_apply<S>("sub", a.value(), b.value(), [](const auto& x, const auto& y) { return (x - y); });
   return make_op<S>("sub", std::move(v), {a, b}, [](const Var<S>& g, const Var<S>&, const std::vector<Var<S>>& in) {
     return std::vector<Var<S>>{unbroadcast(g, in[0]), unbroadcast(neg(g), in[1])};
   });
@@ -82,7 +92,7 @@ Var<S> sub(const Var<S>& a, const Var<S>& b) {
 
 template <class S>
 Var<S> mul(const Var<S>& a, const Var<S>& b) {
-  auto v = bcast_apply<S>("mul", a.value(), b.value(), [](const auto& x, const auto& y) { return Tensor<S>(x * y); });
+  auto v = bcast_apply<S>("mul", a.value(), b.value(), [](const auto& x, const auto& y) { return (x * y); });
   // d(ab) = b da + a db
   return make_op<S>("mul", std::move(v), {a, b}, [](const Var<S>& g, const Var<S>&, const std::vector<Var<S>>& in) {
     std::vector<Var<S>> r(2);
@@ -94,7 +104,7 @@ Var<S> mul(const Var<S>& a, const Var<S>& b) {
 
 template <class S>
 Var<S> div(const Var<S>& a, const Var<S>& b) {
-  auto v = bcast_apply<S>("div", a.value(), b.value(), [](const auto& x, const auto& y) { return Tensor<S>(x / y); });
+  auto v = bcast_apply<S>("div", a.value(), b.value(), [](const auto& x, const auto& y) { return (x / y); });
   // d(a/b) = da / b - a db / b^2 = da / b - out db / b
   return make_op<S>("div", std::move(v), {a, b}, [](const Var<S>& g, const Var<S>& out, const std::vector<Var<S>>& in) {
     std::vector<Var<S>> r(2);

@@ -5,6 +5,7 @@
 #include <tbb/info.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_scheduler_observer.h>
+#include <malloc.h>
 #include <xmmintrin.h>
 #include <pmmintrin.h>
 
@@ -29,6 +30,10 @@ struct ThreadScope::Impl {
 };
 
 ThreadScope::ThreadScope(int threads) : impl_(std::make_unique<Impl>()) {
+  // Batches allocate and free many 0.1-10 MB temporaries; glibc would mmap and unmap each one and
+  // page-fault it back in (a quarter of a training step's time). Keep such blocks in the heap.
+  mallopt(M_MMAP_THRESHOLD, 512 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   threads_ = threads > 0 ? threads : tbb::info::default_concurrency();
   impl_->control = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism,
                                                          static_cast<std::size_t>(threads_));

@@ -11,7 +11,8 @@
 
 namespace mneu {
 
-// Owns the process's TBB configuration: worker count and the FTZ/DAZ observer. Create one in main()
+// Owns the process's TBB configuration: worker count and the FTZ/DAZ observer; it also raises glibc's
+// mmap threshold so that large temporaries are reused rather than page-faulted in on every op. Create one in main()
 // (the CLI does, from --threads); 0 means all cores. Library calls work without one (TBB's default
 // arena; the calling thread's FTZ/DAZ is then set on first use of parallel_chunks).
 class ThreadScope {

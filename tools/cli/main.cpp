@@ -1,7 +1,6 @@
 // mneu: the command-line tool. Exit status: 0 success, 1 bad input or failure (one clear message),
 // 2 bad usage.
 #include <cstdio>
-#include <malloc.h>
 #include <iostream>
 #include <map>
 
@@ -18,10 +17,6 @@ std::vector<Command>& registry() {
 
 int main(int argc, char** argv) {
   using namespace mneu::cli;
-  // Batches allocate and free many 0.1-10 MB temporaries; glibc would mmap and unmap each one and
-  // page-fault it back in. Keep such blocks in the heap instead.
-  mallopt(M_MMAP_THRESHOLD, 512 << 20);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   CLI::App app{"mneu: edit NeuS neural implicit fields through coloured meshes, on the CPU"};
   app.set_version_flag("--version", "mneu 0.1.0");
   app.require_subcommand(1);
