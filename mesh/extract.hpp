@@ -1,0 +1,29 @@
+#pragma once
+// mesh/extract.hpp: the SDF network on a tetrahedral grid, and the way back (paper Sec. 3.2; DESIGN.md
+// "the grid pipeline is sparse by construction").
+//   1. evaluate_grid / evaluate_nodes: the SDF at every node, inference mode, fixed chunks, no tape.
+//   2. marching_tets (marching_tets.hpp): topology and vertices, outside autodiff.
+//   3. marching_tets_backward: dL/dV -> dL/d(node value), only on nodes of crossing edges.
+//   4. backprop_nodes: dL/d(node value) -> the SDF network's parameters, by re-running the taped network
+//      on those nodes alone in chunks. Peak memory: O(nodes) floats + one chunk of activations.
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "field/model.hpp"
+#include "mesh/grid.hpp"
+#include "mesh/marching_tets.hpp"
+
+namespace mneu {
+
+// SDF values at the N^3 nodes of g (node index (i*n + j)*n + k), in NeuS space.
+std::vector<float> evaluate_grid(const NeusModel& model, const RegularGrid& g);
+// SDF values at explicit nodes (#nodes x 3).
+std::vector<float> evaluate_nodes(const NeusModel& model, const Tensorf& nodes);
+
+// Accumulates d/dtheta sum_i grad_i * sdf(position(node_i)) into the SDF parameters' grad().
+// `chunk` rows of activations are alive at a time.
+void backprop_nodes(const NeusModel& model, const SparseNodeGrad& g,
+                    const std::function<Eigen::Vector3f(std::int64_t)>& position, std::int64_t chunk = 8192);
+
+}  // namespace mneu

@@ -1,0 +1,85 @@
+#include <doctest/doctest.h>
+
+#include <cmath>
+
+#include "autodiff/ops.hpp"
+#include "mesh/extract.hpp"
+#include "mesh/topology.hpp"
+
+using namespace mneu;
+
+namespace {
+
+// L = sum_v c_v . V_v for fixed pseudo-random c.
+double vertex_loss(const MarchingTetsResult& r, Tensorf* dL_dV) {
+  double L = 0;
+  if (dL_dV) dL_dV->resize(r.V.rows(), 3);
+  for (Eigen::Index i = 0; i < r.V.rows(); ++i)
+    for (int c = 0; c < 3; ++c) {
+      const float w = std::sin(float(i) * 0.37f + float(c) * 1.3f);
+      L += double(w) * r.V(i, c);
+      if (dL_dV) (*dL_dV)(i, c) = w;
+    }
+  return L;
+}
+
+}  // namespace
+
+TEST_CASE("a geometric-init SDF network extracts as a closed, outward-oriented sphere-like surface") {
+  NeusModel model(ModelConfig::small(), 3);
+  const RegularGrid g = make_grid(48, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const auto values = evaluate_grid(model, g);
+  const auto r = marching_tets(g, values.data(), 0.f);
+  const auto t = topology_report(r.V, r.F);
+  CHECK(t.watertight);
+  CHECK(t.consistently_oriented);
+  CHECK(t.euler == 2);
+  CHECK(t.duplicate_vertices == 0);
+  CHECK(t.zero_area_faces == 0);
+  CHECK(signed_volume(r.V, r.F) > 0);
+  // Vertices lie on the network's zero level set up to the linear-interpolation error, |sdf| < h / 4.
+  const float h = 2.f / 47.f;
+  const auto sv = model.sdf_infer(r.V, false, false);
+  CHECK(sv.sdf.cwiseAbs().maxCoeff() < h / 4);
+}
+
+TEST_CASE("vertex-position gradients reach SDF parameters and match finite differences of the extraction") {
+  NeusModel model(ModelConfig::small(), 5);
+  const RegularGrid g = make_grid(24, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  auto values = evaluate_grid(model, g);
+  const auto r = marching_tets(g, values.data(), 0.f);
+  Tensorf dL_dV;
+  vertex_loss(r, &dL_dV);
+  const SparseNodeGrad ng = marching_tets_backward(g, values.data(), 0.f, r, dL_dV);
+  model.params().zero_grad();
+  backprop_nodes(model, ng, [&](std::int64_t i) { return g.node(i); });
+  // Finite differences on a few parameters (central, in float; the topology must not change).
+  struct Probe { std::string name; Eigen::Index i, j; };
+  const int last = model.config().sdf.n_layers;
+  const std::vector<Probe> probes{{"sdf.lin" + std::to_string(last) + ".bias", 0, 0},
+                                  {"sdf.lin0.weight_v", 3, 1},
+                                  {"sdf.lin1.weight_g", 5, 0}};
+  for (const auto& p : probes) {
+    auto v = model.params().at(p.name);
+    REQUIRE(v.grad().defined());
+    const double analytic = v.grad().value()(p.i, p.j);
+    const float x0 = v.value()(p.i, p.j), eps = 2e-3f;
+    // The mesh as a function of the parameters with its topology held fixed: the same crossing edges,
+    // vertices re-interpolated from the new node values (eq. vertex_position, unclamped as in backward).
+    auto L_at = [&](float x) {
+      v.mutable_value()(p.i, p.j) = x;
+      const auto vals = evaluate_grid(model, g);
+      MarchingTetsResult rr = r;
+      for (Eigen::Index k = 0; k < r.V.rows(); ++k) {
+        const double sa = vals[std::size_t(r.edge(k, 0))], sb = vals[std::size_t(r.edge(k, 1))];
+        const Eigen::Vector3d va = g.node(r.edge(k, 0)).cast<double>(), vb = g.node(r.edge(k, 1)).cast<double>();
+        rr.V.row(k) = ((va * sb - vb * sa) / (sb - sa)).cast<float>().transpose();
+      }
+      return vertex_loss(rr, nullptr);
+    };
+    const double numeric = (L_at(x0 + eps) - L_at(x0 - eps)) / (2 * eps);
+    v.mutable_value()(p.i, p.j) = x0;
+    INFO(p.name << " analytic " << analytic << " numeric " << numeric);
+    CHECK(std::abs(analytic - numeric) <= 0.02 * std::abs(numeric) + 1e-2);
+  }
+}

@@ -1,0 +1,94 @@
+// mneu extract: a triangle mesh of a model's SDF (or of any SDF volume in a .npy) by marching tetrahedra.
+#include <cstdio>
+#include <sstream>
+
+#include "core/npy.hpp"
+#include "field/model.hpp"
+#include "mesh/extract.hpp"
+#include "mesh/marching_tets.hpp"
+#include "mesh/mesh.hpp"
+#include "mesh/ply.hpp"
+#include "mesh/topology.hpp"
+#include "tools/cli/common.hpp"
+#include "tools/cli/io_util.hpp"
+#include "tools/cli/progress.hpp"
+
+namespace mneu::cli {
+namespace {
+
+struct Opts {
+  std::string model, grid, out, bounds = "-1,-1,-1,1,1,1";
+  int res = 128;
+  float threshold = 0.f;
+  bool force = false;
+};
+
+void parse_bounds(const std::string& s, Eigen::Vector3f& lo, Eigen::Vector3f& hi) {
+  std::vector<float> v;
+  std::stringstream ss(s);
+  std::string tok;
+  while (std::getline(ss, tok, ',')) {
+    try {
+      std::size_t pos = 0;
+      v.push_back(std::stof(tok, &pos));
+      if (pos != tok.size()) throw std::invalid_argument(tok);
+    } catch (const std::exception&) {
+      throw UsageError("--bounds: '" + tok + "' is not a number (expected xmin,ymin,zmin,xmax,ymax,zmax)");
+    }
+  }
+  if (v.size() != 6) throw UsageError("--bounds needs 6 numbers: xmin,ymin,zmin,xmax,ymax,zmax");
+  lo << v[0], v[1], v[2];
+  hi << v[3], v[4], v[5];
+  if (!(lo.array() < hi.array()).all()) throw UsageError("--bounds: each min must be below its max");
+}
+
+int run(const Opts& o, const Globals& g) {
+  if (o.model.empty() == o.grid.empty()) throw UsageError("give a MODEL or --grid sdf.npy (one of them)");
+  check_output(o.out, {o.model, o.grid}, o.force);
+  Eigen::Vector3f lo, hi;
+  parse_bounds(o.bounds, lo, hi);
+  std::vector<float> values;
+  RegularGrid grid;
+  if (!o.grid.empty()) {
+    const NpyArray a = read_npy(o.grid);
+    if (a.shape.size() != 3 || a.shape[0] != a.shape[1] || a.shape[1] != a.shape[2] || a.shape[0] < 2)
+      throw Error(o.grid, "shape", "expected an N x N x N array of SDF values (N >= 2)");
+    if (!a.is_float()) throw Error(o.grid, "dtype", "expected float32 or float64 values, got " + a.dtype);
+    values = a.values_f32();
+    grid = make_grid(int(a.shape[0]), lo, hi);
+  } else {
+    const NeusModel model = load_model(o.model);
+    grid = make_grid(o.res, lo, hi);
+    Progress pr("evaluate", 1, g.quiet);
+    values = evaluate_grid(model, grid);
+    pr.done("(" + std::to_string(grid.num_nodes()) + " nodes)");
+  }
+  const MarchingTetsResult r = marching_tets(grid, values.data(), o.threshold);
+  if (r.F.rows() == 0) throw Error(o.model.empty() ? o.grid : o.model, "", "no surface at threshold " + std::to_string(o.threshold) + " inside the bounds");
+  Mesh m;
+  m.V = r.V;
+  m.F = r.F;
+  m.comments.push_back("mneu extract: marching tetrahedra, res " + std::to_string(grid.n) + ", threshold " + std::to_string(o.threshold));
+  m.comments.push_back("mneu space neus");
+  write_mesh(o.out, m);
+  const TopologyReport t = topology_report(r.V, r.F);
+  std::printf("wrote %s: %lld vertices, %lld faces, watertight %s, Euler characteristic %lld\n", o.out.c_str(),
+              (long long)r.V.rows(), (long long)r.F.rows(), t.watertight ? "yes" : "no", (long long)t.euler);
+  return 0;
+}
+
+Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) by marching tetrahedra",
+             [](CLI::App& sub, Globals& g) -> Runner {
+               auto o = std::make_shared<Opts>();
+               sub.add_option("model", o->model, "model file (.safetensors or NeuS .pth)");
+               sub.add_option("--grid", o->grid, "an N x N x N .npy of SDF values instead of a model");
+               sub.add_option("-o,--output", o->out, "mesh to write (.ply or .obj)")->required();
+               sub.add_option("--res", o->res, "grid nodes per axis")->capture_default_str()->check(CLI::Range(2, 4096));
+               sub.add_option("--bounds", o->bounds, "grid box in NeuS space: xmin,ymin,zmin,xmax,ymax,zmax")->capture_default_str();
+               sub.add_option("--threshold", o->threshold, "sign threshold s (sdf > s is outside)")->capture_default_str();
+               sub.add_flag("--force", o->force, "overwrite an existing output");
+               return [o, &g] { return run(*o, g); };
+             });
+
+}  // namespace
+}  // namespace mneu::cli

@@ -1,0 +1,88 @@
+// mneu train: fit a NeuS model to posed images (a NeRF-synthetic folder, or the built-in scene).
+#include <cstdio>
+#include <filesystem>
+
+#include "field/dataset.hpp"
+#include "field/model.hpp"
+#include "field/scene.hpp"
+#include "optim/train.hpp"
+#include "tools/cli/common.hpp"
+#include "tools/cli/io_util.hpp"
+#include "tools/cli/progress.hpp"
+
+namespace mneu::cli {
+namespace {
+
+struct Opts {
+  std::string dataset, out, preset = "small";
+  long iters = 3000;
+  int rays = 256, samples = 32, importance = 32, upsteps = 2;
+  double lr = 1e-3;
+  long checkpoint_every = 500;
+  bool resume = false, force = false, white = false;
+  int scene_views = 48, scene_size = 64;
+};
+
+Dataset load_dataset(const Opts& o, const Globals& g) {
+  if (o.dataset == "builtin") {
+    SceneDatasetOptions so;
+    so.white_background = o.white;
+    return make_scene_dataset(ProceduralScene(), o.scene_views, o.scene_size, o.scene_size, g.seed + 1, so);
+  }
+  if (std::filesystem::exists(std::filesystem::path(o.dataset) / "transforms_train.json"))
+    return read_nerf_synthetic(o.dataset, "train");
+  throw Error(o.dataset, "", "not a dataset: expected transforms_train.json (NeRF-synthetic) or 'builtin'");
+}
+
+int run(const Opts& o, const Globals& g) {
+  if (!o.resume) check_output(o.out, {o.dataset}, o.force);
+  const Dataset ds = load_dataset(o, g);
+  ModelConfig cfg = ModelConfig::preset(o.preset);
+  cfg.scale_mat = ds.scale_mat;
+  NeusModel model(cfg, g.seed);
+  optim::TrainOptions to;
+  to.iters = o.iters;
+  to.batch_rays = o.rays;
+  to.lr = o.lr;
+  to.seed = g.seed;
+  to.render.n_samples = o.samples;
+  to.render.n_importance = o.importance;
+  to.render.up_sample_steps = o.upsteps;
+  to.render.white_background = o.white;
+  to.checkpoint_every = o.checkpoint_every;
+  to.checkpoint_path = o.out;
+  Progress pr("train", o.iters, g.quiet);
+  optim::TrainProgress last;
+  optim::train(model, ds, to, [&](const optim::TrainProgress& p) {
+    last = p;
+    char d[160];
+    std::snprintf(d, sizeof d, "loss %.4f psnr %.2f lr %.2e", p.loss, p.psnr, p.lr);
+    pr.update(p.iter, d);
+  }, o.resume);
+  pr.done();
+  std::printf("wrote %s (iteration %ld, last batch psnr %.2f dB)\n", o.out.c_str(), o.iters, last.psnr);
+  return 0;
+}
+
+Register reg("train", "train a NeuS model from posed images", [](CLI::App& sub, Globals& g) -> Runner {
+  auto o = std::make_shared<Opts>();
+  sub.add_option("dataset", o->dataset, "NeRF-synthetic folder, or 'builtin' for the built-in procedural scene")->required();
+  sub.add_option("-o,--output", o->out, "model file to write (.safetensors)")->required();
+  sub.add_option("--preset", o->preset, "network sizes: small | neus")->capture_default_str();
+  sub.add_option("--iters", o->iters, "iterations")->capture_default_str()->check(CLI::PositiveNumber);
+  sub.add_option("--rays", o->rays, "rays per batch")->capture_default_str()->check(CLI::PositiveNumber);
+  sub.add_option("--lr", o->lr, "Adam learning rate (warm-up then cosine to 5%)")->capture_default_str();
+  sub.add_option("--samples", o->samples, "coarse samples per ray")->capture_default_str()->check(CLI::PositiveNumber);
+  sub.add_option("--importance", o->importance, "up-sampled samples per ray")->capture_default_str();
+  sub.add_option("--up-steps", o->upsteps, "up-sampling steps")->capture_default_str();
+  sub.add_option("--checkpoint-every", o->checkpoint_every, "write the model every N iterations (0: at the end)")->capture_default_str();
+  sub.add_flag("--resume", o->resume, "continue from the model file and its .adam state");
+  sub.add_flag("--white", o->white, "white background");
+  sub.add_flag("--force", o->force, "overwrite an existing output");
+  sub.add_option("--scene-views", o->scene_views, "builtin: number of training views")->capture_default_str();
+  sub.add_option("--scene-size", o->scene_size, "builtin: image width and height")->capture_default_str();
+  return [o, &g] { return run(*o, g); };
+});
+
+}  // namespace
+}  // namespace mneu::cli

@@ -1,0 +1,53 @@
+#pragma once
+// tools/cli/progress.hpp: one updating line per stage on a terminal; plain periodic lines otherwise;
+// nothing with --quiet.
+#include <cstdio>
+#include <string>
+#include <unistd.h>
+
+#include "core/sysinfo.hpp"
+
+namespace mneu::cli {
+
+class Progress {
+ public:
+  Progress(std::string stage, long total, bool quiet)
+      : stage_(std::move(stage)), total_(total), quiet_(quiet), tty_(isatty(fileno(stderr))), t0_(now_seconds()) {}
+  // Reports item `done` of total with a free-form detail ("loss 0.12 psnr 24.1").
+  void update(long done, const std::string& detail) {
+    if (quiet_) return;
+    const double now = now_seconds(), el = now - t0_;
+    if (tty_ ? now - last_ < 0.2 && done < total_ : now - last_ < 10.0 && done < total_) return;
+    last_ = now;
+    const double rate = el > 0 ? double(done) / el : 0;
+    const double eta = rate > 0 ? double(total_ - done) / rate : 0;
+    char buf[512];
+    std::snprintf(buf, sizeof buf, "%s %ld/%ld %s %.2f/s eta %s", stage_.c_str(), done, total_, detail.c_str(), rate,
+                  fmt_time(eta).c_str());
+    if (tty_)
+      std::fprintf(stderr, "\r\033[K%s", buf);
+    else
+      std::fprintf(stderr, "%s\n", buf);
+    std::fflush(stderr);
+  }
+  void done(const std::string& detail = "") {
+    if (quiet_) return;
+    if (tty_) std::fprintf(stderr, "\r\033[K");
+    std::fprintf(stderr, "%s done in %s %s\n", stage_.c_str(), fmt_time(now_seconds() - t0_).c_str(), detail.c_str());
+  }
+  static std::string fmt_time(double s) {
+    char b[32];
+    if (s < 60) std::snprintf(b, sizeof b, "%.0fs", s);
+    else if (s < 3600) std::snprintf(b, sizeof b, "%dm%02ds", int(s) / 60, int(s) % 60);
+    else std::snprintf(b, sizeof b, "%dh%02dm", int(s) / 3600, (int(s) / 60) % 60);
+    return b;
+  }
+
+ private:
+  std::string stage_;
+  long total_;
+  bool quiet_, tty_;
+  double t0_, last_ = -1e9;
+};
+
+}  // namespace mneu::cli
