@@ -18,6 +18,19 @@ namespace mneu {
 
 // SDF values at the N^3 nodes of g (node index (i*n + j)*n + k), in NeuS space.
 std::vector<float> evaluate_grid(const NeusModel& model, const RegularGrid& g);
+// The same values where they matter, evaluating far fewer nodes: the SDF is evaluated on a coarse grid
+// (every `stride`-th node); a coarse cell is active when its corners' signs differ or some corner has
+// |sdf| < band * (the cell's diagonal); fine nodes of active cells are evaluated, the others get the
+// trilinear interpolation of their coarse cell (same sign: for an SDF with |grad| <= band no surface
+// passes through an inactive cell). Marching tets on the result gives the mesh of evaluate_grid except
+// for surface pieces thinner than a coarse cell that no coarse node sees. Sign-changing edges lie only
+// in active cells, so the backward pass reads only evaluated nodes.
+struct BandStats {
+  std::int64_t coarse_nodes = 0, fine_evaluated = 0, total_nodes = 0, active_cells = 0, cells = 0;
+};
+std::vector<float> evaluate_grid_banded(const NeusModel& model, const RegularGrid& g, int stride = 4,
+                                        float band = 1.5f, BandStats* stats = nullptr);
+
 // SDF values at explicit nodes (#nodes x 3).
 std::vector<float> evaluate_nodes(const NeusModel& model, const Tensorf& nodes);
 

@@ -83,3 +83,19 @@ TEST_CASE("vertex-position gradients reach SDF parameters and match finite diffe
     CHECK(std::abs(analytic - numeric) <= 0.02 * std::abs(numeric) + 1e-2);
   }
 }
+
+TEST_CASE("banded grid evaluation gives the same mesh as the full grid while evaluating fewer nodes") {
+  NeusModel model(ModelConfig::small(), 7);
+  const RegularGrid g = make_grid(65, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const auto full = evaluate_grid(model, g);
+  BandStats st;
+  const auto band = evaluate_grid_banded(model, g, 4, 1.5f, &st);
+  const auto a = marching_tets(g, full.data(), 0.f), b = marching_tets(g, band.data(), 0.f);
+  REQUIRE(a.V.rows() == b.V.rows());
+  REQUIRE(a.F.rows() == b.F.rows());
+  CHECK((a.V.array() == b.V.array()).all());
+  CHECK((a.F.array() == b.F.array()).all());
+  const std::int64_t evaluated = st.coarse_nodes + st.fine_evaluated;
+  MESSAGE("banded evaluation: " << evaluated << " of " << st.total_nodes << " nodes");
+  CHECK(evaluated < st.total_nodes / 2);
+}

@@ -13,6 +13,9 @@
 #include "autodiff/ops.hpp"
 #include "core/parallel.hpp"
 #include "core/sysinfo.hpp"
+#include "field/model.hpp"
+#include "mesh/chamfer.hpp"
+#include "mesh/extract.hpp"
 #include "tools/cli/common.hpp"
 
 namespace mneu::cli {
@@ -139,6 +142,65 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
   return 0;
 }
 
+struct ExtractOpts {
+  std::vector<int> res{64, 128, 256};
+  bool json = false, full = false;
+};
+
+// One geometry step at each resolution on the reference network (geometric init): evaluate the grid,
+// marching tets, Chamfer to a fixed target (a sphere of radius 0.4, 100k points), dL/dV -> node values ->
+// the SDF parameters. Resolutions run in increasing order, so the peak RSS printed after each is that
+// resolution's peak (the process peak so far).
+int bench_extract(const ExtractOpts& o, const Globals& g) {
+  using namespace mneu::ad;
+  const NeusModel model(ModelConfig::neus(), g.seed);
+  Tensorf target(100000, 3);
+  for (Eigen::Index i = 0; i < target.rows(); ++i) {
+    // Fibonacci sphere: deterministic and even.
+    const double z = 1 - 2 * (double(i) + 0.5) / double(target.rows()), r = std::sqrt(1 - z * z);
+    const double phi = double(i) * M_PI * (3 - std::sqrt(5.0));
+    target.row(i) << float(0.4 * r * std::cos(phi)), float(0.4 * r * std::sin(phi)), float(0.4 * z);
+  }
+  const KdTree<float> tree(target);
+  const Var<float> Q = constant(target);
+  nlohmann::json j;
+  if (!o.json)
+    std::printf("%6s %10s %10s %10s %10s %10s %10s %10s %10s %12s\n", "N", "nodes", "evaluated", "verts", "eval s", "mtets s",
+                "chamfer s", "backward s", "step s", "peak RSS MB");
+  std::vector<int> res = o.res;
+  std::sort(res.begin(), res.end());
+  for (int n : res) {
+    const RegularGrid grid = make_grid(n, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+    const double t0 = now_seconds();
+    BandStats bs;
+    const std::vector<float> values = o.full ? evaluate_grid(model, grid) : evaluate_grid_banded(model, grid, 4, 1.5f, &bs);
+    const std::int64_t evaluated = o.full ? grid.num_nodes() : bs.coarse_nodes + bs.fine_evaluated;
+    const double t1 = now_seconds();
+    const MarchingTetsResult r = marching_tets(grid, values.data(), 0.f);
+    const double t2 = now_seconds();
+    const Var<float> V = param(Tensorf(r.V));
+    const Var<float> L = chamfer(V, Q, tree, ChamferReduction::Mean);
+    const Tensorf dV = grad(std::vector<Var<float>>{L}, std::vector<Var<float>>{V})[0].value();
+    const double t3 = now_seconds();
+    const SparseNodeGrad ng = marching_tets_backward(grid, values.data(), 0.f, r, dV);
+    const_cast<NeusModel&>(model).params().zero_grad();
+    backprop_nodes(model, ng, [&](std::int64_t i) { return grid.node(i); });
+    const double t4 = now_seconds();
+    const double rss = double(peak_rss_bytes()) / 1048576.0;
+    if (o.json) {
+      j[std::to_string(n)] = {{"nodes", grid.num_nodes()}, {"evaluated", evaluated}, {"vertices", r.V.rows()}, {"backprop_nodes", ng.node.size()},
+                              {"eval_s", t1 - t0}, {"marching_tets_s", t2 - t1}, {"chamfer_s", t3 - t2},
+                              {"backward_s", t4 - t3}, {"step_s", t4 - t0}, {"peak_rss_mb", rss}};
+    } else {
+      std::printf("%6d %10lld %10lld %10lld %10.2f %10.2f %10.2f %10.2f %10.2f %12.0f\n", n, (long long)grid.num_nodes(),
+                  (long long)evaluated, (long long)r.V.rows(), t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0, rss);
+      std::fflush(stdout);
+    }
+  }
+  if (o.json) std::printf("%s\n", j.dump(2).c_str());
+  return 0;
+}
+
 Register reg("bench", "benchmarks: figures printed, not tests", [](CLI::App& sub, Globals& g) -> Runner {
   sub.require_subcommand(1);
   auto o = std::make_shared<MlpOpts>();
@@ -147,8 +209,15 @@ Register reg("bench", "benchmarks: figures printed, not tests", [](CLI::App& sub
   mlp->add_option("--reps", o->reps, "timed repetitions (median)")->capture_default_str()->check(CLI::PositiveNumber);
   mlp->add_flag("--json", o->json, "print JSON");
   mlp->fallthrough();
-  return [o, mlp, &g]() -> int {
+  auto eo = std::make_shared<ExtractOpts>();
+  CLI::App* ex = sub.add_subcommand("extract", "reference network: grid evaluation, marching tets, one geometry step");
+  ex->add_option("--res", eo->res, "grid resolutions")->capture_default_str();
+  ex->add_flag("--json", eo->json, "print JSON");
+  ex->add_flag("--full", eo->full, "evaluate every grid node (default: the narrow band, mesh/extract.hpp)");
+  ex->fallthrough();
+  return [o, mlp, eo, ex, &g]() -> int {
     if (mlp->parsed()) return bench_mlp(*o, g);
+    if (ex->parsed()) return bench_extract(*eo, g);
     return 2;
   };
 });

@@ -20,7 +20,7 @@ struct Opts {
   std::string model, grid, out, bounds = "-1,-1,-1,1,1,1";
   int res = 128;
   float threshold = 0.f;
-  bool force = false;
+  bool force = false, full = false;
 };
 
 void parse_bounds(const std::string& s, Eigen::Vector3f& lo, Eigen::Vector3f& hi) {
@@ -60,8 +60,10 @@ int run(const Opts& o, const Globals& g) {
     const NeusModel model = load_model(o.model);
     grid = make_grid(o.res, lo, hi);
     Progress pr("evaluate", 1, g.quiet);
-    values = evaluate_grid(model, grid);
-    pr.done("(" + std::to_string(grid.num_nodes()) + " nodes)");
+    BandStats bs;
+    values = o.full ? evaluate_grid(model, grid) : evaluate_grid_banded(model, grid, 4, 1.5f, &bs);
+    pr.done("(" + std::to_string(o.full ? grid.num_nodes() : bs.coarse_nodes + bs.fine_evaluated) + " of " +
+            std::to_string(grid.num_nodes()) + " nodes evaluated)");
   }
   const MarchingTetsResult r = marching_tets(grid, values.data(), o.threshold);
   if (r.F.rows() == 0) throw Error(o.model.empty() ? o.grid : o.model, "", "no surface at threshold " + std::to_string(o.threshold) + " inside the bounds");
@@ -87,6 +89,7 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_option("--bounds", o->bounds, "grid box in NeuS space: xmin,ymin,zmin,xmax,ymax,zmax")->capture_default_str();
                sub.add_option("--threshold", o->threshold, "sign threshold s (sdf > s is outside)")->capture_default_str();
                sub.add_flag("--force", o->force, "overwrite an existing output");
+               sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface");
                return [o, &g] { return run(*o, g); };
              });
 
