@@ -13,7 +13,7 @@ namespace mneu {
 namespace {
 
 constexpr std::size_t kQueryChunk = 1024;  // rows per task of a batch query (fixed: determinism)
-constexpr std::size_t kLeafSize = 12;      // nanoflann leaf size; 10-16 measured alike on 200k points
+constexpr std::size_t kLeafSize = 12;      // nanoflann leaf size (its default is 10); not tuned
 
 // nanoflann's dataset interface over a row-major #P x 3 tensor.
 template <class S>
