@@ -125,7 +125,20 @@ void merge_sorted(Tensorf& z, Tensorf& sdf, const Tensorf& z_new, const Tensorf*
 
 void check_rays(const Tensorf& rays) {
   if (rays.cols() != 6) throw Error("render: rays must be N x 6 (origin, direction), got " + std::to_string(rays.cols()) + " columns");
-  if (!rays.allFinite()) throw Error("render: rays contain NaN or Inf");
+  for (Index r = 0; r < rays.rows(); ++r) {
+    if (!rays.row(r).allFinite()) throw Error("render: ray " + std::to_string(r) + " contains NaN or Inf");
+    // near/far divide by d.d: a zero direction would make every output NaN.
+    if (!(rays.row(r).tail<3>().squaredNorm() > 0.f)) throw Error("render: ray " + std::to_string(r) + " has a zero direction");
+  }
+}
+
+// z_vals_feed of renderer.py: inner and background distances merged and sorted. For rays whose sphere
+// lies behind the origin (far < 0) the background distances come first; unsorted, their intervals
+// would be negative and alpha = 1 - exp(+...) would blow up.
+Tensorf background_feed(const RaySamples& rs) {
+  Tensorf zf = rs.z, unused;
+  merge_sorted(zf, unused, rs.z_out, nullptr);
+  return zf;
 }
 
 // Distances between samples (the last gets sample_dist) and mid-interval distances.
@@ -177,7 +190,8 @@ RaySamples place_samples(const NeusModel& model, const Tensorf& rays, const Rend
     for (int k = 0; k < S; ++k) rs.z(r, k) = near + (far(r, 0) - near) * lin[k] + t * 2.f / float(S);
   }
   if (n_out > 0) {
-    const std::vector<float> base = linspace(1e-3f, 1.f - 1.f / (float(n_out) + 1.f), n_out);
+    // The end point is computed in double, as Python does before torch.linspace sees it.
+    const std::vector<float> base = linspace(1e-3f, float(1.0 - 1.0 / (double(n_out) + 1.0)), n_out);
     rs.z_out.resize(R, n_out);
     std::vector<float> zo(n_out);
     for (Index r = 0; r < R; ++r) {
@@ -248,9 +262,8 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
         inside[i] = pts.row(i).norm() < 1.f ? 1.f : 0.f;
       }
     if (n_out > 0) {
-      // render_core_outside on the merged (already ordered) distances; mixed in where |x| >= 1.
-      Tensorf zf(R, St);
-      zf << rs.z, rs.z_out;
+      // render_core_outside on the sorted union of distances; mixed in where |x| >= 1.
+      const Tensorf zf = background_feed(rs);
       Tensorf dist_b, mid_b;
       dists_and_mids(zf, sample_dist, dist_b, mid_b);
       const Tensorf pts_b = points_at(rc, mid_b), dirs_b = repeat_dirs(rc, St);
@@ -284,10 +297,12 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
       }
       if (opt.white_background) c.array() += 1.f - ws;
       const Index o = Index(b0) + r;
-      out.rgb.row(o) = c.transpose();
+      for (int ch = 0; ch < 3; ++ch) {  // (element-wise: GCC 12 warns on a 16-float packet path for row = Vector3f)
+        out.rgb(o, ch) = c[ch];
+        out.normal(o, ch) = nrm[ch];
+      }
       out.depth(o, 0) = depth;
       out.weight_sum(o, 0) = ws;
-      out.normal.row(o) = nrm.transpose();
     }
   });
   return out;
@@ -327,8 +342,7 @@ TrainRender render_rays_train(const NeusModel& model, const Tensorf& rays, const
       relax(r * S + k, 0) = nrm < 1.2f ? 1.f : 0.f;
     }
   if (n_out > 0) {
-    Tensorf zf(R, St);
-    zf << rs.z, rs.z_out;
+    const Tensorf zf = background_feed(rs);
     Tensorf dist_b, mid_b;
     dists_and_mids(zf, sample_dist, dist_b, mid_b);
     Tensorf db = dist_b;

@@ -1,0 +1,59 @@
+#include "mesh/colour_extraction.hpp"
+
+#include "core/error.hpp"
+
+namespace mneu {
+
+using Eigen::Index;
+
+ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, const Tensorf& N,
+                                   const std::vector<Camera>& cameras, const ColourExtractionOptions& opt) {
+  if (V.cols() != 3 || N.rows() != V.rows() || N.cols() != 3)
+    throw Error("colour_extraction: V and N must both be #V x 3");
+  if (cameras.empty()) throw Error("colour_extraction: no cameras");
+  const Index nv = V.rows();
+  // Rays of every (vertex, camera) pair that passes the normal and frustum tests, in camera-major order.
+  std::vector<std::pair<Index, float>> pair;  // vertex, |p - o|
+  std::vector<Eigen::Matrix<float, 1, 6>> rays;
+  for (const Camera& cam : cameras) {
+    const Eigen::Vector3d o = cam.centre();
+    for (Index i = 0; i < nv; ++i) {
+      const Eigen::Vector3d p = V.row(i).transpose().cast<double>();
+      const Eigen::Vector3d dp = p - o;
+      const double dist = dp.norm();
+      if (!(dist > 0)) continue;
+      const Eigen::Vector3d d = dp / dist;
+      if (!(N.row(i).cast<double>().dot(d.transpose()) < 0)) continue;  // normal test
+      Eigen::Vector2d px;
+      if (!cam.project(p, &px) || px.x() < 0 || px.y() < 0 || px.x() > cam.width - 1 || px.y() > cam.height - 1)
+        continue;  // outside the image
+      Eigen::Matrix<float, 1, 6> r;
+      r << float(o.x()), float(o.y()), float(o.z()), float(d.x()), float(d.y()), float(d.z());
+      rays.push_back(r);
+      pair.push_back({i, float(dist)});
+    }
+  }
+  Tensorf R(Index(rays.size()), 6);
+  for (std::size_t k = 0; k < rays.size(); ++k) R.row(Index(k)) = rays[k];
+  RenderOptions ro = opt.render;
+  ro.perturb = false;
+  const RenderResult rr = rays.empty() ? RenderResult{} : render_rays(model, R, ro);
+  ColourExtraction out;
+  out.C = Tensorf::Zero(nv, 4);
+  out.views.assign(std::size_t(nv), 0.f);
+  for (std::size_t k = 0; k < pair.size(); ++k) {
+    const auto [i, dist] = pair[k];
+    if (std::abs(rr.depth(Index(k), 0) - dist) > opt.eps) continue;  // depth test: occluded
+    out.C.row(i).head<3>() += rr.rgb.row(Index(k));
+    out.views[std::size_t(i)] += 1.f;
+  }
+  for (Index i = 0; i < nv; ++i) {
+    const float n = out.views[std::size_t(i)];
+    if (n > 0) out.C.row(i).head<3>() /= n;
+    else out.C.row(i).head<3>().setConstant(opt.fallback);
+    out.C(i, 3) = 1.f;
+  }
+  return out;
+}
+
+}  // namespace mneu
