@@ -1,9 +1,13 @@
 // mneu extract: a triangle mesh of a model's SDF (or of any SDF volume in a .npy) by marching tetrahedra.
 #include <cstdio>
+#include <optional>
 #include <sstream>
 
 #include "core/npy.hpp"
 #include "field/model.hpp"
+#include "field/camera.hpp"
+#include "field/dataset.hpp"
+#include "mesh/colour_extraction.hpp"
 #include "mesh/extract.hpp"
 #include "mesh/marching_tets.hpp"
 #include "mesh/mesh.hpp"
@@ -20,7 +24,10 @@ struct Opts {
   std::string model, grid, out, bounds = "-1,-1,-1,1,1,1";
   int res = 128;
   float threshold = 0.f;
-  bool force = false, full = false;
+  bool force = false, full = false, colors = false;
+  int views = 32;
+  std::string dataset;
+  float eps = 0.2f;
 };
 
 void parse_bounds(const std::string& s, Eigen::Vector3f& lo, Eigen::Vector3f& hi) {
@@ -47,8 +54,10 @@ int run(const Opts& o, const Globals& g) {
   check_output(o.out, {o.model, o.grid}, o.force);
   Eigen::Vector3f lo, hi;
   parse_bounds(o.bounds, lo, hi);
+  if (o.colors && o.model.empty()) throw UsageError("--colors needs a MODEL (colours come from its renders)");
   std::vector<float> values;
   RegularGrid grid;
+  std::optional<NeusModel> model;
   if (!o.grid.empty()) {
     const NpyArray a = read_npy(o.grid);
     if (a.shape.size() != 3 || a.shape[0] != a.shape[1] || a.shape[1] != a.shape[2] || a.shape[0] < 2)
@@ -57,11 +66,11 @@ int run(const Opts& o, const Globals& g) {
     values = a.values_f32();
     grid = make_grid(int(a.shape[0]), lo, hi);
   } else {
-    const NeusModel model = load_model(o.model);
+    model.emplace(load_model(o.model));
     grid = make_grid(o.res, lo, hi);
     Progress pr("evaluate", 1, g.quiet);
     BandStats bs;
-    values = o.full ? evaluate_grid(model, grid) : evaluate_grid_banded(model, grid, 4, 1.5f, &bs);
+    values = o.full ? evaluate_grid(*model, grid) : evaluate_grid_banded(*model, grid, 4, 1.5f, &bs);
     pr.done("(" + std::to_string(o.full ? grid.num_nodes() : bs.coarse_nodes + bs.fine_evaluated) + " of " +
             std::to_string(grid.num_nodes()) + " nodes evaluated)");
   }
@@ -72,6 +81,18 @@ int run(const Opts& o, const Globals& g) {
   m.F = r.F;
   m.comments.push_back("mneu extract: marching tetrahedra, res " + std::to_string(grid.n) + ", threshold " + std::to_string(o.threshold));
   m.comments.push_back("mneu space neus");
+  if (o.colors) {
+    std::vector<Camera> cams;
+    if (!o.dataset.empty()) cams = read_nerf_synthetic(o.dataset, "train").cameras;
+    else cams = sphere_cameras(o.views, 2.5, 400, 400, 0.9);
+    Progress pr("colours", 1, g.quiet);
+    const ColourExtraction ce = colour_extraction(*model, m.V, vertex_normals(m), cams, {.eps = o.eps});
+    m.C = ce.C;
+    m.scalars.push_back({"views", ce.views});
+    long unseen = 0;
+    for (float v : ce.views) unseen += v == 0;
+    pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
+  }
   write_mesh(o.out, m);
   const TopologyReport t = topology_report(r.V, r.F);
   std::printf("wrote %s: %lld vertices, %lld faces, watertight %s, Euler characteristic %lld\n", o.out.c_str(),
@@ -89,6 +110,10 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_option("--bounds", o->bounds, "grid box in NeuS space: xmin,ymin,zmin,xmax,ymax,zmax")->capture_default_str();
                sub.add_option("--threshold", o->threshold, "sign threshold s (sdf > s is outside)")->capture_default_str();
                sub.add_flag("--force", o->force, "overwrite an existing output");
+               sub.add_flag("--colors", o->colors, "colour vertices by volume rendering (normal and depth tests)");
+               sub.add_option("--views", o->views, "--colors: cameras on a sphere of radius 2.5")->capture_default_str();
+               sub.add_option("--dataset", o->dataset, "--colors: use this NeRF-synthetic dataset's cameras");
+               sub.add_option("--eps", o->eps, "--colors: depth-test tolerance (NeuS units)")->capture_default_str();
                sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface");
                return [o, &g] { return run(*o, g); };
              });
