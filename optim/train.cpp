@@ -129,6 +129,7 @@ long train(NeusModel& model, const Dataset& ds, const TrainOptions& opt,
     if (!opt.checkpoint_path.empty() && opt.checkpoint_every > 0 && (it + 1) % opt.checkpoint_every == 0 &&
         it + 1 < opt.iters)
       save_checkpoint(model, adam, it + 1, opt.checkpoint_path);
+    if (opt.stop_after > 0 && it + 1 >= opt.stop_after) return it + 1;
   }
   if (!opt.checkpoint_path.empty()) save_checkpoint(model, adam, it, opt.checkpoint_path);
   return it;

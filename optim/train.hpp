@@ -31,6 +31,7 @@ struct TrainOptions {
   std::uint64_t seed = 0;
   long checkpoint_every = 0;    // 0: only at the end
   std::string checkpoint_path;  // model file; its optimizer state goes to <path>.adam
+  long stop_after = -1;         // stop after this iteration's checkpoint, as if killed (tests, time limits)
 };
 
 struct TrainProgress {

@@ -1,0 +1,84 @@
+#include <doctest/doctest.h>
+
+#include <cstring>
+#include <filesystem>
+
+#include "core/parallel.hpp"
+#include "field/scene.hpp"
+#include "optim/train.hpp"
+
+using namespace mneu;
+
+namespace {
+
+optim::TrainOptions tiny(long iters, const std::string& ckpt) {
+  optim::TrainOptions o;
+  o.iters = iters;
+  o.batch_rays = 32;
+  o.render.n_samples = 8;
+  o.render.n_importance = 8;
+  o.render.up_sample_steps = 2;
+  o.seed = 3;
+  o.checkpoint_every = 5;
+  o.checkpoint_path = ckpt;
+  return o;
+}
+
+std::vector<float> flat(const NeusModel& m) {
+  std::vector<float> v;
+  for (const auto& p : m.params().all()) v.insert(v.end(), p.value().data(), p.value().data() + p.value().size());
+  return v;
+}
+
+}  // namespace
+
+TEST_CASE("training resumed from its checkpoint ends bit-identical to the uninterrupted run") {
+  const auto dir = std::filesystem::temp_directory_path() / "mneu_test_train";
+  std::filesystem::create_directories(dir);
+  const Dataset ds = make_scene_dataset(ProceduralScene(), 6, 16, 16, 1);
+  const std::string a = (dir / "a.safetensors").string(), b = (dir / "b.safetensors").string();
+  NeusModel m1(ModelConfig::small(), 0);
+  optim::train(m1, ds, tiny(10, a));
+  // The second run of the same 10 iterations stops after its checkpoint at 5, as if killed; a fresh
+  // model then resumes from the files.
+  NeusModel m2(ModelConfig::small(), 0);
+  auto half = tiny(10, b);
+  half.stop_after = 5;
+  optim::train(m2, ds, half);
+  NeusModel m3(ModelConfig::small(), 0);
+  optim::train(m3, ds, tiny(10, b), {}, /*resume=*/true);
+  const auto x = flat(m1), y = flat(m3);
+  REQUIRE(x.size() == y.size());
+  CHECK(std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0);
+  CHECK(flat(m2) != x);  // the half-way model differs (the test would pass trivially otherwise)
+  std::filesystem::remove_all(dir);
+}
+
+TEST_CASE("a training step lowers the colour loss on the built-in scene") {
+  const Dataset ds = make_scene_dataset(ProceduralScene(), 6, 16, 16, 1);
+  NeusModel m(ModelConfig::small(), 0);
+  auto o = tiny(60, "");
+  o.checkpoint_every = 0;
+  o.batch_rays = 128;
+  o.lr = 2e-3;
+  std::vector<float> losses;
+  optim::train(m, ds, o, [&](const optim::TrainProgress& p) { losses.push_back(p.color_loss); });
+  REQUIRE(losses.size() == 60);
+  float first = 0, last = 0;
+  for (int i = 0; i < 10; ++i) first += losses[i], last += losses[50 + i];
+  CHECK(last < 0.95f * first);  // measured: 0.91 after 60 iterations
+}
+
+TEST_CASE("training is bit-identical with 1 and 2 threads") {
+  const Dataset ds = make_scene_dataset(ProceduralScene(), 4, 16, 16, 1);
+  auto run = [&](int t) {
+    ThreadScope scope(t);
+    NeusModel m(ModelConfig::small(), 0);
+    auto o = tiny(4, "");
+    o.checkpoint_every = 0;
+    optim::train(m, ds, o);
+    return flat(m);
+  };
+  const auto a = run(1), b = run(2);
+  CHECK(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
+}
