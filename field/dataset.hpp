@@ -60,6 +60,18 @@ Eigen::Matrix4d estimate_scale_mat(const std::vector<Eigen::Matrix4d>& c2w_world
 // between frames, grey images, a transform matrix that is singular or not rigid.
 Dataset read_nerf_synthetic(const std::string& dir, const std::string& split = "train");
 
+// NeuS / IDR format (field/dataset_neus.cpp): <dir>/cameras_sphere.npz with world_mat_i and scale_mat_i,
+// image/*.png and mask/*.png sorted by name. P = (world_mat @ scale_mat)[:3, :4] is decomposed into K and
+// camera-to-world (OpenCV axes) as the reference does (cv2.decomposeProjectionMatrix, K / K[2,2]);
+// cameras are therefore in NeuS space and scale_mat_0 maps NeuS space to world. Skew in K is dropped
+// (Camera has none); a singular or non-finite P is an Error naming the matrix.
+Dataset read_neus_dataset(const std::string& dir);
+// One of the two, by what the folder holds (transforms_<split>.json or cameras_sphere.npz).
+Dataset read_dataset(const std::string& dir, const std::string& split = "train");
+// K (3 x 3, K(2,2) = 1) and camera-to-world from a 3 x 4 projection matrix; throws Error if singular.
+void decompose_projection(const Eigen::Matrix<double, 3, 4>& P, Eigen::Matrix3d& K, Eigen::Matrix4d& c2w,
+                          const std::string& what);
+
 // Writes <dir>/<split>/r_<i>.png and <dir>/transforms_<split>.json (creating directories), every file
 // atomically, the JSON last so that it never names an image not yet written. Images with masks are
 // written as RGBA with alpha = mask. Poses go to the world with scale_mat, which is stored as

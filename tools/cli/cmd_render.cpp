@@ -145,16 +145,7 @@ int render_views(const RenderOpts& o, const NeusModel& m, const RenderOptions& r
     cams = orbit_cameras(o.orbit, o.radius, o.elevation, w, h, o.fov);
     source = "orbit";
   } else {
-    std::error_code ec;
-    if (!fs::is_directory(o.dataset, ec)) throw Error(o.dataset, "", "no such dataset directory");
-    const fs::path tj = fs::path(o.dataset) / ("transforms_" + o.split + ".json");
-    if (!fs::exists(tj, ec)) {
-      if (fs::exists(fs::path(o.dataset) / "cameras_sphere.npz", ec))
-        throw Error(o.dataset, "", "NeuS/IDR datasets (cameras_sphere.npz) are not yet supported by render --dataset; "
-                                   "only NeRF-synthetic (transforms_<split>.json)");
-      throw Error(tj.string(), "", "no such file (render --dataset reads NeRF-synthetic transforms_<split>.json)");
-    }
-    const Dataset ds = read_nerf_synthetic(o.dataset, o.split);
+    const Dataset ds = read_dataset(o.dataset, o.split);  // NeRF-synthetic or NeuS/IDR
     cams = ds.cameras;
     if (!o.size.empty())  // same cameras, resampled pixel grid
       for (Camera& c : cams) {

@@ -29,9 +29,7 @@ Dataset load_dataset(const Opts& o, const Globals& g) {
     so.white_background = o.white;
     return make_scene_dataset(ProceduralScene(), o.scene_views, o.scene_size, o.scene_size, g.seed + 1, so);
   }
-  if (std::filesystem::exists(std::filesystem::path(o.dataset) / "transforms_train.json"))
-    return read_nerf_synthetic(o.dataset, "train");
-  throw Error(o.dataset, "", "not a dataset: expected transforms_train.json (NeRF-synthetic) or 'builtin'");
+  return read_dataset(o.dataset, "train");  // NeRF-synthetic or NeuS/IDR
 }
 
 int run(const Opts& o, const Globals& g) {
@@ -66,7 +64,7 @@ int run(const Opts& o, const Globals& g) {
 
 Register reg("train", "train a NeuS model from posed images", [](CLI::App& sub, Globals& g) -> Runner {
   auto o = std::make_shared<Opts>();
-  sub.add_option("dataset", o->dataset, "NeRF-synthetic folder, or 'builtin' for the built-in procedural scene")->required();
+  sub.add_option("dataset", o->dataset, "NeRF-synthetic or NeuS/IDR folder, or 'builtin' for the built-in procedural scene")->required();
   sub.add_option("-o,--output", o->out, "model file to write (.safetensors)")->required();
   sub.add_option("--preset", o->preset, "network sizes: small | neus")->capture_default_str();
   sub.add_option("--iters", o->iters, "iterations")->capture_default_str()->check(CLI::PositiveNumber);
