@@ -1,5 +1,6 @@
 // mneu extract: a triangle mesh of a model's SDF (or of any SDF volume in a .npy) by marching tetrahedra.
 #include <cstdio>
+#include <cmath>
 #include <optional>
 #include <sstream>
 
@@ -13,6 +14,8 @@
 #include "mesh/mesh.hpp"
 #include "mesh/ply.hpp"
 #include "mesh/topology.hpp"
+#include "octree/octree.hpp"
+#include "octree/octree_tets.hpp"
 #include "tools/cli/common.hpp"
 #include "tools/cli/io_util.hpp"
 #include "tools/cli/progress.hpp"
@@ -26,6 +29,8 @@ struct Opts {
   float threshold = 0.f;
   bool force = false, full = false, colors = false;
   int views = 32;
+  int octree_depth = 0, octree_k = 8, octree_band = 1;
+  std::vector<std::string> octree_from;
   std::string dataset;
   float eps = 0.2f;
 };
@@ -51,7 +56,9 @@ void parse_bounds(const std::string& s, Eigen::Vector3f& lo, Eigen::Vector3f& hi
 
 int run(const Opts& o, const Globals& g) {
   if (o.model.empty() == o.grid.empty()) throw UsageError("give a MODEL or --grid sdf.npy (one of them)");
-  check_output(o.out, {o.model, o.grid}, o.force);
+  std::vector<std::string> inputs{o.model, o.grid};
+  inputs.insert(inputs.end(), o.octree_from.begin(), o.octree_from.end());
+  check_output(o.out, inputs, o.force);
   Eigen::Vector3f lo, hi;
   parse_bounds(o.bounds, lo, hi);
   if (o.colors && o.model.empty()) throw UsageError("--colors needs a MODEL (colours come from its renders)");
@@ -65,6 +72,8 @@ int run(const Opts& o, const Globals& g) {
     if (!a.is_float()) throw Error(o.grid, "dtype", "expected float32 or float64 values, got " + a.dtype);
     values = a.values_f32();
     grid = make_grid(int(a.shape[0]), lo, hi);
+  } else if (o.octree_depth > 0) {
+    model.emplace(load_model(o.model));
   } else {
     model.emplace(load_model(o.model));
     grid = make_grid(o.res, lo, hi);
@@ -74,12 +83,38 @@ int run(const Opts& o, const Globals& g) {
     pr.done("(" + std::to_string(o.full ? grid.num_nodes() : bs.coarse_nodes + bs.fine_evaluated) + " of " +
             std::to_string(grid.num_nodes()) + " nodes evaluated)");
   }
-  const MarchingTetsResult r = marching_tets(grid, values.data(), o.threshold);
+  MarchingTetsResult r;
+  if (o.octree_depth > 0) {
+    // Octree grid refined where the given meshes' vertices are (paper Sec. 3.4); SDF only at its nodes.
+    if (!model) throw UsageError("--octree-depth needs a MODEL");
+    if (o.octree_from.empty()) throw UsageError("--octree-depth needs --octree-from mesh.ply (one or more)");
+    std::vector<Mesh> meshes;
+    for (const auto& f : o.octree_from) meshes.push_back(read_mesh(f));
+    std::vector<const Tensorf*> sets;
+    for (const auto& mm : meshes) sets.push_back(&mm.V);
+    OctreeOptions oo;
+    oo.max_depth = o.octree_depth;
+    oo.min_points = o.octree_k;
+    oo.band = o.octree_band;
+    // The root cube is the grid box (it must be a cube for the octree): the largest side, centred.
+    const Eigen::Vector3f c = (lo + hi) * 0.5f;
+    const float side = (hi - lo).maxCoeff();
+    const Octree tree = Octree::build(sets, oo, (c.array() - side * 0.5f).matrix().cast<double>(), double(side));
+    OctreeStats st;
+    const TetMesh tm = octree_tets(tree, &st);
+    const std::vector<float> ov = evaluate_nodes(*model, tm.nodes);
+    r = marching_tets(tm, ov.data(), o.threshold);
+    std::printf("octree depth %d, K %d, band %d: %lld leaves, %lld nodes, %lld tets (dense grid at this depth: %lld nodes)\n",
+                o.octree_depth, o.octree_k, o.octree_band, (long long)st.leaves, (long long)st.nodes, (long long)st.tets,
+                (long long)std::pow((1LL << o.octree_depth) + 1, 3));
+  } else {
+    r = marching_tets(grid, values.data(), o.threshold);
+  }
   if (r.F.rows() == 0) throw Error(o.model.empty() ? o.grid : o.model, "", "no surface at threshold " + std::to_string(o.threshold) + " inside the bounds");
   Mesh m;
   m.V = r.V;
   m.F = r.F;
-  m.comments.push_back("mneu extract: marching tetrahedra, res " + std::to_string(grid.n) + ", threshold " + std::to_string(o.threshold));
+  m.comments.push_back("mneu extract: marching tetrahedra, " + (o.octree_depth > 0 ? "octree depth " + std::to_string(o.octree_depth) : "res " + std::to_string(grid.n)) + ", threshold " + std::to_string(o.threshold));
   m.comments.push_back("mneu space neus");
   if (o.colors) {
     std::vector<Camera> cams;
@@ -114,6 +149,10 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_option("--views", o->views, "--colors: cameras on a sphere of radius 2.5")->capture_default_str();
                sub.add_option("--dataset", o->dataset, "--colors: use this NeRF-synthetic dataset's cameras");
                sub.add_option("--eps", o->eps, "--colors: depth-test tolerance (NeuS units)")->capture_default_str();
+               sub.add_option("--octree-depth", o->octree_depth, "extract on an octree of this depth L instead of a grid (0: grid)")->capture_default_str()->check(CLI::Range(0, 12));
+               sub.add_option("--octree-k", o->octree_k, "octree: a cell with at least K vertices splits")->capture_default_str()->check(CLI::PositiveNumber);
+               sub.add_option("--octree-band", o->octree_band, "octree: rings of full-depth cells around those holding vertices")->capture_default_str()->check(CLI::NonNegativeNumber);
+               sub.add_option("--octree-from", o->octree_from, "octree: meshes whose vertices refine it (source and edited)");
                sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface");
                return [o, &g] { return run(*o, g); };
              });

@@ -1,0 +1,70 @@
+#include <doctest/doctest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "cli_util.hpp"
+#include "core/npy.hpp"
+#include "mesh/ply.hpp"
+#include "mesh/topology.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+fs::path tmpdir() {
+  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_extract";
+  fs::create_directories(d);
+  return d;
+}
+}  // namespace
+
+TEST_CASE("mneu extract --grid turns an SDF volume into a closed mesh") {
+  const fs::path d = tmpdir();
+  const int n = 40;
+  std::vector<float> v(std::size_t(n) * n * n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j)
+      for (int k = 0; k < n; ++k) {
+        const float x = -1 + 2.f * i / (n - 1), y = -1 + 2.f * j / (n - 1), z = -1 + 2.f * k / (n - 1);
+        v[(std::size_t(i) * n + j) * n + k] = std::sqrt(x * x + y * y + z * z) - 0.6f;
+      }
+  mneu::write_npy((d / "s.npy").string(), v.data(), {n, n, n});
+  const std::string out = (d / "s.ply").string();
+  fs::remove(out);
+  auto r = run_cli("extract --grid " + (d / "s.npy").string() + " -o " + out);
+  CHECK(r.status == 0);
+  const mneu::Mesh m = mneu::read_ply(out);
+  const auto t = mneu::topology_report(m.V, m.F);
+  CHECK(t.watertight);
+  CHECK(t.euler == 2);
+  // The output exists now: a second run without --force refuses and leaves it alone.
+  const auto before = fs::file_size(out);
+  auto r2 = run_cli("extract --grid " + (d / "s.npy").string() + " -o " + out + " --bounds -2,-2,-2,2,2,2");
+  CHECK(r2.status == 1);
+  CHECK(r2.out.find("--force") != std::string::npos);
+  CHECK(fs::file_size(out) == before);
+}
+
+TEST_CASE("mneu extract on an octree refined by a mesh is watertight and reports node counts") {
+  const fs::path d = tmpdir();
+  const std::string model = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
+  const std::string src = (d / "src.ply").string(), oct = (d / "oct.ply").string();
+  fs::remove(src);
+  fs::remove(oct);
+  REQUIRE(run_cli("extract " + model + " -o " + src + " --res 48 -q").status == 0);
+  auto r = run_cli("extract " + model + " -o " + oct + " --octree-depth 6 --octree-from " + src);
+  CHECK(r.status == 0);
+  CHECK(r.out.find("nodes") != std::string::npos);
+  const mneu::Mesh m = mneu::read_ply(oct);
+  CHECK(mneu::topology_report(m.V, m.F).watertight);
+}
+
+TEST_CASE("mneu extract rejects bad input and bad usage with the right status") {
+  const fs::path d = tmpdir();
+  CHECK(run_cli("extract --grid " + (d / "missing.npy").string() + " -o " + (d / "x.ply").string()).status == 1);
+  CHECK(run_cli("extract --grid a.npy -o x.ply --bounds 1,2,3").status == 2);
+  CHECK(run_cli("extract -o x.ply").status == 2);  // neither a model nor a grid
+  const std::string model = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
+  CHECK(run_cli("extract " + model + " -o " + (d / "y.ply").string() + " --octree-depth 6").status == 2);
+  CHECK_FALSE(fs::exists(d / "y.ply"));
+}
