@@ -68,3 +68,26 @@ TEST_CASE("mneu extract rejects bad input and bad usage with the right status") 
   CHECK(run_cli("extract " + model + " -o " + (d / "y.ply").string() + " --octree-depth 6").status == 2);
   CHECK_FALSE(fs::exists(d / "y.ply"));
 }
+
+TEST_CASE("mneu edit --mode geometry moves the model's surface onto the edited mesh and writes metrics") {
+  const fs::path d = tmpdir();
+  const std::string model = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
+  const std::string src = (d / "esrc.ply").string(), out = (d / "edited.safetensors").string(),
+                    met = (d / "m.json").string(), tgt = (d / "s.ply").string();
+  for (const auto& f : {src, out, met}) fs::remove(f);
+  REQUIRE(run_cli("extract " + model + " -o " + src + " --res 40 -q").status == 0);
+  if (!fs::exists(tgt)) REQUIRE(run_cli("extract --grid " + (d / "s.npy").string() + " -o " + tgt).status == 0);
+  auto r = run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out +
+                   " --depths 5,6 --iters 20 --metrics " + met);
+  CHECK(r.status == 0);
+  CHECK(r.out.find("added") != std::string::npos);  // the edit summary is printed first
+  REQUIRE(fs::exists(met));
+  std::ifstream in(met);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const auto num = [&](const std::string& key) {
+    const auto p = text.find("\"" + key + "\": ");
+    return std::stod(text.substr(p + key.size() + 4));
+  };
+  CHECK(num("chamfer_after") * 5 < num("chamfer_before"));
+  CHECK(run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out + " --mode color").status == 2);
+}
