@@ -6,8 +6,8 @@ namespace mneu {
 
 using Eigen::Index;
 
-ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, const Tensorf& N,
-                                   const std::vector<Camera>& cameras, const ColourExtractionOptions& opt) {
+VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tensorf& N,
+                           const std::vector<Camera>& cameras, const ColourExtractionOptions& opt) {
   if (V.cols() != 3 || N.rows() != V.rows() || N.cols() != 3)
     throw Error("colour_extraction: V and N must both be #V x 3");
   if (cameras.empty()) throw Error("colour_extraction: no cameras");
@@ -38,13 +38,30 @@ ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, con
   RenderOptions ro = opt.render;
   ro.perturb = false;
   const RenderResult rr = rays.empty() ? RenderResult{} : render_rays(model, R, ro);
+  VisiblePairs vp;
+  std::vector<Index> keep;
+  for (std::size_t k = 0; k < pair.size(); ++k)
+    if (std::abs(rr.depth(Index(k), 0) - pair[k].second) <= opt.eps) keep.push_back(Index(k));  // depth test
+  vp.rays.resize(Index(keep.size()), 6);
+  vp.rgb.resize(Index(keep.size()), 3);
+  for (std::size_t j = 0; j < keep.size(); ++j) {
+    vp.rays.row(Index(j)) = R.row(keep[j]);
+    vp.rgb.row(Index(j)) = rr.rgb.row(keep[j]);
+    vp.vertex.push_back(pair[std::size_t(keep[j])].first);
+  }
+  return vp;
+}
+
+ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, const Tensorf& N,
+                                   const std::vector<Camera>& cameras, const ColourExtractionOptions& opt) {
+  const VisiblePairs vp = visible_pairs(model, V, N, cameras, opt);
+  const Index nv = V.rows();
   ColourExtraction out;
   out.C = Tensorf::Zero(nv, 4);
   out.views.assign(std::size_t(nv), 0.f);
-  for (std::size_t k = 0; k < pair.size(); ++k) {
-    const auto [i, dist] = pair[k];
-    if (std::abs(rr.depth(Index(k), 0) - dist) > opt.eps) continue;  // depth test: occluded
-    out.C.row(i).head<3>() += rr.rgb.row(Index(k));
+  for (std::size_t k = 0; k < vp.vertex.size(); ++k) {
+    const Index i = vp.vertex[k];
+    out.C.row(i).head<3>() += vp.rgb.row(Index(k));
     out.views[std::size_t(i)] += 1.f;
   }
   for (Index i = 0; i < nv; ++i) {

@@ -27,6 +27,15 @@ struct ColourExtraction {
   std::vector<float> views;  // #V: number of cameras that saw each vertex
 };
 
+// The (vertex, camera) pairs that pass all three tests: ray o -> p per pair (N x 6) and its vertex.
+struct VisiblePairs {
+  Tensorf rays;                     // #pairs x 6 (origin, unit direction)
+  std::vector<Eigen::Index> vertex; // #pairs
+  Tensorf rgb;                      // #pairs x 3: the rendered colour of each ray
+};
+VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tensorf& N,
+                           const std::vector<Camera>& cameras, const ColourExtractionOptions& opt = {});
+
 // V, N: #V x 3 positions and normals (NeuS space; N need not be unit).
 ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, const Tensorf& N,
                                    const std::vector<Camera>& cameras, const ColourExtractionOptions& opt = {});

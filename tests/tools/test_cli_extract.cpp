@@ -89,5 +89,5 @@ TEST_CASE("mneu edit --mode geometry moves the model's surface onto the edited m
     return std::stod(text.substr(p + key.size() + 4));
   };
   CHECK(num("chamfer_after") * 5 < num("chamfer_before"));
-  CHECK(run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out + " --mode color").status == 2);
+  CHECK(run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out + " --mode colour").status == 2);
 }

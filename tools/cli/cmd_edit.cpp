@@ -7,6 +7,9 @@
 #include "field/model.hpp"
 #include "mesh/edit_match.hpp"
 #include "mesh/ply.hpp"
+#include "field/camera.hpp"
+#include "field/dataset.hpp"
+#include "optim/colour_edit.hpp"
 #include "optim/geometry_edit.hpp"
 #include "tools/cli/common.hpp"
 #include "tools/cli/io_util.hpp"
@@ -18,15 +21,16 @@ namespace {
 struct Opts {
   std::string model, target, source, out, mode = "geometry", metrics;
   std::vector<int> depths{7, 8, 9};
-  int iters = 100, k = 8, band = 1;
+  int iters = 100, k = 8, band = 1, color_iters = 300, views = 32;
+  std::string dataset;
   double lr = 1e-3;
   float eikonal = 1e-4f;
   bool force = false;
 };
 
 int run(const Opts& o, const Globals& g) {
-  if (o.mode != "geometry")
-    throw UsageError("--mode " + o.mode + " is not implemented yet (only 'geometry'); colour editing is an open issue");
+  if (o.mode != "geometry" && o.mode != "color" && o.mode != "both")
+    throw UsageError("--mode must be geometry, color or both");
   if (o.source.empty()) throw UsageError("--source source.ply is required (the mesh mneu extracted, before the edit)");
   check_output(o.out, {o.model, o.target, o.source}, o.force);
   if (!o.metrics.empty()) check_output(o.metrics, {o.model, o.target, o.source}, o.force);
@@ -36,34 +40,52 @@ int run(const Opts& o, const Globals& g) {
   validate_mesh(target, o.target);
   const EditDiff diff = classify_edit(source, target);
   if (!g.quiet) std::printf("%s\n", diff.summary().c_str());
-  optim::GeometryEditOptions eo;
-  eo.depths = o.depths;
-  eo.iters_per_depth = o.iters;
-  eo.lr = o.lr;
-  eo.eikonal_weight = o.eikonal;
-  eo.octree_k = o.k;
-  eo.band = o.band;
-  eo.seed = g.seed;
-  Progress pr("geometry", long(o.depths.size()) * o.iters, g.quiet);
-  const auto rep = optim::geometry_edit(model, source, target, eo, [&](const optim::GeometryEditProgress& p) {
-    char d[160];
-    std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f nodes %lld", p.depth, p.chamfer, p.eikonal,
-                  (long long)p.nodes);
-    pr.update(p.iter, d);
-  });
-  pr.done();
-  save_model(model, o.out);
-  std::printf("mean Chamfer to the target: %.4e before, %.4e after (%.1fx); wrote %s\n", rep.chamfer_before,
-              rep.chamfer_after, rep.chamfer_before / std::max(rep.chamfer_after, 1e-30), o.out.c_str());
-  if (!o.metrics.empty()) {
-    nlohmann::json j{{"mode", o.mode},
-                     {"chamfer_before", rep.chamfer_before},
-                     {"chamfer_after", rep.chamfer_after},
-                     {"octree_nodes_per_depth", rep.nodes_per_depth},
-                     {"depths", o.depths},
-                     {"edit", diff.summary()}};
-    write_file_atomic(o.metrics, j.dump(2) + "\n");
+  nlohmann::json metrics{{"mode", o.mode}, {"edit", diff.summary()}};
+  if (o.mode != "color") {
+    optim::GeometryEditOptions eo;
+    eo.depths = o.depths;
+    eo.iters_per_depth = o.iters;
+    eo.lr = o.lr;
+    eo.eikonal_weight = o.eikonal;
+    eo.octree_k = o.k;
+    eo.band = o.band;
+    eo.seed = g.seed;
+    Progress pr("geometry", long(o.depths.size()) * o.iters, g.quiet);
+    const auto rep = optim::geometry_edit(model, source, target, eo, [&](const optim::GeometryEditProgress& p) {
+      char d[160];
+      std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f nodes %lld", p.depth, p.chamfer, p.eikonal,
+                    (long long)p.nodes);
+      pr.update(p.iter, d);
+    });
+    pr.done();
+    std::printf("mean Chamfer to the target: %.4e before, %.4e after (%.1fx)\n", rep.chamfer_before,
+                rep.chamfer_after, rep.chamfer_before / std::max(rep.chamfer_after, 1e-30));
+    metrics["chamfer_before"] = rep.chamfer_before;
+    metrics["chamfer_after"] = rep.chamfer_after;
+    metrics["octree_nodes_per_depth"] = rep.nodes_per_depth;
+    metrics["depths"] = o.depths;
   }
+  if (o.mode != "geometry") {
+    if (!target.has_colors()) throw Error(o.target, "", "has no vertex colours: a colour edit needs a painted mesh");
+    if (diff.n_painted == 0 && !g.quiet) std::fprintf(stderr, "mneu: warning: no painted vertices detected\n");
+    const std::vector<Camera> cams = o.dataset.empty() ? sphere_cameras(o.views, 2.5, 256, 256, 0.9)
+                                                       : read_dataset(o.dataset).cameras;
+    optim::ColourEditOptions co;
+    co.iters = o.color_iters;
+    co.seed = g.seed;
+    Progress pr("colour", 1, g.quiet);
+    const auto rep = optim::colour_edit(model, target, diff.painted, cams, co);
+    pr.done();
+    std::printf("mean colour error on painted vertices: %.4f before, %.4f after; elsewhere %.4f -> %.4f\n",
+                rep.painted_error_before, rep.painted_error_after, rep.unpainted_error_before, rep.unpainted_error_after);
+    metrics["painted_error_before"] = rep.painted_error_before;
+    metrics["painted_error_after"] = rep.painted_error_after;
+    metrics["unpainted_error_before"] = rep.unpainted_error_before;
+    metrics["unpainted_error_after"] = rep.unpainted_error_after;
+  }
+  save_model(model, o.out);
+  std::printf("wrote %s\n", o.out.c_str());
+  if (!o.metrics.empty()) write_file_atomic(o.metrics, metrics.dump(2) + "\n");
   return 0;
 }
 
@@ -74,7 +96,10 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                sub.add_option("--target", o->target, "the edited mesh (.ply or .obj, NeuS space)")->required();
                sub.add_option("--source", o->source, "the mesh before the edit (what mneu extract wrote)");
                sub.add_option("-o,--output", o->out, "edited model to write (.safetensors)")->required();
-               sub.add_option("--mode", o->mode, "geometry (color and both: not yet)")->capture_default_str();
+               sub.add_option("--mode", o->mode, "geometry | color | both (geometry, then colour)")->capture_default_str();
+               sub.add_option("--color-iters", o->color_iters, "colour: iterations")->capture_default_str();
+               sub.add_option("--views", o->views, "colour: cameras on a sphere of radius 2.5")->capture_default_str();
+               sub.add_option("--dataset", o->dataset, "colour: use this dataset's cameras instead");
                sub.add_option("--depths", o->depths, "octree depths, coarse to fine")->capture_default_str()->delimiter(',');
                sub.add_option("--iters", o->iters, "iterations per depth")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
