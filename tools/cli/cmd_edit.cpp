@@ -89,7 +89,7 @@ int run(const Opts& o, const Globals& g) {
   return 0;
 }
 
-Register reg("edit", "propagate an edit of the mesh into the model (geometry: Chamfer + Eikonal on octree grids)",
+Register reg("edit", "propagate an edit of the mesh into the model (geometry: Chamfer + Eikonal on octree grids; colour: painted vertex colours)",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
                sub.add_option("model", o->model, "model file (.safetensors or NeuS .pth)")->required();
