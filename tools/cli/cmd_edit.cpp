@@ -7,6 +7,7 @@
 #include "field/model.hpp"
 #include "mesh/edit_match.hpp"
 #include "mesh/ply.hpp"
+#include "mesh/space.hpp"
 #include "field/camera.hpp"
 #include "field/dataset.hpp"
 #include "optim/colour_edit.hpp"
@@ -35,7 +36,10 @@ int run(const Opts& o, const Globals& g) {
   check_output(o.out, {o.model, o.target, o.source}, o.force);
   if (!o.metrics.empty()) check_output(o.metrics, {o.model, o.target, o.source}, o.force);
   NeusModel model = load_model(o.model);
-  const Mesh source = read_mesh(o.source), target = read_mesh(o.target);
+  Mesh source = read_mesh(o.source), target = read_mesh(o.target);
+  // Meshes come back in the space mneu wrote them in (PLY comments): map them into NeuS space.
+  to_neus_space(source, model.config().scale_mat, o.source);
+  to_neus_space(target, model.config().scale_mat, o.target);
   validate_mesh(source, o.source);
   validate_mesh(target, o.target);
   const EditDiff diff = classify_edit(source, target);

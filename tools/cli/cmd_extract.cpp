@@ -13,6 +13,7 @@
 #include "mesh/marching_tets.hpp"
 #include "mesh/mesh.hpp"
 #include "mesh/ply.hpp"
+#include "mesh/space.hpp"
 #include "mesh/topology.hpp"
 #include "octree/octree.hpp"
 #include "octree/octree_tets.hpp"
@@ -31,7 +32,7 @@ struct Opts {
   int views = 32;
   int octree_depth = 0, octree_k = 8, octree_band = 1;
   std::vector<std::string> octree_from;
-  std::string dataset;
+  std::string dataset, space = "world";
   float eps = 0.2f;
 };
 
@@ -89,7 +90,10 @@ int run(const Opts& o, const Globals& g) {
     if (!model) throw UsageError("--octree-depth needs a MODEL");
     if (o.octree_from.empty()) throw UsageError("--octree-depth needs --octree-from mesh.ply (one or more)");
     std::vector<Mesh> meshes;
-    for (const auto& f : o.octree_from) meshes.push_back(read_mesh(f));
+    for (const auto& f : o.octree_from) {
+      meshes.push_back(read_mesh(f));
+      to_neus_space(meshes.back(), model->config().scale_mat, f);
+    }
     std::vector<const Tensorf*> sets;
     for (const auto& mm : meshes) sets.push_back(&mm.V);
     OctreeOptions oo;
@@ -115,7 +119,6 @@ int run(const Opts& o, const Globals& g) {
   m.V = r.V;
   m.F = r.F;
   m.comments.push_back("mneu extract: marching tetrahedra, " + (o.octree_depth > 0 ? "octree depth " + std::to_string(o.octree_depth) : "res " + std::to_string(grid.n)) + ", threshold " + std::to_string(o.threshold));
-  m.comments.push_back("mneu space neus");
   if (o.colors) {
     std::vector<Camera> cams;
     if (!o.dataset.empty()) cams = read_nerf_synthetic(o.dataset, "train").cameras;
@@ -128,6 +131,10 @@ int run(const Opts& o, const Globals& g) {
     for (float v : ce.views) unseen += v == 0;
     pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
   }
+  // Written in the scene's world (the model's scale_mat) unless --space neus; the comments record which.
+  const Eigen::Matrix4d S = model ? model->config().scale_mat : Eigen::Matrix4d::Identity();
+  if (o.space == "world") transform_mesh(m, S);
+  tag_space(m, o.space, S);
   write_mesh(o.out, m);
   const TopologyReport t = topology_report(r.V, r.F);
   std::printf("wrote %s: %lld vertices, %lld faces, watertight %s, Euler characteristic %lld\n", o.out.c_str(),
@@ -153,6 +160,8 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_option("--octree-k", o->octree_k, "octree: a cell with at least K vertices splits")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--octree-band", o->octree_band, "octree: rings of full-depth cells around those holding vertices")->capture_default_str()->check(CLI::NonNegativeNumber);
                sub.add_option("--octree-from", o->octree_from, "octree: meshes whose vertices refine it (source and edited)");
+               sub.add_option("--space", o->space, "coordinates of the written mesh: world (the model's scale_mat) or neus")
+                   ->capture_default_str()->check(CLI::IsMember({"world", "neus"}));
                sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface");
                return [o, &g] { return run(*o, g); };
              });
