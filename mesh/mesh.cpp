@@ -79,9 +79,13 @@ void detail::check_mesh_writable(const Mesh& m, const std::string& name) {
   if (m.V.rows() == 0 && m.F.rows() == 0 && m.C.rows() == 0) {
     for (const auto& s : m.scalars)
       if (!s.second.empty()) throw Error(name, "scalar " + s.first, "values for a mesh without vertices");
-    return;  // writing an empty mesh is legal and reads back empty
+    // writing an empty mesh is legal and reads back empty
+  } else {
+    check(m, name, /*require_faces=*/false, /*reject_degenerate=*/false);
   }
-  check(m, name, /*require_faces=*/false, /*reject_degenerate=*/false);
+  for (std::size_t i = 0; i < m.comments.size(); ++i)
+    if (m.comments[i].find_first_of("\r\n") != std::string::npos)
+      throw Error(name, "comment " + std::to_string(i), "contains a line break");
 }
 
 Tensor<float> face_normals(const Mesh& m) {

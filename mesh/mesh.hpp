@@ -54,7 +54,8 @@ Mesh read_mesh(const std::string& path);
 void write_mesh(const std::string& path, const Mesh& m);
 
 namespace detail {
-// validate_mesh without the degenerate-face check: what the writers need to produce a loadable file
+// validate_mesh without the degenerate-face check, plus comments free of line breaks: what the writers
+// need to produce a loadable file
 // (marching-cubes output may legitimately hold repeated-index slivers the caller has not cleaned).
 void check_mesh_writable(const Mesh& m, const std::string& name);
 }  // namespace detail

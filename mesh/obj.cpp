@@ -200,10 +200,7 @@ Mesh parse_obj(std::string_view text, const std::string& name) {
 Mesh read_obj(const std::string& path) { return parse_obj(read_file(path), path); }
 
 void write_obj(const std::string& path, const Mesh& m) {
-  detail::check_mesh_writable(m, path);
-  for (std::size_t i = 0; i < m.comments.size(); ++i)
-    if (m.comments[i].find_first_of("\r\n") != std::string::npos)
-      throw Error(path, "comment " + std::to_string(i), "contains a line break");
+  detail::check_mesh_writable(m, path);  // also rejects comments with line breaks
 
   AtomicFile f(path);
   constexpr std::size_t kChunk = 1 << 20;  // bounded buffer: a large mesh is not duplicated in memory

@@ -600,10 +600,7 @@ Mesh parse_ply(std::string_view bytes, const std::string& name) {
 Mesh read_ply(const std::string& path) { return parse_ply(read_file(path), path); }
 
 void write_ply(const std::string& path, const Mesh& m) {
-  detail::check_mesh_writable(m, path);
-  for (std::size_t i = 0; i < m.comments.size(); ++i)
-    if (m.comments[i].find_first_of("\r\n") != std::string::npos)
-      throw Error(path, "comment " + std::to_string(i), "contains a line break");
+  detail::check_mesh_writable(m, path);  // also rejects comments with line breaks
   for (std::size_t i = 0; i < m.scalars.size(); ++i) {
     const std::string& n = m.scalars[i].first;
     const bool bad_char = std::any_of(n.begin(), n.end(), [](unsigned char ch) { return ch <= 32 || ch >= 127; });

@@ -15,6 +15,7 @@
 #include "core/npy.hpp"
 #include "field/model.hpp"
 #include "tools/cli/common.hpp"
+#include "tools/cli/io_util.hpp"
 
 namespace mneu::cli {
 
@@ -22,26 +23,12 @@ namespace fs = std::filesystem;
 
 // ---- shared with cmd_render.cpp ----
 
-// Throws Error if `out` is one of `inputs` (the same file, by identity), is a directory, or exists and
-// `force` is off.
-void check_output_file(const std::string& out, const std::vector<std::string>& inputs, bool force) {
-  std::error_code ec;
-  const bool exists = fs::exists(out, ec);
-  if (exists) {
-    for (const auto& in : inputs)
-      if (fs::equivalent(out, in, ec)) throw Error(out, "", "refusing to overwrite an input file (choose another output)");
-    if (fs::is_directory(out, ec)) throw Error(out, "", "is a directory, expected a file name");
-    if (!force) throw Error(out, "", "exists (use --force to overwrite)");
-  }
-}
-
 bool is_official_checkpoint(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   char magic[2] = {0, 0};
   return f.read(magic, 2) && magic[0] == 'P' && magic[1] == 'K';
 }
 
-// Loads either kind of model file; `scale` only matters for (and must agree with) the file's SDF scale.
 NeusModel load_model_arg(const std::string& path, std::optional<float> scale) {
   std::error_code ec;
   if (!fs::exists(path, ec)) throw Error(path, "", "no such file");
@@ -51,7 +38,6 @@ NeusModel load_model_arg(const std::string& path, std::optional<float> scale) {
   return load_model(path, lo);
 }
 
-// The --scale option of commands that take a model.
 void add_scale_option(CLI::App& sub, std::optional<float>& scale) {
   sub.add_option("--scale", scale,
                  "SDF input scale of an official checkpoint (not stored in .pth files; 1.0 if not given; "
@@ -94,7 +80,7 @@ int run_import(const ImportOpts& o, const Globals& g) {
     throw Error(o.input, "", "not an official NeuS checkpoint (a torch.save zip); mneu model files need no import");
   std::vector<std::string> inputs{o.input};
   if (!o.scale_mat_npz.empty()) inputs.push_back(o.scale_mat_npz);
-  check_output_file(o.output, inputs, o.force);
+  check_output(o.output, inputs, o.force);
   LoadOptions lo;
   lo.scale = o.scale;
   if (!o.scale_mat_npz.empty()) lo.scale_mat = read_scale_mat(o.scale_mat_npz);

@@ -23,13 +23,9 @@
 #include "field/model.hpp"
 #include "field/render.hpp"
 #include "tools/cli/common.hpp"
+#include "tools/cli/io_util.hpp"
 
 namespace mneu::cli {
-
-// Defined in cmd_model.cpp (the file rules every model command shares).
-void check_output_file(const std::string& out, const std::vector<std::string>& inputs, bool force);
-NeusModel load_model_arg(const std::string& path, std::optional<float> scale);
-void add_scale_option(CLI::App& sub, std::optional<float>& scale);
 
 namespace {
 
@@ -97,7 +93,7 @@ bool parse_size(const std::string& s, int& w, int& h) {
 }
 
 int render_ray_file(const RenderOpts& o, const NeusModel& m, const RenderOptions& ro, const Globals& g) {
-  check_output_file(o.output, {o.model, o.rays}, o.force);
+  check_output(o.output, {o.model, o.rays}, o.force);
   const Tensorf rays = read_rows(o.rays, 6, "origin xyz, direction xyz");
   for (Eigen::Index r = 0; r < rays.rows(); ++r)
     if (!(rays.row(r).tail<3>().squaredNorm() > 0))
@@ -165,10 +161,10 @@ int render_views(const RenderOpts& o, const NeusModel& m, const RenderOptions& r
   };
   // Every file this run would write is checked before any rendering starts.
   for (std::size_t i = 0; i < cams.size(); ++i) {
-    check_output_file(name(i, ".png"), {o.model}, o.force);
+    check_output(name(i, ".png"), {o.model}, o.force);
     if (o.exr) {
-      check_output_file(name(i, "_depth.exr"), {o.model}, o.force);
-      check_output_file(name(i, "_normal.exr"), {o.model}, o.force);
+      check_output(name(i, "_depth.exr"), {o.model}, o.force);
+      check_output(name(i, "_normal.exr"), {o.model}, o.force);
     }
   }
   fs::create_directories(dir, ec);
@@ -245,7 +241,7 @@ struct QueryOpts {
 };
 
 int run_query(const QueryOpts& o, const Globals&) {
-  check_output_file(o.output, {o.model, o.points}, o.force);
+  check_output(o.output, {o.model, o.points}, o.force);
   const Tensorf pts = read_rows(o.points, 3, "points xyz in NeuS space");
   const NeusModel m = load_model_arg(o.model, o.scale);
   const int df = m.config().sdf.d_feature();
