@@ -16,6 +16,7 @@ endif()
 option(MNEU_NATIVE "Optimise for this machine's CPU (-march=native); OFF for portable binaries" ON)
 option(MNEU_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(MNEU_BUILD_TESTS "Build the test suite" ON)
+option(MNEU_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang; tools/fuzz.sh)" OFF)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
@@ -39,9 +40,19 @@ endif()
 if(MNEU_NATIVE)
   target_compile_options(mneu_options INTERFACE -march=native)
 endif()
-if(MNEU_SANITIZE)
-  target_compile_options(mneu_options INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+if(MNEU_SANITIZE OR MNEU_FUZZ)
+  # -O1 after the build type's -O3: sanitized code stays debuggable and the suite fast enough for CI
+  # (tools/test_sanitize.sh). Every UB report is fatal, so a clean run means no report at all.
+  target_compile_options(mneu_options INTERFACE -O1 -g1 -fsanitize=address,undefined -fno-omit-frame-pointer
+                         -fno-sanitize-recover=undefined)
   target_link_options(mneu_options INTERFACE -fsanitize=address,undefined)
+endif()
+if(MNEU_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "MNEU_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  # Coverage instrumentation for every layer; the fuzz executables link libFuzzer's main.
+  target_compile_options(mneu_options INTERFACE -fsanitize=fuzzer-no-link)
 endif()
 
 # mneu_layer(NAME DEPS...): a static library of every .cpp in the folder NAME.
@@ -73,11 +84,31 @@ mneu_layer(optim mneu_octree)
 add_library(mneu INTERFACE)
 target_link_libraries(mneu INTERFACE mneu_optim)
 
+# libFuzzer targets: one executable per reader (tests/fuzz/fuzz_<name>.cpp).
+if(MNEU_FUZZ)
+  file(GLOB fuzz_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/fuzz/fuzz_*.cpp)
+  foreach(src ${fuzz_srcs})
+    get_filename_component(fname ${src} NAME_WE)
+    add_executable(${fname} ${src})
+    # Each target links only the layer its reader lives in (core readers build first).
+    if(fname MATCHES "^fuzz_(ply|obj)$")
+      target_link_libraries(${fname} PRIVATE mneu_mesh)
+    elseif(fname MATCHES "^fuzz_(pth|json|safetensors)$")
+      target_link_libraries(${fname} PRIVATE mneu_field)
+    else()
+      target_link_libraries(${fname} PRIVATE mneu_core)
+    endif()
+    target_link_options(${fname} PRIVATE -fsanitize=fuzzer)
+  endforeach()
+endif()
+
 # The CLI.
 file(GLOB tool_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli/*.cpp)
 add_executable(mneu_cli ${tool_srcs})
 set_target_properties(mneu_cli PROPERTIES OUTPUT_NAME mneu)
 target_link_libraries(mneu_cli PRIVATE mneu CLI11::CLI11)
+# The demo's shipped model (tests/data/models/README.md says how it was made).
+target_compile_definitions(mneu_cli PRIVATE MNEU_DEMO_MODEL="${CMAKE_CURRENT_SOURCE_DIR}/tests/data/models/scene_small.safetensors")
 
 if(MNEU_BUILD_TESTS)
   enable_testing()
@@ -101,3 +132,32 @@ if(MNEU_BUILD_TESTS)
     endif()
   endforeach()
 endif()
+
+# ---- Installation: headers, static libraries, the CLI and a CMake package --------------------------
+# `cmake --install build --prefix P` gives P/include/mneu/<layer>/*.hpp, P/lib/libmneu_<layer>.a,
+# P/bin/mneu and P/lib/cmake/mneu/ (mneuConfig.cmake, mneuTargets.cmake), so another project can
+#   find_package(mneu REQUIRED)  target_link_libraries(app PRIVATE mneu::mneu)
+# (tools/example, tools/test_install.sh). The headers of the six layers are installed as they are
+# included inside the tree ("field/model.hpp"); none of them includes the CLI (tools/ is not installed).
+# mneu::mneu carries the compile definitions and flags the libraries were built with (EIGEN_DONT_PARALLELIZE,
+# -march=native when MNEU_NATIVE): Eigen's alignment must agree between mneu and its user.
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+set(mneu_layers core autodiff field mesh octree optim)
+foreach(layer ${mneu_layers})
+  install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mneu/${layer}
+          FILES_MATCHING PATTERN "*.hpp")
+  list(APPEND mneu_layer_targets mneu_${layer})
+endforeach()
+install(TARGETS mneu mneu_options ${mneu_layer_targets} EXPORT mneuTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mneu)
+install(TARGETS mneu_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(EXPORT mneuTargets NAMESPACE mneu:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mneu)
+configure_package_config_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/mneuConfig.cmake.in
+                              ${CMAKE_CURRENT_BINARY_DIR}/mneuConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mneu)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/mneuConfigVersion.cmake
+                                 VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/mneuConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/mneuConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mneu)

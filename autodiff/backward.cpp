@@ -4,6 +4,7 @@
 #include <unordered_set>
 
 #include "autodiff/ops.hpp"
+#include "autodiff/trace.hpp"
 #include "core/error.hpp"
 
 namespace mneu::ad {
@@ -72,11 +73,15 @@ std::unordered_map<const Node<S>*, Var<S>> run_backward(const std::vector<Var<S>
     accumulate(adj, outputs[i], seed);
   }
   const auto order = topo_order(outputs);
+  Trace* trace = detail::active_trace();  // autodiff/trace.hpp: --trace
+  const int pass = trace ? trace->passes++ : 0;
   auto run = [&]() {
     for (auto it = order.rbegin(); it != order.rend(); ++it) {
       const Var<S>& v = *it;
       auto a = adj.find(v.node.get());
-      if (a == adj.end() || !v.node->backward) continue;
+      if (a == adj.end()) continue;
+      if (trace) detail::trace_node(*trace, pass, v, a->second);
+      if (!v.node->backward) continue;
       const Var<S> g = a->second;
       if (!keep.count(v.node.get())) adj.erase(a);  // intermediate adjoints are freed once used
       const auto gin = v.node->backward(g, v, v.node->inputs);

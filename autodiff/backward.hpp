@@ -5,6 +5,8 @@
 // which is the recording order restricted to what the outputs depend on) and walks it in reverse,
 // accumulating adjoints. With create_graph the backward rules run with recording on, so the returned
 // gradients are themselves differentiable (second order).
+// While an autodiff/trace.hpp TraceScope is alive on the calling thread, each pass records every node it
+// gives an adjoint (op, shape, value and adjoint norms) in the order it visits them.
 #include <vector>
 
 #include "autodiff/var.hpp"

@@ -10,6 +10,7 @@
 // Ownership is explicit: nodes are reference-counted by the Vars and nodes that point at them; the graph
 // lives as long as its outputs are held. The recording switch is thread-local (like torch.no_grad) and is
 // only flipped by the RAII guard NoGrad.
+#include <atomic>
 #include <functional>
 #include <memory>
 #include <string>
@@ -116,9 +117,27 @@ Var<S> scalar(S v) {
   return constant(std::move(t));
 }
 
+// Checked numerics (mneu --check-numerics; autodiff/numerics.hpp): when on, every op's output and every
+// adjoint a backward rule returns is tested for NaN/Inf, and the first bad one throws NumericsError
+// naming the op, the shapes and finite ranges of its inputs and the parameters involved. Off, the cost
+// is one relaxed atomic load per op.
+namespace numerics_detail {
+inline std::atomic<bool> g_check{false};
+inline thread_local const char* t_backward_of = nullptr;  // the op whose backward rule is running
+}  // namespace numerics_detail
+inline bool numerics_checked() { return numerics_detail::g_check.load(std::memory_order_relaxed); }
+// Throws NumericsError (numerics.cpp). adjoint_of < 0: `bad` is op's output; otherwise it is the adjoint
+// that op's backward rule returned for input adjoint_of, and g is the output adjoint it was given.
+template <class S>
+[[noreturn]] void numerics_fail(const char* op, int adjoint_of, const Tensor<S>& bad, const std::vector<Var<S>>& in,
+                                const Var<S>* g);
+
 // Makes an op node: records inputs and backward only when recording is on and an input needs grad.
 template <class S>
 Var<S> make_op(const char* op, Tensor<S> value, std::vector<Var<S>> inputs, BackwardFn<S> backward) {
+  if (numerics_checked()) [[unlikely]] {
+    if (!value.allFinite()) numerics_fail<S>(op, -1, value, inputs, nullptr);
+  }
   auto n = std::make_shared<Node<S>>();
   n->value = std::move(value);
   n->op = op;
@@ -128,7 +147,24 @@ Var<S> make_op(const char* op, Tensor<S> value, std::vector<Var<S>> inputs, Back
   if (rg) {
     n->requires_grad = true;
     n->inputs = std::move(inputs);
-    n->backward = std::move(backward);
+    if (numerics_checked()) [[unlikely]] {
+      // The rule's own ops are checked by make_op (and say whose backward they belong to); adjoints
+      // made outside ops (fused_mlp's hand-written backward) are checked here.
+      n->backward = [op, bw = std::move(backward)](const Var<S>& g, const Var<S>& out, const std::vector<Var<S>>& in) {
+        const char* prev = numerics_detail::t_backward_of;
+        numerics_detail::t_backward_of = op;
+        struct Restore {
+          const char* p;
+          ~Restore() { numerics_detail::t_backward_of = p; }
+        } restore{prev};
+        std::vector<Var<S>> r = bw(g, out, in);
+        for (std::size_t k = 0; k < r.size(); ++k)
+          if (r[k].defined() && !r[k].value().allFinite()) numerics_fail<S>(op, int(k), r[k].value(), in, &g);
+        return r;
+      };
+    } else {
+      n->backward = std::move(backward);
+    }
   }
   return Var<S>(std::move(n));
 }

@@ -161,6 +161,65 @@ Tensorf repeat_dirs(const Tensorf& rays, Index S) {
 }
 
 
+// The SDF alone at sample points (up-sampling), through the warp when there is one: empty points take
+// the warp's sdf and are not sent to the network.
+Tensorf sdf_at(const NeusModel& model, const Tensorf& pts, const PointWarp* warp) {
+  if (!warp) return model.sdf_infer(pts, false, false).sdf;
+  WarpedPoints wp;
+  warp->apply(pts, false, wp);
+  const Index N = pts.rows();
+  std::vector<Index> keep;
+  keep.reserve(std::size_t(N));
+  for (Index i = 0; i < N; ++i)
+    if (!wp.empty[std::size_t(i)]) keep.push_back(i);
+  Tensorf src(Index(keep.size()), 3);
+  for (std::size_t j = 0; j < keep.size(); ++j) src.row(Index(j)) = wp.points.row(keep[j]);
+  const Tensorf s = keep.empty() ? Tensorf(0, 1) : model.sdf_infer(src, false, false).sdf;
+  Tensorf out = wp.empty_sdf;
+  for (std::size_t j = 0; j < keep.size(); ++j) out(keep[j], 0) = s(Index(j), 0);
+  return out;
+}
+
+// Everything render_core needs at the sample points through the warp: sdf, gradient in posed space
+// (J^T grad_src), colour (0 where empty).
+void warped_values(const NeusModel& model, const Tensorf& pts, const Tensorf& dirs, const PointWarp& warp,
+                   SdfValues& sv, Tensorf& col) {
+  WarpedPoints wp;
+  warp.apply(pts, true, wp);
+  const Index N = pts.rows();
+  std::vector<Index> keep;
+  keep.reserve(std::size_t(N));
+  for (Index i = 0; i < N; ++i)
+    if (!wp.empty[std::size_t(i)]) keep.push_back(i);
+  const Index M = Index(keep.size());
+  Tensorf src(M, 3), dsrc(M, 3);
+  for (Index j = 0; j < M; ++j) {
+    const Index i = keep[std::size_t(j)];
+    src.row(j) = wp.points.row(i);
+    const Eigen::Vector3f d = dirs.row(i).transpose();
+    Eigen::Vector3f jd;
+    for (int a = 0; a < 3; ++a) jd[a] = wp.jacobian(i, 3 * a) * d[0] + wp.jacobian(i, 3 * a + 1) * d[1] + wp.jacobian(i, 3 * a + 2) * d[2];
+    const float n = jd.norm();
+    if (n > 0) jd *= d.norm() / n;
+    else jd = d;
+    for (int a = 0; a < 3; ++a) dsrc(j, a) = jd[a];
+  }
+  sv.sdf = wp.empty_sdf;
+  sv.gradient = wp.empty_gradient;
+  col = Tensorf::Zero(N, 3);
+  if (M == 0) return;
+  const SdfValues s = model.sdf_infer(src, true, true);
+  const Tensorf c = model.color_infer(src, s.gradient, dsrc, s.feature);
+  for (Index j = 0; j < M; ++j) {
+    const Index i = keep[std::size_t(j)];
+    sv.sdf(i, 0) = s.sdf(j, 0);
+    for (int b = 0; b < 3; ++b)
+      sv.gradient(i, b) = wp.jacobian(i, b) * s.gradient(j, 0) + wp.jacobian(i, 3 + b) * s.gradient(j, 1) +
+                          wp.jacobian(i, 6 + b) * s.gradient(j, 2);
+    col.row(i) = c.row(j);
+  }
+}
+
 }  // namespace
 
 int resolved_outside(const NeusModel& model, const RenderOptions& opt) {
@@ -208,14 +267,14 @@ RaySamples place_samples(const NeusModel& model, const Tensorf& rays, const Rend
     }
   }
   if (opt.n_importance > 0 && opt.up_sample_steps > 0) {
-    Tensorf sdf = model.sdf_infer(points_at(rays, rs.z), false, false).sdf;
+    Tensorf sdf = sdf_at(model, points_at(rays, rs.z), opt.warp);
     sdf.resize(R, S);  // row-major (R*S x 1) -> (R x S)
     const int per = opt.n_importance / opt.up_sample_steps;
     for (int i = 0; i < opt.up_sample_steps; ++i) {
       const Tensorf z_new = up_sample(rays, rs.z, sdf, per, 64.f * float(1 << i));
       const bool last = i + 1 == opt.up_sample_steps;
       if (!last) {
-        Tensorf s_new = model.sdf_infer(points_at(rays, z_new), false, false).sdf;
+        Tensorf s_new = sdf_at(model, points_at(rays, z_new), opt.warp);
         s_new.resize(R, per);
         merge_sorted(rs.z, sdf, z_new, &s_new);
       } else {
@@ -244,8 +303,14 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
     Tensorf dist, mid;
     dists_and_mids(rs.z, sample_dist, dist, mid);
     const Tensorf pts = points_at(rc, mid), dirs = repeat_dirs(rc, S);
-    const SdfValues sv = model.sdf_infer(pts, true, true);
-    const Tensorf col = model.color_infer(pts, sv.gradient, dirs, sv.feature);
+    SdfValues sv;
+    Tensorf col;
+    if (!opt.warp) {
+      sv = model.sdf_infer(pts, true, true);
+      col = model.color_infer(pts, sv.gradient, dirs, sv.feature);
+    } else {
+      warped_values(model, pts, dirs, *opt.warp, sv, col);
+    }
     const Index St = S + n_out;
     Tensorf alpha(R, St), color(R * St, 3), zmid(R, St);
     std::vector<float> inside(std::size_t(R * S));
@@ -311,6 +376,7 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
 TrainRender render_rays_train(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, std::uint64_t seed) {
   using namespace ad;
   check_rays(rays);
+  if (opt.warp) throw Error("render: the training render does not take a warp (bending is inference only)");
   RaySamples rs;
   {
     NoGrad off;

@@ -14,6 +14,7 @@
 #include "autodiff/var.hpp"
 #include "core/tensor.hpp"
 #include "field/model.hpp"
+#include "field/warp.hpp"
 
 namespace mneu {
 
@@ -26,6 +27,13 @@ struct RenderOptions {
   bool white_background = false;  // colour += 1 - weight_sum
   float cos_anneal_ratio = 1.f;   // 1 for every render of a trained model
   int chunk_rays = 256;           // rays per task (fixed: results do not depend on threads)
+  // Rendering by bending (inference only: render_rays and place_samples; the training path ignores it).
+  // With a warp, every sample x (posed space) is mapped to W(x) before the networks see it; the SDF
+  // gradient used for the alpha's cos term and the normal output is J^T grad_src (posed space), the
+  // colour network gets W(x), grad_src and the view direction J d rescaled to |d|; points the warp
+  // marks empty take the warp's sdf and gradient and colour 0 (field/warp.hpp). nullptr: no warp, the
+  // results are exactly those without this option. Not owned; must outlive the call.
+  const PointWarp* warp = nullptr;
 };
 
 struct RenderResult {

@@ -1,5 +1,6 @@
 #include "mesh/colour_extraction.hpp"
 
+#include "autodiff/ops.hpp"
 #include "core/error.hpp"
 
 namespace mneu {
@@ -71,6 +72,42 @@ ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, con
     out.C(i, 3) = 1.f;
   }
   return out;
+}
+
+namespace {
+
+// #pairs x 3 pair colours -> #V x 3 per-vertex means (fallback where no pair).
+ad::Var<float> average_per_vertex(const ad::Var<float>& pair_rgb, const VisiblePairs& vp, Index nv, float fallback) {
+  using namespace ad;
+  std::vector<float> count(std::size_t(nv), 0.f);
+  for (Index i : vp.vertex) {
+    if (i < 0 || i >= nv) throw Error("colour extraction: a visible pair names vertex " + std::to_string(i) + " of " + std::to_string(nv));
+    count[std::size_t(i)] += 1.f;
+  }
+  Tensorf inv(nv, 3), fb = Tensorf::Zero(nv, 3);
+  for (Index i = 0; i < nv; ++i) {
+    const float n = count[std::size_t(i)];
+    inv.row(i).setConstant(n > 0 ? 1.f / n : 0.f);
+    if (n == 0) fb.row(i).setConstant(fallback);
+  }
+  return add(mul(scatter_add_rows(pair_rgb, vp.vertex, nv), constant(inv)), constant(fb));
+}
+
+}  // namespace
+
+ad::Var<float> vertex_colours_frozen(const NeusModel& model, const VisiblePairs& vp, const FrozenRays& fr, Index nv,
+                                     float fallback) {
+  if (fr.n_rays != Index(vp.vertex.size())) throw Error("vertex_colours_frozen: the cache must hold one ray per visible pair");
+  if (vp.vertex.empty()) return ad::constant(Tensorf(Tensorf::Constant(nv, 3, fallback)));
+  return average_per_vertex(frozen_colour(model, fr), vp, nv, fallback);
+}
+
+ad::Var<float> vertex_colours_taped(const NeusModel& model, const VisiblePairs& vp, Index nv,
+                                    const ColourExtractionOptions& opt) {
+  if (vp.vertex.empty()) return ad::constant(Tensorf(Tensorf::Constant(nv, 3, opt.fallback)));
+  RenderOptions ro = opt.render;
+  ro.perturb = false;
+  return average_per_vertex(render_rays_train(model, vp.rays, ro, 0).rgb, vp, nv, opt.fallback);
 }
 
 }  // namespace mneu

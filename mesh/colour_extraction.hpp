@@ -13,6 +13,7 @@
 #include "field/camera.hpp"
 #include "field/model.hpp"
 #include "field/render.hpp"
+#include "mesh/frozen_density.hpp"
 
 namespace mneu {
 
@@ -39,5 +40,21 @@ VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tenso
 // V, N: #V x 3 positions and normals (NeuS space; N need not be unit).
 ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, const Tensorf& N,
                                    const std::vector<Camera>& cameras, const ColourExtractionOptions& opt = {});
+
+// ---- differentiable colour extraction (paper Sec. 3.3) ----
+// The colours of the visible pairs averaged per vertex, as a taped #V x 3 function (vertices no pair
+// sees get the constant fallback). Two paths:
+//  - vertex_colours_frozen: through the frozen-density cache fr = freeze_rays(model, vp.rays, ...)
+//    (mesh/frozen_density.hpp). A function of the COLOUR NETWORK ONLY; cheap per step (only the colour
+//    network runs, on the kept samples). Equals the full path within fr.dropped per pair. Colour
+//    editing uses this one.
+//  - vertex_colours_taped: through render_rays_train on vp.rays. A function of EVERY network: the colour
+//    network and the SDF network (normals, features and weights; sample positions are placed without
+//    the tape, as NeuS does) and the variance. Memory grows with #pairs x samples x width: for small
+//    sets of pairs, or chunk them yourself.
+ad::Var<float> vertex_colours_frozen(const NeusModel& model, const VisiblePairs& vp, const FrozenRays& fr,
+                                     Eigen::Index n_vertices, float fallback = 0.5f);
+ad::Var<float> vertex_colours_taped(const NeusModel& model, const VisiblePairs& vp, Eigen::Index n_vertices,
+                                    const ColourExtractionOptions& opt = {});
 
 }  // namespace mneu

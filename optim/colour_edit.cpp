@@ -5,7 +5,9 @@
 #include "autodiff/backward.hpp"
 #include "autodiff/ops.hpp"
 #include "core/error.hpp"
+#include "core/sysinfo.hpp"
 #include "mesh/colour_extraction.hpp"
+#include "mesh/frozen_density.hpp"
 #include "optim/adam.hpp"
 
 namespace mneu::optim {
@@ -20,27 +22,78 @@ std::uint64_t mix(std::uint64_t z) {
   return z ^ (z >> 31);
 }
 
-// Mean absolute colour error of the rendered pairs against the target, over painted / unpainted vertices.
-void errors(const VisiblePairs& vp, const Mesh& target, const std::vector<std::uint8_t>& painted, double& ep, double& eu) {
-  double sp = 0, su = 0, np = 0, nu = 0;
-  for (std::size_t k = 0; k < vp.vertex.size(); ++k) {
-    const Index i = vp.vertex[k];
-    const double e = (vp.rgb.row(Index(k)) - target.C.row(i).head<3>()).cwiseAbs().mean();
-    if (painted[std::size_t(i)]) sp += e, np += 1;
-    else su += e, nu += 1;
+// Restores requires_grad on every parameter when the edit ends, normally or by an exception.
+struct TrainOnly {
+  NeusModel& m;
+  TrainOnly(NeusModel& model, const char* prefix) : m(model) {
+    for (auto& p : m.params().all()) p.node->requires_grad = p.name().rfind(prefix, 0) == 0;
   }
-  ep = np > 0 ? sp / np : 0;
-  eu = nu > 0 ? su / nu : 0;
+  ~TrainOnly() {
+    for (auto& p : m.params().all()) p.node->requires_grad = true;
+  }
+};
+
+struct Errors {
+  double painted = 0, unpainted = 0, painted_pair = 0;
+  std::int64_t painted_seen = 0;
+};
+
+// Errors of pair colours `rgb` against the target: per pair and per vertex (mean over its pairs).
+Errors errors(const Tensorf& rgb, const std::vector<Index>& vertex, const Mesh& target,
+              const std::vector<std::uint8_t>& painted) {
+  const Index nv = target.V.rows();
+  Tensorf sum = Tensorf::Zero(nv, 3);
+  std::vector<double> n(std::size_t(nv), 0);
+  double sp = 0, np = 0;
+  for (std::size_t k = 0; k < vertex.size(); ++k) {
+    const Index i = vertex[k];
+    sum.row(i) += rgb.row(Index(k));
+    n[std::size_t(i)] += 1;
+    if (painted[std::size_t(i)]) sp += (rgb.row(Index(k)) - target.C.row(i).head<3>()).cwiseAbs().mean(), np += 1;
+  }
+  Errors e;
+  e.painted_pair = np > 0 ? sp / np : 0;
+  double a = 0, b = 0, na = 0, nb = 0;
+  for (Index i = 0; i < nv; ++i) {
+    if (n[std::size_t(i)] == 0) continue;
+    const double err = (sum.row(i) / float(n[std::size_t(i)]) - target.C.row(i).head<3>()).cwiseAbs().mean();
+    if (painted[std::size_t(i)]) a += err, na += 1;
+    else b += err, nb += 1;
+  }
+  e.painted = na > 0 ? a / na : 0;
+  e.unpainted = nb > 0 ? b / nb : 0;
+  e.painted_seen = std::int64_t(na);
+  return e;
 }
 
 }  // namespace
 
+std::vector<Camera> augmentation_cameras(const Eigen::Vector3d& centre, int n, double radius, double min_distance,
+                                         int width, int height, std::uint64_t seed) {
+  std::vector<Camera> cams;
+  for (int k = 0; k < n; ++k) {
+    const std::uint64_t s = mix(seed * 1315423911ull + std::uint64_t(k) + 1);
+    const double u = double(s >> 11) * 0x1.0p-53, v = double(mix(s) >> 11) * 0x1.0p-53;
+    const double z = 2 * u - 1, phi = 2 * M_PI * v, r = std::sqrt(std::max(0.0, 1 - z * z));
+    const Eigen::Vector3d dir(r * std::cos(phi), r * std::sin(phi), z);
+    Eigen::Vector3d eye = centre + radius * dir;
+    // Outside the bounding sphere of the object: slide along the ray from the centre if needed.
+    for (int t = 0; t < 64 && eye.norm() < min_distance; ++t) eye += 0.25 * dir;
+    const Eigen::Vector3d up = std::abs(dir.z()) > 0.9 ? Eigen::Vector3d::UnitY() : Eigen::Vector3d::UnitZ();
+    cams.push_back(look_at(eye, centre, up, width, height, 0.9));
+  }
+  return cams;
+}
+
 ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::vector<std::uint8_t>& painted,
-                             const std::vector<Camera>& cameras, const ColourEditOptions& opt) {
+                             const std::vector<Camera>& cameras, const ColourEditOptions& opt,
+                             const std::function<void(const ColourEditProgress&)>& progress) {
   using namespace ad;
   validate_mesh(target, "target mesh");
   if (!target.has_colors()) throw Error("target mesh", "", "has no vertex colours: a colour edit needs a painted mesh");
   if (painted.size() != std::size_t(target.V.rows())) throw Error("colour edit: one painted flag per vertex expected");
+  if (opt.batch < 1 || opt.iters < 0 || !(opt.edited_fraction >= 0 && opt.edited_fraction <= 1))
+    throw Error("colour edit: batch >= 1, iters >= 0 and edited_fraction in [0, 1] expected");
   // Camera augmentation: random cameras outside the object, facing the centre of the painted vertices.
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();
   double n = 0;
@@ -48,16 +101,9 @@ ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::ve
     if (painted[std::size_t(i)]) centre += target.V.row(i).transpose().cast<double>(), n += 1;
   std::vector<Camera> cams = cameras;
   if (n > 0) {
-    centre /= n;
     const int w = cams.empty() ? 256 : cams[0].width, h = cams.empty() ? 256 : cams[0].height;
-    for (int k = 0; k < opt.aug_cameras; ++k) {
-      const std::uint64_t s = mix(opt.seed * 1315423911ull + std::uint64_t(k) + 1);
-      const double u = double(s >> 11) * 0x1.0p-53, v = double(mix(s) >> 11) * 0x1.0p-53;
-      const double z = 2 * u - 1, phi = 2 * M_PI * v, r = std::sqrt(1 - z * z);
-      const Eigen::Vector3d dir(r * std::cos(phi), r * std::sin(phi), z);
-      const Eigen::Vector3d up = std::abs(dir.z()) > 0.9 ? Eigen::Vector3d::UnitY() : Eigen::Vector3d::UnitZ();
-      cams.push_back(look_at(centre + 2.5 * dir, centre, up, w, h, 0.9));
-    }
+    const auto aug = augmentation_cameras(centre / n, opt.aug_cameras, opt.aug_radius, opt.aug_min_distance, w, h, opt.seed);
+    cams.insert(cams.end(), aug.begin(), aug.end());
   }
   if (cams.empty()) throw Error("colour edit: no cameras");
   RenderOptions ro = opt.render;
@@ -66,39 +112,63 @@ ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::ve
   co.eps = opt.eps;
   co.render = ro;
   const Tensorf N = vertex_normals(target);
+  const double t0 = now_seconds();
   const VisiblePairs vp = visible_pairs(model, target.V, N, cams, co);
+  if (vp.vertex.empty()) throw Error("colour edit: no camera sees any vertex of the target mesh");
   std::vector<Index> edited, other;
   for (std::size_t k = 0; k < vp.vertex.size(); ++k) (painted[std::size_t(vp.vertex[k])] ? edited : other).push_back(Index(k));
-  if (vp.vertex.empty()) throw Error("colour edit: no camera sees any vertex of the target mesh");
+  const FrozenRays fr = freeze_rays(model, vp.rays, ro, opt.min_weight);
   ColourEditReport rep;
+  rep.seconds_cache = now_seconds() - t0;
   rep.pairs = std::int64_t(vp.vertex.size());
   rep.painted_pairs = std::int64_t(edited.size());
-  errors(vp, target, painted, rep.painted_error_before, rep.unpainted_error_before);
-  // Only the colour network trains.
-  for (auto& p : model.params().all()) p.node->requires_grad = p.name().rfind("color.", 0) == 0;
-  Adam adam(model.group("color."), AdamOptions{.lr = opt.lr});
-  const int n_edit = edited.empty() ? 0 : std::max(int(std::ceil(opt.edited_fraction * float(opt.batch))), 1);
-  for (int it = 0; it < opt.iters; ++it) {
-    Tensorf rays(opt.batch, 6), tc(opt.batch, 3);
-    for (int b = 0; b < opt.batch; ++b) {
-      const std::uint64_t s = mix(mix(opt.seed + 17) + std::uint64_t(it) * 1000003ull + std::uint64_t(b));
-      const std::vector<Index>& pool = (b < n_edit || other.empty()) && !edited.empty() ? edited : other;
-      const Index k = pool[std::size_t(s % pool.size())];
-      rays.row(b) = vp.rays.row(k);
-      tc.row(b) = target.C.row(vp.vertex[std::size_t(k)]).head<3>();
+  rep.cameras = std::int64_t(cams.size());
+  rep.cached_samples = fr.kept();
+  rep.total_samples = fr.total_samples;
+  rep.max_dropped = fr.dropped.rows() ? fr.dropped.maxCoeff() : 0.f;
+  const Errors before = errors(vp.rgb, vp.vertex, target, painted);
+  rep.painted_error_before = before.painted;
+  rep.unpainted_error_before = before.unpainted;
+  rep.painted_pair_error_before = before.painted_pair;
+  rep.painted_vertices_seen = before.painted_seen;
+  Tensorf target_rgb(Index(vp.vertex.size()), 3);
+  for (std::size_t k = 0; k < vp.vertex.size(); ++k) target_rgb.row(Index(k)) = target.C.row(vp.vertex[k]).head<3>();
+  {
+    TrainOnly only(model, NeusModel::kColor);  // only the colour network trains
+    Adam adam(model.group(NeusModel::kColor), AdamOptions{.lr = opt.lr});
+    const int n_edit = edited.empty() ? 0 : std::max(int(std::ceil(opt.edited_fraction * float(opt.batch))), 1);
+    const double t1 = now_seconds();
+    std::vector<Index> ids(std::size_t(opt.batch));
+    Tensorf tc(opt.batch, 3);
+    for (int it = 0; it < opt.iters; ++it) {
+      for (int b = 0; b < opt.batch; ++b) {
+        const std::uint64_t s = mix(mix(opt.seed + 17) + std::uint64_t(it) * 1000003ull + std::uint64_t(b));
+        // The first n_edit draws come from the painted pairs; the rest from all pairs (so painted pairs make
+        // up at least edited_fraction of the batch, more where they are common).
+        const bool from_edited = (b < n_edit || other.empty()) && !edited.empty();
+        const Index k = from_edited ? edited[std::size_t(s % edited.size())] : Index(s % vp.vertex.size());
+        ids[std::size_t(b)] = k;
+        tc.row(b) = target_rgb.row(k);
+      }
+      adam.zero_grad();
+      const Var<float> rgb = frozen_colour(model, fr, ids);
+      const Var<float> loss = scale(mean(square(sub(rgb, constant(tc)))), opt.loss_weight);
+      if (!std::isfinite(loss.item()))
+        throw Error("colour edit: the loss became " + std::string(std::isnan(loss.item()) ? "NaN" : "Inf") +
+                    " at iteration " + std::to_string(it) + "; nothing is written");
+      backward(loss);
+      adam.step();
+      if (progress) progress({it + 1, opt.iters, loss.item()});
     }
-    adam.zero_grad();
-    const TrainRender tr = render_rays_train(model, rays, ro, opt.seed + std::uint64_t(it));
-    const Var<float> loss = scale(mean(square(sub(tr.rgb, constant(tc)))), opt.loss_weight);
-    if (!std::isfinite(loss.item())) throw Error("colour edit: the loss became NaN at iteration " + std::to_string(it));
-    backward(loss);
-    adam.step();
+    rep.seconds_per_iter = opt.iters > 0 ? (now_seconds() - t1) / opt.iters : 0;
   }
-  for (auto& p : model.params().all()) p.node->requires_grad = true;
-  // After: the same pairs rendered again.
-  VisiblePairs after = vp;
-  after.rgb = render_rays(model, vp.rays, ro).rgb;
-  errors(after, target, painted, rep.painted_error_after, rep.unpainted_error_after);
+  for (const auto& p : model.group(NeusModel::kColor))
+    if (!p.value().allFinite()) throw Error("colour edit: the colour network's parameters became NaN or Inf; nothing is written");
+  // After: the same pairs rendered again with the full renderer.
+  const Errors after = errors(render_rays(model, vp.rays, ro).rgb, vp.vertex, target, painted);
+  rep.painted_error_after = after.painted;
+  rep.unpainted_error_after = after.unpainted;
+  rep.painted_pair_error_after = after.painted_pair;
   return rep;
 }
 

@@ -4,12 +4,16 @@
 // Only the colour network trains (SDF, variance and background frozen). The supervision is the set of
 // visible (vertex, camera) pairs of colour extraction (normal, frustum and depth tests) over the given
 // cameras plus `aug_cameras` random cameras outside the object facing the edited region (camera
-// augmentation); each step draws `batch` pairs of which at least `edited_fraction` belong to painted
-// vertices (vertex augmentation), renders them with the tape and minimises
-//   loss_weight * mean((rendered colour - target vertex colour)^2).
-// The density is frozen, so sample positions do not change between steps; this first version re-places
-// samples each step rather than caching them (the frozen-density cache of DESIGN.md is still to come).
+// augmentation: on a sphere of radius aug_radius around the painted vertices' centre, at least
+// aug_min_distance from the origin, i.e. outside the unit sphere that bounds the object). Each step draws
+// `batch` pairs of which at least `edited_fraction` belong to painted vertices (vertex augmentation) and
+// minimises
+//   loss_weight * mean((rendered colour - target vertex colour)^2)      (paper: weight 0.2, L2, Adam 1e-3)
+// on the frozen-density fast path (mesh/frozen_density.hpp): the rays of all pairs are cached once
+// (samples with weight < min_weight dropped) and only the colour network runs per step.
+// The errors of the report are measured with the full renderer (render_rays), not the cache.
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "field/camera.hpp"
@@ -20,25 +24,48 @@
 namespace mneu::optim {
 
 struct ColourEditOptions {
-  int iters = 300;
-  int batch = 512;
-  double lr = 1e-3;
-  float loss_weight = 0.2f;
+  int iters = 1000;              // not given by the paper; chosen so that painted vertices converge (README)
+  int batch = 1024;              // pairs per step
+  double lr = 1e-3;              // paper: Adam, fixed 1e-3
+  float loss_weight = 0.2f;      // paper
   float eps = 0.2f;              // depth-test tolerance
-  int aug_cameras = 30;
-  float edited_fraction = 0.25f;
+  int aug_cameras = 30;          // paper
+  double aug_radius = 2.5;
+  double aug_min_distance = 1.5;
+  float edited_fraction = 0.25f;  // paper: at least a quarter
+  float min_weight = 1e-4f;       // frozen-density pruning threshold
   RenderOptions render;
   std::uint64_t seed = 0;
 };
 
+struct ColourEditProgress {
+  int iter = 0, iters = 0;
+  float loss = 0;
+};
+
 struct ColourEditReport {
-  double painted_error_before = 0, painted_error_after = 0;      // mean |colour - target| over painted vertices seen
-  double unpainted_error_before = 0, unpainted_error_after = 0;  // the same over unpainted ones
-  std::int64_t pairs = 0, painted_pairs = 0;
+  // Per vertex: |extracted colour - target| (extracted = mean over the supervising pairs, as colour
+  // extraction does), averaged over channels and over painted / unpainted vertices that some pair sees.
+  double painted_error_before = 0, painted_error_after = 0;
+  double unpainted_error_before = 0, unpainted_error_after = 0;
+  // The same per (vertex, camera) pair instead of per vertex.
+  double painted_pair_error_before = 0, painted_pair_error_after = 0;
+  std::int64_t pairs = 0, painted_pairs = 0, painted_vertices_seen = 0, cameras = 0;
+  std::int64_t cached_samples = 0, total_samples = 0;  // frozen-density cache: kept / before pruning
+  double max_dropped = 0;                             // largest dropped weight mass of a ray
+  double seconds_cache = 0, seconds_per_iter = 0;
 };
 
 // target: the edited mesh with colours (display RGB in [0,1]); painted: one flag per target vertex.
+// Throws Error (the model untouched) on a mesh without colours, a wrong painted size, no visible pair;
+// and (the colour network then partly trained: do not save it) when the loss becomes NaN or Inf.
 ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::vector<std::uint8_t>& painted,
-                             const std::vector<Camera>& cameras, const ColourEditOptions& opt);
+                             const std::vector<Camera>& cameras, const ColourEditOptions& opt,
+                             const std::function<void(const ColourEditProgress&)>& progress = {});
+
+// The camera augmentation alone: n cameras at `radius` from `centre` in random directions (seeded),
+// pushed out to at least `min_distance` from the origin, each looking at `centre`.
+std::vector<Camera> augmentation_cameras(const Eigen::Vector3d& centre, int n, double radius, double min_distance,
+                                         int width, int height, std::uint64_t seed);
 
 }  // namespace mneu::optim

@@ -1,5 +1,7 @@
 #include "optim/geometry_edit.hpp"
 
+#include <cmath>
+
 #include "autodiff/backward.hpp"
 #include "autodiff/ops.hpp"
 #include "core/error.hpp"
@@ -37,6 +39,23 @@ Grid octree_grid(const Mesh& source, const Mesh& target, int depth, const Geomet
   return g;
 }
 
+// Restores requires_grad on every parameter when the edit ends, normally or by an exception.
+struct TrainOnlySdf {
+  NeusModel& m;
+  explicit TrainOnlySdf(NeusModel& model) : m(model) {
+    for (auto& p : m.params().all()) p.node->requires_grad = p.name().rfind(NeusModel::kSdf, 0) == 0;
+  }
+  ~TrainOnlySdf() {
+    for (auto& p : m.params().all()) p.node->requires_grad = true;
+  }
+};
+
+void check_finite(float v, const char* what, long it) {
+  if (!std::isfinite(v))
+    throw Error(std::string("geometry edit: the ") + what + " loss became " + (std::isnan(v) ? "NaN" : "Inf") +
+                " at iteration " + std::to_string(it) + "; nothing is written");
+}
+
 double mean_chamfer(const NeusModel& model, const Grid& g, const Tensorf& samples, const KdTree<float>& tree) {
   const auto values = evaluate_nodes(model, g.tm.nodes);
   const auto r = marching_tets(g.tm, values.data(), 0.f);
@@ -64,7 +83,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
   const Var<float> Q = constant(samples);
   // Only the SDF network trains.
   std::vector<Var<float>> sdf_params = model.group("sdf.");
-  for (auto& p : model.params().all()) p.node->requires_grad = p.name().rfind("sdf.", 0) == 0;
+  TrainOnlySdf only(model);
   Adam adam(sdf_params, AdamOptions{.lr = opt.lr});
   GeometryEditReport rep;
   const Grid finest = octree_grid(source, target, opt.depths.back(), opt);
@@ -81,6 +100,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
       adam.zero_grad();
       const Var<float> V = param(Tensorf(r.V));
       const Var<float> L = chamfer(V, Q, tree, ChamferReduction::Mean);
+      check_finite(L.item(), "Chamfer", it);
       const Tensorf dV = grad(std::vector<Var<float>>{L}, std::vector<Var<float>>{V})[0].value();
       const SparseNodeGrad ng = marching_tets_backward(g.tm, values.data(), 0.f, r, dV);
       backprop_nodes(model, ng, [&](std::int64_t i) { return Eigen::Vector3f(g.tm.nodes.row(i).transpose()); });
@@ -95,6 +115,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
       }
       const SdfOutput so = model.sdf_forward(constant(P), true);
       const Var<float> eik = eikonal_loss(so.gradient);
+      check_finite(eik.item(), "Eikonal", it);
       backward(scale(eik, opt.eikonal_weight));
       adam.step();
       if (progress) {
@@ -108,10 +129,10 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
         p.vertices = r.V.rows();
         progress(p);
       }
-      if (!std::isfinite(L.item())) throw Error("geometry edit: the loss became NaN at iteration " + std::to_string(it));
     }
   }
-  for (auto& p : model.params().all()) p.node->requires_grad = true;
+  for (const auto& p : sdf_params)
+    if (!p.value().allFinite()) throw Error("geometry edit: the SDF network's parameters became NaN or Inf; nothing is written");
   rep.chamfer_after = mean_chamfer(model, finest, samples, tree);
   return rep;
 }

@@ -1,9 +1,11 @@
 #include "optim/train.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numeric>
 
 #include "autodiff/backward.hpp"
+#include "autodiff/numerics.hpp"
 #include "autodiff/ops.hpp"
 #include "core/atomic_file.hpp"
 #include "core/error.hpp"
@@ -46,12 +48,49 @@ void check_dataset(const Dataset& ds) {
 
 std::string adam_path(const std::string& model_path) { return model_path + ".adam"; }
 
+// The optimizer-state file also holds the parameters ("param.<name>"), so that it alone is a consistent
+// checkpoint: a run killed between the two renames resumes from it, whatever the model file holds.
+const std::string kParamPrefix = "param.";
+
 void save_checkpoint(const NeusModel& model, const Adam& adam, long iter, const std::string& path) {
   SafeTensors st = adam.state();
   st.metadata["iter"] = std::to_string(iter);
+  for (const auto& p : model.params().all())
+    st.tensors[kParamPrefix + p.name()] = st_from_f32(p.value().data(), {p.rows(), p.cols()});
   // The optimizer state first, the model last: a model file never names a later state than exists.
   write_safetensors(adam_path(path), st);
   save_model(model, path);
+}
+
+// Divergence watch: a loss above kBlowUp x the median of the last kWindow losses (once kMinHistory are
+// known) stops the run, as a NaN or Inf does.
+constexpr double kBlowUp = 1e3;
+constexpr std::size_t kWindow = 100, kMinHistory = 20;
+
+struct LossWatch {
+  std::vector<float> recent;  // the last kWindow finite losses, oldest first
+  double median() const {
+    std::vector<float> v = recent;
+    std::nth_element(v.begin(), v.begin() + long(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  }
+  void push(float loss) {
+    if (recent.size() == kWindow) recent.erase(recent.begin());
+    recent.push_back(loss);
+  }
+};
+
+// Named parameters whose value (or gradient) holds NaN or Inf, with their ranges.
+std::string nonfinite_report(const NeusModel& model, bool grads) {
+  std::string r;
+  int n = 0;
+  for (const auto& p : model.params().all()) {
+    const Tensorf* t = grads ? (p.grad().defined() ? &p.grad().value() : nullptr) : &p.value();
+    if (!t || t->allFinite()) continue;
+    if (n++ < 12) r += (r.empty() ? "" : "; ") + p.name() + " " + ad::describe_tensor(*t);
+  }
+  if (n > 12) r += "; and " + std::to_string(n - 12) + " more";
+  return r;
 }
 
 }  // namespace
@@ -69,69 +108,136 @@ long train(NeusModel& model, const Dataset& ds, const TrainOptions& opt,
   long start = 0;
   if (resume) {
     if (opt.checkpoint_path.empty()) throw Error("train: --resume needs a checkpoint path");
-    const SafeTensors st = read_safetensors(adam_path(opt.checkpoint_path));
-    NeusModel saved = load_model(opt.checkpoint_path);
-    for (const auto& p : saved.params().all()) model.params().at(p.name()).node->value = p.value();
-    adam.load_state(st, adam_path(opt.checkpoint_path));
-    start = std::stol(st.metadata.at("iter"));
+    const std::string ap = adam_path(opt.checkpoint_path);
+    const SafeTensors st = read_safetensors(ap);
+    if (st.tensors.count(kParamPrefix + model.params().all().front().name())) {
+      for (auto& p : model.params().all()) {
+        auto t = st.tensors.find(kParamPrefix + p.name());
+        if (t == st.tensors.end()) throw Error(ap, "tensor '" + kParamPrefix + p.name() + "'", "missing");
+        const auto vals = t->second.as_f32();
+        if (std::int64_t(vals.size()) != p.value().size())
+          throw Error(ap, "tensor '" + kParamPrefix + p.name() + "'",
+                      "has " + std::to_string(vals.size()) + " values, expected " + std::to_string(p.value().size()));
+        std::copy(vals.begin(), vals.end(), p.node->value.data());
+      }
+    } else {  // an older checkpoint: parameters from the model file
+      NeusModel saved = load_model(opt.checkpoint_path);
+      for (const auto& p : saved.params().all()) model.params().at(p.name()).node->value = p.value();
+    }
+    adam.load_state(st, ap);
+    auto itv = st.metadata.find("iter");
+    if (itv == st.metadata.end()) throw Error(ap, "metadata", "missing iter");
+    try {
+      start = std::stol(itv->second);
+    } catch (const std::exception&) {
+      throw Error(ap, "metadata 'iter'", "'" + itv->second + "' is not an iteration number");
+    }
+    if (start < 0) throw Error(ap, "metadata 'iter'", "negative iteration " + itv->second);
   }
+  long last_saved = resume ? start : -1;  // iteration of the checkpoint on disk written by this run or resumed
+  // Every stop for bad numerics ends here: the report, the iteration, and which checkpoint is kept.
+  auto stop = [&](long at, const std::string& what) -> std::string {
+    std::string kept;
+    if (opt.checkpoint_path.empty()) kept = "no checkpoint path was given, nothing written";
+    else if (last_saved >= 0)
+      kept = "kept the last good checkpoint " + opt.checkpoint_path + " (iteration " + std::to_string(last_saved) + ")";
+    else kept = "no checkpoint was written yet; " + opt.checkpoint_path + " is left as it was";
+    return "train: stopped at iteration " + std::to_string(at) + ": " + what + "; " + kept;
+  };
+  LossWatch watch;
   RenderOptions ro = opt.render;
   ro.perturb = true;
   const double t0 = now_seconds();
   long it = start;
-  for (; it < opt.iters; ++it) {
-    const int img = image_of(it, ds.images.size(), opt.seed);
-    const Camera& cam = ds.cameras[img];
-    const Image8& im = ds.images[img];
-    std::uint64_t s = mix(opt.seed, std::uint64_t(it));
-    Tensorf rays(opt.batch_rays, 6), rgb(opt.batch_rays, 3), mask(opt.batch_rays, 1);
-    for (int r = 0; r < opt.batch_rays; ++r) {
-      s = mix(s, 0x51);
-      const int px = int(s % std::uint64_t(cam.width));
-      const int py = int((s >> 32) % std::uint64_t(cam.height));
-      const Ray ray = cam.ray(px, py);
-      rays.row(r) << float(ray.origin.x()), float(ray.origin.y()), float(ray.origin.z()), float(ray.dir.x()),
-          float(ray.dir.y()), float(ray.dir.z());
-      for (int c = 0; c < 3; ++c) rgb(r, c) = pixel(im, px, py, c);
-      mask(r, 0) = use_mask ? (ds.masks[img].at(px, py, 0) > 127 ? 1.f : 0.f) : 1.f;
+  try {
+    for (; it < opt.iters; ++it) {
+      const int img = image_of(it, ds.images.size(), opt.seed);
+      const Camera& cam = ds.cameras[img];
+      const Image8& im = ds.images[img];
+      std::uint64_t s = mix(opt.seed, std::uint64_t(it));
+      Tensorf rays(opt.batch_rays, 6), rgb(opt.batch_rays, 3), mask(opt.batch_rays, 1);
+      for (int r = 0; r < opt.batch_rays; ++r) {
+        s = mix(s, 0x51);
+        const int px = int(s % std::uint64_t(cam.width));
+        const int py = int((s >> 32) % std::uint64_t(cam.height));
+        const Ray ray = cam.ray(px, py);
+        rays.row(r) << float(ray.origin.x()), float(ray.origin.y()), float(ray.origin.z()), float(ray.dir.x()),
+            float(ray.dir.y()), float(ray.dir.z());
+        for (int c = 0; c < 3; ++c) rgb(r, c) = pixel(im, px, py, c);
+        mask(r, 0) = use_mask ? (ds.masks[img].at(px, py, 0) > 127 ? 1.f : 0.f) : 1.f;
+      }
+      ro.cos_anneal_ratio = float(std::min(1.0, double(it) / double(anneal)));
+      adam.zero_grad();
+      const TrainRender tr = render_rays_train(model, rays, ro, mix(opt.seed, std::uint64_t(it) + 7));
+      const float mask_sum = mask.sum() + 1e-5f;
+      const Var<float> M = constant(mask);
+      const Var<float> err = mul(sub(tr.rgb, constant(rgb)), M);
+      const Var<float> color_loss = scale(sum(abs(err)), 1.f / mask_sum);
+      Var<float> loss = add(color_loss, scale(tr.eikonal, opt.eikonal_weight));
+      if (use_mask) {
+        const Var<float> w = clamp(tr.weight_sum, 1e-3f, 1.f - 1e-3f);
+        // BCE = -mean(m log w + (1 - m) log(1 - w))
+        const Var<float> bce = neg(mean(add(mul(M, log(w)), mul(constant(Tensorf((1.f - mask.array()).matrix())),
+                                                                 log(add_scalar(neg(w), 1.f))))));
+        loss = add(loss, scale(bce, opt.mask_weight));
+      }
+      const float lv = loss.item();
+      if (!std::isfinite(lv)) {
+        std::string what = "the loss is " + std::string(std::isnan(lv) ? "NaN" : "Inf") + " (colour " +
+                           std::to_string(color_loss.item()) + ", eikonal " + std::to_string(tr.eikonal.item()) + ")";
+        const std::string bad = nonfinite_report(model, false);
+        what += bad.empty() ? "; every parameter is finite" : "; non-finite parameters: " + bad;
+        if (!ad::numerics_checked()) what += "; rerun with --check-numerics to name the first op that produced it";
+        throw Error(stop(it, what));
+      }
+      if (watch.recent.size() >= kMinHistory) {
+        const double med = watch.median();
+        if (med > 0 && double(lv) > kBlowUp * med)
+          throw Error(stop(it, "the loss diverged: " + std::to_string(lv) + " is more than " + std::to_string(int(kBlowUp)) +
+                                   " x the median " + std::to_string(med) + " of the last " +
+                                   std::to_string(watch.recent.size()) + " iterations"));
+      }
+      watch.push(lv);
+      backward(loss);
+      if (const std::string bad = nonfinite_report(model, true); !bad.empty())
+        throw Error(stop(it, "non-finite gradients (loss " + std::to_string(lv) + "): " + bad +
+                                 (ad::numerics_checked() ? "" : "; rerun with --check-numerics to name the first op")));
+      adam.step();
+      if (const std::string bad = nonfinite_report(model, false); !bad.empty())
+        throw Error(stop(it, "the Adam step made parameters non-finite: " + bad));
+      if (progress) {
+        TrainProgress p;
+        p.iter = it + 1;
+        p.iters = opt.iters;
+        p.loss = loss.item();
+        p.color_loss = color_loss.item();
+        p.eikonal = tr.eikonal.item();
+        const float mse = err.value().squaredNorm() / (mask_sum * 3.f);
+        p.psnr = 20.f * std::log10(1.f / std::sqrt(std::max(mse, 1e-12f)));
+        p.lr = adam.current_lr(0);
+        p.it_per_s = double(it + 1 - start) / (now_seconds() - t0);
+        progress(p);
+      }
+      if (!opt.checkpoint_path.empty() && opt.checkpoint_every > 0 && (it + 1) % opt.checkpoint_every == 0 &&
+          it + 1 < opt.iters) {
+        save_checkpoint(model, adam, it + 1, opt.checkpoint_path);
+        last_saved = it + 1;
+      }
+      if (opt.stop_after > 0 && it + 1 >= opt.stop_after) {
+        // Stopping early always leaves a checkpoint of this iteration to resume from.
+        if (!opt.checkpoint_path.empty() && last_saved != it + 1) save_checkpoint(model, adam, it + 1, opt.checkpoint_path);
+        return it + 1;
+      }
     }
-    ro.cos_anneal_ratio = float(std::min(1.0, double(it) / double(anneal)));
-    adam.zero_grad();
-    const TrainRender tr = render_rays_train(model, rays, ro, mix(opt.seed, std::uint64_t(it) + 7));
-    const float mask_sum = mask.sum() + 1e-5f;
-    const Var<float> M = constant(mask);
-    const Var<float> err = mul(sub(tr.rgb, constant(rgb)), M);
-    const Var<float> color_loss = scale(sum(abs(err)), 1.f / mask_sum);
-    Var<float> loss = add(color_loss, scale(tr.eikonal, opt.eikonal_weight));
-    if (use_mask) {
-      const Var<float> w = clamp(tr.weight_sum, 1e-3f, 1.f - 1e-3f);
-      // BCE = -mean(m log w + (1 - m) log(1 - w))
-      const Var<float> bce = neg(mean(add(mul(M, log(w)), mul(constant(Tensorf((1.f - mask.array()).matrix())),
-                                                               log(add_scalar(neg(w), 1.f))))));
-      loss = add(loss, scale(bce, opt.mask_weight));
-    }
-    if (!std::isfinite(loss.item())) throw Error("train: loss became " + std::to_string(loss.item()) + " at iteration " + std::to_string(it));
-    backward(loss);
-    adam.step();
-    if (progress) {
-      TrainProgress p;
-      p.iter = it + 1;
-      p.iters = opt.iters;
-      p.loss = loss.item();
-      p.color_loss = color_loss.item();
-      p.eikonal = tr.eikonal.item();
-      const float mse = err.value().squaredNorm() / (mask_sum * 3.f);
-      p.psnr = 20.f * std::log10(1.f / std::sqrt(std::max(mse, 1e-12f)));
-      p.lr = adam.current_lr(0);
-      p.it_per_s = double(it + 1 - start) / (now_seconds() - t0);
-      progress(p);
-    }
-    if (!opt.checkpoint_path.empty() && opt.checkpoint_every > 0 && (it + 1) % opt.checkpoint_every == 0 &&
-        it + 1 < opt.iters)
-      save_checkpoint(model, adam, it + 1, opt.checkpoint_path);
-    if (opt.stop_after > 0 && it + 1 >= opt.stop_after) return it + 1;
+  } catch (const ad::NumericsError& e) {
+    // --check-numerics: the first op producing NaN/Inf, named by the tape.
+    throw Error(stop(it, e.what()));
   }
-  if (!opt.checkpoint_path.empty()) save_checkpoint(model, adam, it, opt.checkpoint_path);
+  if (!opt.checkpoint_path.empty()) {
+    if (const std::string bad = nonfinite_report(model, false); !bad.empty())
+      throw Error(stop(it, "non-finite parameters at the end: " + bad));
+    save_checkpoint(model, adam, it, opt.checkpoint_path);
+  }
   return it;
 }
 

@@ -2,7 +2,8 @@
 # Installs the Debian packages mneu builds with. Idempotent: installs only what is missing.
 set -euo pipefail
 pkgs=(cmake g++ make libeigen3-dev libtbb-dev doctest-dev libnanoflann-dev libtinyobjloader-dev
-      libcli11-dev nlohmann-json3-dev libpng-dev libopenexr-dev)
+      libcli11-dev nlohmann-json3-dev libpng-dev libopenexr-dev
+      clang libclang-rt-dev)  # clang + libclang-rt-dev: libFuzzer and sanitizers (tools/fuzz.sh)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

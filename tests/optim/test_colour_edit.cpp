@@ -4,13 +4,22 @@
 #include "mesh/colour_extraction.hpp"
 #include "mesh/extract.hpp"
 #include "optim/colour_edit.hpp"
+#include "autodiff/var.hpp"
 
 using namespace mneu;
 
+constexpr int kCiColourIters = 400;  // CI size; `mneu bench edit` runs the defaults
+
 TEST_CASE("a colour edit paints the field where the mesh was painted and only the colour network moves") {
   NeusModel model(ModelConfig::small(), 2);
+  {
+    // A density as sharp as a trained model's (inv_s = exp(5) instead of the init's exp(3)), so that the
+    // frozen-density cache prunes as it does in practice.
+    ad::Var<float> v = model.params().at("variance");
+    v.mutable_value().setConstant(0.5f);
+  }
   const Tensorf sdf_before = model.params().at("sdf.lin0.weight_v").value();
-  const RegularGrid g = make_grid(32, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
   const auto values = evaluate_grid(model, g);
   const auto r = marching_tets(g, values.data(), 0.f);
   Mesh m;
@@ -20,7 +29,7 @@ TEST_CASE("a colour edit paints the field where the mesh was painted and only th
   ro.n_samples = 16;
   ro.n_importance = 16;
   ro.up_sample_steps = 2;
-  const auto cams = sphere_cameras(12, 2.5, 64, 64, 0.9);
+  const auto cams = sphere_cameras(8, 2.5, 48, 48, 0.9);
   m.C = colour_extraction(model, m.V, vertex_normals(m), cams, {.render = ro}).C;
   // Paint a cap red.
   std::vector<std::uint8_t> painted(std::size_t(m.V.rows()), 0);
@@ -29,18 +38,22 @@ TEST_CASE("a colour edit paints the field where the mesh was painted and only th
       painted[std::size_t(i)] = 1;
       m.C.row(i).head<3>() << 0.9f, 0.1f, 0.1f;
     }
-  optim::ColourEditOptions o;
-  o.iters = 120;
+  optim::ColourEditOptions o;  // the paper's loss weight 0.2, Adam 1e-3, >= 1/4 painted per batch
+  o.iters = kCiColourIters;
   o.batch = 256;
-  o.lr = 5e-3;
   o.render = ro;
-  o.aug_cameras = 10;
+  o.aug_cameras = 30;
   const auto rep = optim::colour_edit(model, m, painted, cams, o);
-  MESSAGE("painted error " << rep.painted_error_before << " -> " << rep.painted_error_after << ", unpainted "
-                           << rep.unpainted_error_before << " -> " << rep.unpainted_error_after);
+  MESSAGE("painted error " << rep.painted_error_before << " -> " << rep.painted_error_after << " (per pair "
+                           << rep.painted_pair_error_before << " -> " << rep.painted_pair_error_after << "), unpainted "
+                           << rep.unpainted_error_before << " -> " << rep.unpainted_error_after << "; cache "
+                           << rep.cached_samples << " of " << rep.total_samples << " samples, "
+                           << rep.seconds_per_iter * 1e3 << " ms/iter");
   CHECK(rep.painted_pairs > 0);
-  CHECK(rep.painted_error_after < 0.5 * rep.painted_error_before);  // measured: 0.418 -> 0.072
-  CHECK(rep.unpainted_error_after < 0.05);                           // measured: 0.010 -> 0.015
+  CHECK(rep.cameras == 8 + 30);
+  CHECK(rep.painted_error_before > 0.2);
+  CHECK(rep.painted_error_after < 0.05);    // the issue's figure
+  CHECK(rep.unpainted_error_after < 0.05);
   CHECK((model.params().at("sdf.lin0.weight_v").value().array() == sdf_before.array()).all());
 }
 
@@ -52,4 +65,27 @@ TEST_CASE("a colour edit of a mesh without colours is a clear error") {
   m.F << 0, 1, 2;
   CHECK_THROWS_WITH(optim::colour_edit(model, m, {0, 0, 0}, sphere_cameras(2, 2.5, 8, 8, 0.9), {}),
                     doctest::Contains("no vertex colours"));
+}
+
+TEST_CASE("a colour edit whose loss becomes NaN stops with a clear error") {
+  NeusModel model(ModelConfig::small(), 2);
+  const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const auto values = evaluate_grid(model, g);
+  const auto r = marching_tets(g, values.data(), 0.f);
+  Mesh m;
+  m.V = r.V;
+  m.F = r.F;
+  m.C = Tensorf::Constant(m.V.rows(), 4, 0.5f);
+  std::vector<std::uint8_t> painted(std::size_t(m.V.rows()), 1);
+  ad::Var<float> b = model.params().at("color.lin0.bias");
+  b.mutable_value()(0, 0) = NAN;  // poisons every colour the network outputs
+  optim::ColourEditOptions o;
+  o.iters = 3;
+  o.batch = 16;
+  o.aug_cameras = 2;
+  o.render.n_samples = 8;
+  o.render.n_importance = 8;
+  o.render.up_sample_steps = 1;
+  CHECK_THROWS_WITH(optim::colour_edit(model, m, painted, sphere_cameras(2, 2.5, 16, 16, 0.9), o),
+                    doctest::Contains("loss became NaN"));
 }

@@ -201,23 +201,35 @@ int bench_extract(const ExtractOpts& o, const Globals& g) {
   return 0;
 }
 
+RegisterBench reg_mlp("mlp", "NeuS SDF network: forward, forward+backward, Eikonal vs GEMM",
+                      [](CLI::App& mlp, Globals& g) -> Runner {
+                        auto o = std::make_shared<MlpOpts>();
+                        mlp.add_option("--batch", o->batch, "points per batch")->capture_default_str()->check(CLI::PositiveNumber);
+                        mlp.add_option("--reps", o->reps, "timed repetitions (median)")->capture_default_str()->check(CLI::PositiveNumber);
+                        mlp.add_flag("--json", o->json, "print JSON");
+                        return [o, &g]() { return bench_mlp(*o, g); };
+                      });
+
+RegisterBench reg_extract("extract", "reference network: grid evaluation, marching tets, one geometry step",
+                          [](CLI::App& ex, Globals& g) -> Runner {
+                            auto eo = std::make_shared<ExtractOpts>();
+                            ex.add_option("--res", eo->res, "grid resolutions")->capture_default_str();
+                            ex.add_flag("--json", eo->json, "print JSON");
+                            ex.add_flag("--full", eo->full, "evaluate every grid node (default: the narrow band, mesh/extract.hpp)");
+                            return [eo, &g]() { return bench_extract(*eo, g); };
+                          });
+
 Register reg("bench", "benchmarks: figures printed, not tests", [](CLI::App& sub, Globals& g) -> Runner {
   sub.require_subcommand(1);
-  auto o = std::make_shared<MlpOpts>();
-  CLI::App* mlp = sub.add_subcommand("mlp", "NeuS SDF network: forward, forward+backward, Eikonal vs GEMM");
-  mlp->add_option("--batch", o->batch, "points per batch")->capture_default_str()->check(CLI::PositiveNumber);
-  mlp->add_option("--reps", o->reps, "timed repetitions (median)")->capture_default_str()->check(CLI::PositiveNumber);
-  mlp->add_flag("--json", o->json, "print JSON");
-  mlp->fallthrough();
-  auto eo = std::make_shared<ExtractOpts>();
-  CLI::App* ex = sub.add_subcommand("extract", "reference network: grid evaluation, marching tets, one geometry step");
-  ex->add_option("--res", eo->res, "grid resolutions")->capture_default_str();
-  ex->add_flag("--json", eo->json, "print JSON");
-  ex->add_flag("--full", eo->full, "evaluate every grid node (default: the narrow band, mesh/extract.hpp)");
-  ex->fallthrough();
-  return [o, mlp, eo, ex, &g]() -> int {
-    if (mlp->parsed()) return bench_mlp(*o, g);
-    if (ex->parsed()) return bench_extract(*eo, g);
+  auto runners = std::make_shared<std::vector<std::pair<CLI::App*, Runner>>>();
+  for (auto& b : bench_registry()) {
+    CLI::App* s = sub.add_subcommand(b.name, b.help);
+    s->fallthrough();
+    runners->emplace_back(s, b.setup(*s, g));
+  }
+  return [runners]() -> int {
+    for (auto& [s, run] : *runners)
+      if (s->parsed()) return run();
     return 2;
   };
 });

@@ -1,17 +1,23 @@
-// mneu edit: propagate an edit of the extracted mesh back into the field (geometry mode so far).
+// mneu edit: propagate an edit of the extracted mesh back into the field: geometry (Chamfer + Eikonal on
+// octree grids, SDF network only), then colour (painted vertex colours, colour network only, on the
+// frozen-density cache). All checks of the inputs run before any optimisation; nothing is written unless
+// every stage succeeds.
+#include <cmath>
 #include <cstdio>
+#include <optional>
 
 #include <nlohmann/json.hpp>
 
 #include "core/atomic_file.hpp"
+#include "field/camera.hpp"
+#include "field/dataset.hpp"
 #include "field/model.hpp"
 #include "mesh/edit_match.hpp"
 #include "mesh/ply.hpp"
 #include "mesh/space.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
 #include "optim/colour_edit.hpp"
 #include "optim/geometry_edit.hpp"
+#include "optim/metrics.hpp"
 #include "tools/cli/common.hpp"
 #include "tools/cli/io_util.hpp"
 #include "tools/cli/progress.hpp"
@@ -22,30 +28,65 @@ namespace {
 struct Opts {
   std::string model, target, source, out, mode = "geometry", metrics;
   std::vector<int> depths{7, 8, 9};
-  int iters = 100, k = 8, band = 1, color_iters = 300, views = 32;
+  int iters = 100, k = 8, band = 1, views = 32;
+  int color_iters = optim::ColourEditOptions{}.iters, color_batch = optim::ColourEditOptions{}.batch;
+  double color_lr = optim::ColourEditOptions{}.lr;
+  int metrics_views = 6, metrics_size = 64;
+  float metrics_margin = 0.1f;
   std::string dataset;
   double lr = 1e-3;
   float eikonal = 1e-4f;
   bool force = false;
 };
 
+// The box the octree covers (NeuS space): a target mostly outside it cannot be reached by the field.
+constexpr float kHalf = 1.f;
+
+void check_inside(const Mesh& m, const std::string& name) {
+  Eigen::Index outside = 0;
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i)
+    if ((m.V.row(i).array().abs() > kHalf).any()) ++outside;
+  if (outside > 0) {
+    const Eigen::Vector3f lo = m.V.colwise().minCoeff(), hi = m.V.colwise().maxCoeff();
+    char b[256];
+    std::snprintf(b, sizeof b,
+                  "%lld of %lld vertices lie outside the editable box [-1, 1]^3 of NeuS space (bbox %.3g,%.3g,%.3g .. "
+                  "%.3g,%.3g,%.3g); was it saved in another space or scale?",
+                  (long long)outside, (long long)m.V.rows(), lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z());
+    throw Error(name, "vertices", b);
+  }
+}
+
 int run(const Opts& o, const Globals& g) {
   if (o.mode != "geometry" && o.mode != "color" && o.mode != "both")
     throw UsageError("--mode must be geometry, color or both");
   if (o.source.empty()) throw UsageError("--source source.ply is required (the mesh mneu extracted, before the edit)");
+  if (o.depths.empty()) throw UsageError("--depths needs at least one octree depth");
   check_output(o.out, {o.model, o.target, o.source}, o.force);
-  if (!o.metrics.empty()) check_output(o.metrics, {o.model, o.target, o.source}, o.force);
+  if (!o.metrics.empty()) check_output(o.metrics, {o.model, o.target, o.source, o.out}, o.force);
   NeusModel model = load_model(o.model);
   Mesh source = read_mesh(o.source), target = read_mesh(o.target);
   // Meshes come back in the space mneu wrote them in (PLY comments): map them into NeuS space.
   to_neus_space(source, model.config().scale_mat, o.source);
   to_neus_space(target, model.config().scale_mat, o.target);
+  // Every check of the inputs before any work (an empty mesh, NaN vertices, bad faces, a target outside
+  // the box, a colour edit without colours): Error, exit 1, nothing written.
   validate_mesh(source, o.source);
   validate_mesh(target, o.target);
+  check_inside(target, o.target);
+  const bool geometry = o.mode != "color", colour = o.mode != "geometry";
+  if (colour && !target.has_colors())
+    throw Error(o.target, "", "has no vertex colours: a colour edit (--mode " + o.mode + ") needs a painted mesh");
   const EditDiff diff = classify_edit(source, target);
   if (!g.quiet) std::printf("%s\n", diff.summary().c_str());
+  if (diff.empty()) std::fprintf(stderr, "mneu: warning: no change detected between %s and %s\n", o.source.c_str(), o.target.c_str());
+  if (geometry && diff.moved + diff.added + diff.removed == 0)
+    std::fprintf(stderr, "mneu: warning: no geometry change detected; the geometry stage will only refit the surface\n");
+  if (colour && diff.n_painted == 0) std::fprintf(stderr, "mneu: warning: no painted vertices detected\n");
+  std::optional<NeusModel> before;
+  if (!o.metrics.empty()) before = model.clone();
   nlohmann::json metrics{{"mode", o.mode}, {"edit", diff.summary()}};
-  if (o.mode != "color") {
+  if (geometry) {
     optim::GeometryEditOptions eo;
     eo.depths = o.depths;
     eo.iters_per_depth = o.iters;
@@ -69,27 +110,56 @@ int run(const Opts& o, const Globals& g) {
     metrics["octree_nodes_per_depth"] = rep.nodes_per_depth;
     metrics["depths"] = o.depths;
   }
-  if (o.mode != "geometry") {
-    if (!target.has_colors()) throw Error(o.target, "", "has no vertex colours: a colour edit needs a painted mesh");
-    if (diff.n_painted == 0 && !g.quiet) std::fprintf(stderr, "mneu: warning: no painted vertices detected\n");
+  if (colour) {
     const std::vector<Camera> cams = o.dataset.empty() ? sphere_cameras(o.views, 2.5, 256, 256, 0.9)
                                                        : read_dataset(o.dataset).cameras;
     optim::ColourEditOptions co;
     co.iters = o.color_iters;
+    co.batch = o.color_batch;
+    co.lr = o.color_lr;
     co.seed = g.seed;
-    Progress pr("colour", 1, g.quiet);
-    const auto rep = optim::colour_edit(model, target, diff.painted, cams, co);
+    Progress pr("colour", o.color_iters, g.quiet);
+    const auto rep = optim::colour_edit(model, target, diff.painted, cams, co, [&](const optim::ColourEditProgress& p) {
+      char d[64];
+      std::snprintf(d, sizeof d, "loss %.3e", p.loss);
+      pr.update(p.iter, d);
+    });
     pr.done();
+    std::printf("colour: %lld pairs from %lld cameras (%lld painted), cache %lld of %lld samples\n", (long long)rep.pairs,
+                (long long)rep.cameras, (long long)rep.painted_pairs, (long long)rep.cached_samples,
+                (long long)rep.total_samples);
     std::printf("mean colour error on painted vertices: %.4f before, %.4f after; elsewhere %.4f -> %.4f\n",
                 rep.painted_error_before, rep.painted_error_after, rep.unpainted_error_before, rep.unpainted_error_after);
     metrics["painted_error_before"] = rep.painted_error_before;
     metrics["painted_error_after"] = rep.painted_error_after;
     metrics["unpainted_error_before"] = rep.unpainted_error_before;
     metrics["unpainted_error_after"] = rep.unpainted_error_after;
+    metrics["painted_vertices_seen"] = rep.painted_vertices_seen;
+    metrics["colour_pairs"] = rep.pairs;
+  }
+  if (before) {
+    optim::PreservationOptions po;
+    po.views = o.metrics_views;
+    po.width = po.height = o.metrics_size;
+    po.margin = o.metrics_margin;
+    const Tensorf region = optim::edit_region_points(source, target, diff);
+    const auto pr = optim::preservation_psnr(*before, model, region, po);
+    std::printf("preservation: PSNR %.2f dB between the source and edited models on %lld of %lld pixels whose rays stay "
+                "%.3g from the edit (%d views on a sphere of radius %.2g, %dx%d)\n",
+                pr.psnr, (long long)pr.pixels_kept, (long long)pr.pixels_total, double(pr.margin), pr.views, po.radius,
+                pr.width, pr.height);
+    metrics["preservation_psnr"] = pr.psnr;
+    metrics["preservation"] = {{"views", pr.views},           {"width", pr.width},
+                               {"height", pr.height},         {"radius", po.radius},
+                               {"margin", pr.margin},         {"pixels_kept", pr.pixels_kept},
+                               {"pixels_total", pr.pixels_total}, {"region_points", region.rows()}};
   }
   save_model(model, o.out);
   std::printf("wrote %s\n", o.out.c_str());
-  if (!o.metrics.empty()) write_file_atomic(o.metrics, metrics.dump(2) + "\n");
+  if (!o.metrics.empty()) {
+    write_file_atomic(o.metrics, metrics.dump(2) + "\n");
+    std::printf("wrote %s\n", o.metrics.c_str());
+  }
   return 0;
 }
 
@@ -97,12 +167,14 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
                sub.add_option("model", o->model, "model file (.safetensors or NeuS .pth)")->required();
-               sub.add_option("--target", o->target, "the edited mesh (.ply or .obj, NeuS space)")->required();
+               sub.add_option("--target", o->target, "the edited mesh (.ply or .obj)")->required();
                sub.add_option("--source", o->source, "the mesh before the edit (what mneu extract wrote)");
                sub.add_option("-o,--output", o->out, "edited model to write (.safetensors)")->required();
                sub.add_option("--mode", o->mode, "geometry | color | both (geometry, then colour)")->capture_default_str();
-               sub.add_option("--color-iters", o->color_iters, "colour: iterations")->capture_default_str();
-               sub.add_option("--views", o->views, "colour: cameras on a sphere of radius 2.5")->capture_default_str();
+               sub.add_option("--color-iters", o->color_iters, "colour: iterations")->capture_default_str()->check(CLI::NonNegativeNumber);
+               sub.add_option("--color-batch", o->color_batch, "colour: (vertex, camera) pairs per step")->capture_default_str()->check(CLI::PositiveNumber);
+               sub.add_option("--color-lr", o->color_lr, "colour: Adam learning rate")->capture_default_str();
+               sub.add_option("--views", o->views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)")->capture_default_str();
                sub.add_option("--dataset", o->dataset, "colour: use this dataset's cameras instead");
                sub.add_option("--depths", o->depths, "octree depths, coarse to fine")->capture_default_str()->delimiter(',');
                sub.add_option("--iters", o->iters, "iterations per depth")->capture_default_str()->check(CLI::PositiveNumber);
@@ -110,7 +182,10 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                sub.add_option("--eikonal", o->eikonal, "Eikonal weight")->capture_default_str();
                sub.add_option("--octree-k", o->k, "a cell with at least K vertices splits")->capture_default_str();
                sub.add_option("--octree-band", o->band, "rings of full-depth cells around vertex cells")->capture_default_str();
-               sub.add_option("--metrics", o->metrics, "write metrics as JSON here");
+               sub.add_option("--metrics", o->metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)");
+               sub.add_option("--metrics-views", o->metrics_views, "preservation: views on a sphere of radius 2.5")->capture_default_str()->check(CLI::PositiveNumber);
+               sub.add_option("--metrics-size", o->metrics_size, "preservation: image width = height")->capture_default_str()->check(CLI::PositiveNumber);
+               sub.add_option("--metrics-margin", o->metrics_margin, "preservation: rays closer than this to the edit are left out (NeuS units)")->capture_default_str();
                sub.add_flag("--force", o->force, "overwrite existing outputs");
                return [o, &g] { return run(*o, g); };
              });

@@ -8,8 +8,10 @@
 #include "field/model.hpp"
 #include "field/camera.hpp"
 #include "field/dataset.hpp"
+#include "mesh/cleanup.hpp"
 #include "mesh/colour_extraction.hpp"
 #include "mesh/extract.hpp"
+#include "mesh/highres.hpp"
 #include "mesh/marching_tets.hpp"
 #include "mesh/mesh.hpp"
 #include "mesh/ply.hpp"
@@ -32,9 +34,45 @@ struct Opts {
   int views = 32;
   int octree_depth = 0, octree_k = 8, octree_band = 1;
   std::vector<std::string> octree_from;
-  std::string dataset, space = "world";
+  std::string dataset, space = "world", up = "z";
   float eps = 0.2f;
+  // Clean-up (mesh/cleanup.hpp): whole components only.
+  std::string keep, crop;
+  std::int64_t min_component = 0;
+  int coarse_step = 0;  // 0: default_coarse_step(res)
 };
+
+std::vector<double> parse_six(const std::string& s, const std::string& opt) {
+  std::vector<double> v;
+  std::stringstream ss(s);
+  std::string tok;
+  while (std::getline(ss, tok, ',')) {
+    try {
+      std::size_t pos = 0;
+      v.push_back(std::stod(tok, &pos));
+      if (pos != tok.size() || !std::isfinite(v.back())) throw std::invalid_argument(tok);
+    } catch (const std::exception&) {
+      throw UsageError(opt + ": '" + tok + "' is not a finite number (expected xmin,ymin,zmin,xmax,ymax,zmax)");
+    }
+  }
+  if (v.size() != 6) throw UsageError(opt + " needs 6 numbers: xmin,ymin,zmin,xmax,ymax,zmax");
+  return v;
+}
+
+// --crop: a box in the written file's frame; an empty (min == max) or inverted (min > max) box is bad usage.
+CropBox parse_crop(const std::string& s) {
+  const std::vector<double> v = parse_six(s, "--crop");
+  CropBox b{Eigen::Vector3d(v[0], v[1], v[2]), Eigen::Vector3d(v[3], v[4], v[5])};
+  static const char* axis[3] = {"x", "y", "z"};
+  for (int a = 0; a < 3; ++a) {
+    if (b.lo[a] == b.hi[a])
+      throw UsageError("--crop: the box is empty along " + std::string(axis[a]) + " (min = max = " + std::to_string(b.lo[a]) + ")");
+    if (b.lo[a] > b.hi[a])
+      throw UsageError("--crop: the box is inverted along " + std::string(axis[a]) + " (min " + std::to_string(b.lo[a]) +
+                       " > max " + std::to_string(b.hi[a]) + "); expected xmin,ymin,zmin,xmax,ymax,zmax");
+  }
+  return b;
+}
 
 void parse_bounds(const std::string& s, Eigen::Vector3f& lo, Eigen::Vector3f& hi) {
   std::vector<float> v;
@@ -62,6 +100,12 @@ int run(const Opts& o, const Globals& g) {
   check_output(o.out, inputs, o.force);
   Eigen::Vector3f lo, hi;
   parse_bounds(o.bounds, lo, hi);
+  const UpAxis up = parse_up_axis(o.up);
+  CleanupOptions co;
+  if (!o.crop.empty()) co.crop = parse_crop(o.crop);
+  if (!o.keep.empty() && o.keep != "largest") throw UsageError("--keep: expected 'largest'");
+  co.keep_largest = o.keep == "largest";
+  co.min_faces = o.min_component;
   if (o.colors && o.model.empty()) throw UsageError("--colors needs a MODEL (colours come from its renders)");
   std::vector<float> values;
   RegularGrid grid;
@@ -78,11 +122,11 @@ int run(const Opts& o, const Globals& g) {
   } else {
     model.emplace(load_model(o.model));
     grid = make_grid(o.res, lo, hi);
-    Progress pr("evaluate", 1, g.quiet);
-    BandStats bs;
-    values = o.full ? evaluate_grid(*model, grid) : evaluate_grid_banded(*model, grid, 4, 1.5f, &bs);
-    pr.done("(" + std::to_string(o.full ? grid.num_nodes() : bs.coarse_nodes + bs.fine_evaluated) + " of " +
-            std::to_string(grid.num_nodes()) + " nodes evaluated)");
+    if (o.full) {
+      Progress pr("evaluate", 1, g.quiet);
+      values = evaluate_grid(*model, grid);
+      pr.done("(" + std::to_string(grid.num_nodes()) + " of " + std::to_string(grid.num_nodes()) + " nodes evaluated)");
+    }
   }
   MarchingTetsResult r;
   if (o.octree_depth > 0) {
@@ -111,13 +155,43 @@ int run(const Opts& o, const Globals& g) {
     std::printf("octree depth %d, K %d, band %d: %lld leaves, %lld nodes, %lld tets (dense grid at this depth: %lld nodes)\n",
                 o.octree_depth, o.octree_k, o.octree_band, (long long)st.leaves, (long long)st.nodes, (long long)st.tets,
                 (long long)std::pow((1LL << o.octree_depth) + 1, 3));
+  } else if (model && !o.full) {
+    // Without --full: mesh/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
+    // coarse step 4 (the default up to res 1024) the same mesh as the banded evaluation gave.
+    Progress pr("evaluate + marching tets", 1, g.quiet);
+    HighresOptions ho;
+    ho.coarse_step = o.coarse_step;
+    ho.threshold = o.threshold;
+    HighresStats hs;
+    r = extract_highres(*model, grid, ho, &hs);
+    pr.done("(" + std::to_string(hs.coarse_nodes + hs.fine_evaluated) + " of " + std::to_string(grid.num_nodes()) +
+            " nodes evaluated, coarse step " + std::to_string(hs.coarse_step) + ")");
   } else {
     r = marching_tets(grid, values.data(), o.threshold);
   }
   if (r.F.rows() == 0) throw Error(o.model.empty() ? o.grid : o.model, "", "no surface at threshold " + std::to_string(o.threshold) + " inside the bounds");
   Mesh m;
-  m.V = r.V;
-  m.F = r.F;
+  m.V = std::move(r.V);
+  m.F = std::move(r.F);
+  r = MarchingTetsResult();
+  // Written in the scene's world (the model's scale_mat) unless --space neus, in --up's axes.
+  const Eigen::Matrix4d S = model ? model->config().scale_mat : Eigen::Matrix4d::Identity();
+  if (co.any()) {
+    // Clean-up before colours (no work on floaters); the crop box is in the written file's frame.
+    co.crop_transform = file_frame(o.space, S, up);
+    const CleanupReport cr = cleanup_mesh(m, co);
+    if (m.F.rows() == 0)
+      throw Error(o.model.empty() ? o.grid : o.model, o.crop.empty() ? "clean-up" : "--crop " + o.crop,
+                  "no component is left of the " + std::to_string(cr.components_before) +
+                      " extracted (crop removed " + std::to_string(cr.removed_by_crop) + ", --min-component " +
+                      std::to_string(cr.removed_by_size) + "); nothing written");
+    if (!g.quiet)
+      std::printf("clean-up: %lld of %lld components kept (crop removed %lld, --min-component %lld, --keep largest %lld), "
+                  "%lld faces and %lld vertices removed\n",
+                  (long long)cr.components_after, (long long)cr.components_before, (long long)cr.removed_by_crop,
+                  (long long)cr.removed_by_size, (long long)cr.removed_by_largest, (long long)cr.faces_removed,
+                  (long long)cr.vertices_removed);
+  }
   m.comments.push_back("mneu extract: marching tetrahedra, " + (o.octree_depth > 0 ? "octree depth " + std::to_string(o.octree_depth) : "res " + std::to_string(grid.n)) + ", threshold " + std::to_string(o.threshold));
   if (o.colors) {
     std::vector<Camera> cams;
@@ -131,14 +205,13 @@ int run(const Opts& o, const Globals& g) {
     for (float v : ce.views) unseen += v == 0;
     pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
   }
-  // Written in the scene's world (the model's scale_mat) unless --space neus; the comments record which.
-  const Eigen::Matrix4d S = model ? model->config().scale_mat : Eigen::Matrix4d::Identity();
-  if (o.space == "world") transform_mesh(m, S);
-  tag_space(m, o.space, S);
+  // The comments record space, scale_mat and up (mesh/space.hpp), so edit/motion/grad map it back.
+  to_file_frame(m, o.space, S, up);
   write_mesh(o.out, m);
-  const TopologyReport t = topology_report(r.V, r.F);
-  std::printf("wrote %s: %lld vertices, %lld faces, watertight %s, Euler characteristic %lld\n", o.out.c_str(),
-              (long long)r.V.rows(), (long long)r.F.rows(), t.watertight ? "yes" : "no", (long long)t.euler);
+  const TopologyReport t = topology_report(m.V, m.F);
+  std::printf("wrote %s: %lld vertices, %lld faces, %lld components, watertight %s, Euler characteristic %lld\n",
+              o.out.c_str(), (long long)m.V.rows(), (long long)m.F.rows(), (long long)t.components,
+              t.watertight ? "yes" : "no", (long long)t.euler);
   return 0;
 }
 
@@ -162,7 +235,18 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_option("--octree-from", o->octree_from, "octree: meshes whose vertices refine it (source and edited)");
                sub.add_option("--space", o->space, "coordinates of the written mesh: world (the model's scale_mat) or neus")
                    ->capture_default_str()->check(CLI::IsMember({"world", "neus"}));
-               sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface");
+               sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface (default: "
+                            "mesh/highres.hpp, slab by slab in bounded memory)");
+               sub.add_option("--coarse-step", o->coarse_step, "without --full: fine cells per coarse cell (0: 4 up to res 1024, 8 above)")
+                   ->capture_default_str()->check(CLI::Range(0, 64));
+               sub.add_option("--up", o->up, "axis convention of the written mesh: z (Blender PLY, the scene's world) or y "
+                              "(x' = x, y' = z, z' = -y)")->capture_default_str()->check(CLI::IsMember({"z", "y"}));
+               sub.add_option("--keep", o->keep, "clean-up: 'largest' keeps only the largest connected component")
+                   ->check(CLI::IsMember({"largest"}));
+               sub.add_option("--min-component", o->min_component, "clean-up: drop connected components under N triangles")
+                   ->capture_default_str()->check(CLI::NonNegativeNumber);
+               sub.add_option("--crop", o->crop, "clean-up: keep the components with a vertex in this box of the written "
+                              "frame (space and up): xmin,ymin,zmin,xmax,ymax,zmax");
                return [o, &g] { return run(*o, g); };
              });
 

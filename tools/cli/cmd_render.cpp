@@ -24,19 +24,13 @@
 #include "field/render.hpp"
 #include "tools/cli/common.hpp"
 #include "tools/cli/io_util.hpp"
+#include "tools/cli/render_util.hpp"
 
 namespace mneu::cli {
 
 namespace {
 
 namespace fs = std::filesystem;
-
-// Orbit defaults: the distance and field of view of the procedural scene's cameras
-// (SceneDatasetOptions: the object, r <= 0.68, fills about half the width), 30 degrees above the
-// equator like the NeRF-synthetic test turntables.
-constexpr double kOrbitRadius = kNeusCameraDistance;  // 2.5 NeuS units
-constexpr double kOrbitFov = 0.9;                     // radians, horizontal
-constexpr double kOrbitElevation = 30.0;              // degrees
 
 struct RenderOpts {
   std::string model, rays, dataset, split = "test", output, size;
@@ -79,19 +73,6 @@ RenderOptions render_options(const RenderOpts& o) {
   return ro;
 }
 
-bool parse_size(const std::string& s, int& w, int& h) {
-  const auto x = s.find('x');
-  if (x == std::string::npos) return false;
-  try {
-    std::size_t a = 0, b = 0;
-    w = std::stoi(s.substr(0, x), &a);
-    h = std::stoi(s.substr(x + 1), &b);
-    return a == x && b == s.size() - x - 1 && w > 0 && h > 0 && w <= 16384 && h <= 16384;
-  } catch (const std::exception&) {
-    return false;
-  }
-}
-
 int render_ray_file(const RenderOpts& o, const NeusModel& m, const RenderOptions& ro, const Globals& g) {
   check_output(o.output, {o.model, o.rays}, o.force);
   const Tensorf rays = read_rows(o.rays, 6, "origin xyz, direction xyz");
@@ -106,18 +87,6 @@ int render_ray_file(const RenderOpts& o, const NeusModel& m, const RenderOptions
   std::printf("rendered %ld rays in %.2f s -> %s (N x 8: r g b depth weight_sum nx ny nz)\n", long(rays.rows()),
               now_seconds() - t0, o.output.c_str());
   return 0;
-}
-
-Image8 to_png(const Tensorf& rgb, int w, int h) {
-  Image8 img;
-  img.width = w;
-  img.height = h;
-  img.channels = 3;
-  img.data.resize(std::size_t(w) * h * 3);
-  for (Eigen::Index i = 0; i < rgb.rows(); ++i)
-    for (int c = 0; c < 3; ++c)
-      img.data[std::size_t(i) * 3 + c] = std::uint8_t(std::lround(std::clamp(rgb(i, c), 0.f, 1.f) * 255.f));
-  return img;
 }
 
 ImageF to_exr(const Tensorf& v, int w, int h) {
@@ -143,12 +112,7 @@ int render_views(const RenderOpts& o, const NeusModel& m, const RenderOptions& r
   } else {
     const Dataset ds = read_dataset(o.dataset, o.split);  // NeRF-synthetic or NeuS/IDR
     cams = ds.cameras;
-    if (!o.size.empty())  // same cameras, resampled pixel grid
-      for (Camera& c : cams) {
-        const double sx = double(w) / c.width, sy = double(h) / c.height;
-        c.fx *= sx, c.cx *= sx, c.fy *= sy, c.cy *= sy;
-        c.width = w, c.height = h;
-      }
+    if (!o.size.empty()) resample_cameras(cams, w, h);  // same cameras, resampled pixel grid
     source = o.dataset + " (" + o.split + ")";
   }
   const fs::path dir(o.output);

@@ -19,6 +19,7 @@ struct Opts {
   int rays = 256, samples = 32, importance = 32, upsteps = 2;
   double lr = 1e-3;
   long checkpoint_every = 500;
+  long stop_after = -1;
   bool resume = false, force = false, white = false;
   int scene_views = 48, scene_size = 64;
 };
@@ -34,6 +35,8 @@ Dataset load_dataset(const Opts& o, const Globals& g) {
 
 int run(const Opts& o, const Globals& g) {
   if (!o.resume) check_output(o.out, {o.dataset}, o.force);
+  else if (!std::filesystem::exists(o.out + ".adam"))
+    throw Error(o.out + ".adam", "", "no such file: --resume needs the checkpoint a previous run wrote (model and .adam)");
   const Dataset ds = load_dataset(o, g);
   ModelConfig cfg = ModelConfig::preset(o.preset);
   cfg.scale_mat = ds.scale_mat;
@@ -49,16 +52,17 @@ int run(const Opts& o, const Globals& g) {
   to.render.white_background = o.white;
   to.checkpoint_every = o.checkpoint_every;
   to.checkpoint_path = o.out;
+  to.stop_after = o.stop_after;
   Progress pr("train", o.iters, g.quiet);
   optim::TrainProgress last;
-  optim::train(model, ds, to, [&](const optim::TrainProgress& p) {
+  const long done = optim::train(model, ds, to, [&](const optim::TrainProgress& p) {
     last = p;
     char d[160];
     std::snprintf(d, sizeof d, "loss %.4f psnr %.2f lr %.2e", p.loss, p.psnr, p.lr);
     pr.update(p.iter, d);
   }, o.resume);
   pr.done();
-  std::printf("wrote %s (iteration %ld, last batch psnr %.2f dB)\n", o.out.c_str(), o.iters, last.psnr);
+  std::printf("wrote %s (iteration %ld, last batch psnr %.2f dB)\n", o.out.c_str(), done, last.psnr);
   return 0;
 }
 
@@ -74,6 +78,8 @@ Register reg("train", "train a NeuS model from posed images", [](CLI::App& sub, 
   sub.add_option("--importance", o->importance, "up-sampled samples per ray")->capture_default_str();
   sub.add_option("--up-steps", o->upsteps, "up-sampling steps")->capture_default_str();
   sub.add_option("--checkpoint-every", o->checkpoint_every, "write the model every N iterations (0: at the end)")->capture_default_str();
+  sub.add_option("--stop-after", o->stop_after, "stop after this iteration, writing its checkpoint (continue with --resume)")
+      ->check(CLI::PositiveNumber);
   sub.add_flag("--resume", o->resume, "continue from the model file and its .adam state");
   sub.add_flag("--white", o->white, "white background");
   sub.add_flag("--force", o->force, "overwrite an existing output");

@@ -12,6 +12,8 @@ struct Globals {
   int threads = 0;          // 0 = all cores
   std::uint64_t seed = 0;
   bool quiet = false;
+  std::string run_dir;      // --run-dir: the run's record (tools/cli/config.hpp); empty = none
+  std::string config_file;  // --config: the file options were read from; empty = none
 };
 
 // A subcommand registers its options on `sub` and returns the function that runs it (exit status).
@@ -26,6 +28,20 @@ std::vector<Command>& registry();
 struct Register {
   Register(const char* name, const char* help, std::function<Runner(CLI::App&, Globals&)> setup) {
     registry().push_back({name, help, std::move(setup)});
+  }
+};
+
+// `mneu bench NAME`: each benchmark registers itself (cmd_bench*.cpp); `sub` is the benchmark's own
+// subcommand.
+struct BenchCommand {
+  const char* name;
+  const char* help;
+  std::function<Runner(CLI::App& sub, Globals& g)> setup;
+};
+std::vector<BenchCommand>& bench_registry();
+struct RegisterBench {
+  RegisterBench(const char* name, const char* help, std::function<Runner(CLI::App&, Globals&)> setup) {
+    bench_registry().push_back({name, help, std::move(setup)});
   }
 };
 

@@ -1,16 +1,28 @@
 // mneu: the command-line tool. Exit status: 0 success, 1 bad input or failure (one clear message),
 // 2 bad usage.
+#include <unistd.h>
+
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <map>
+#include <memory>
 
+#include "autodiff/numerics.hpp"
 #include "core/error.hpp"
 #include "core/parallel.hpp"
+#include "core/atomic_file.hpp"
 #include "tools/cli/common.hpp"
+#include "tools/cli/config.hpp"
+#include "tools/cli/progress.hpp"
 
 namespace mneu::cli {
 std::vector<Command>& registry() {
   static std::vector<Command> r;
+  return r;
+}
+std::vector<BenchCommand>& bench_registry() {
+  static std::vector<BenchCommand> r;
   return r;
 }
 }  // namespace mneu::cli
@@ -20,10 +32,19 @@ int main(int argc, char** argv) {
   CLI::App app{"mneu: edit NeuS neural implicit fields through coloured meshes, on the CPU"};
   app.set_version_flag("--version", "mneu 0.1.0");
   app.require_subcommand(1);
+  app.option_defaults()->always_capture_default();  // --help and config.json show every default
   Globals g;
+  app.set_config("--config", "", "read options from this JSON (or flat .toml) file: keys are the command's long options "
+                 "({\"iters\": 200}); the command line overrides it")->check(CLI::ExistingFile);
+  app.config_formatter(std::make_shared<JsonConfig>(&app));
+  app.allow_config_extras(CLI::config_extras_mode::error);
+  app.add_option("--run-dir", g.run_dir, "record the run in this directory: config.json (resolved options), log.txt, "
+                 "and relative -o/--metrics/--trace paths land here");
   app.add_option("--threads", g.threads, "worker threads (0 = all cores)")->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--seed", g.seed, "random seed")->capture_default_str();
   app.add_flag("--quiet,-q", g.quiet, "print only errors and final results");
+  bool check_numerics = false;  // reliability: stop at the first op producing NaN/Inf (autodiff/numerics.hpp)
+  app.add_flag("--check-numerics", check_numerics, "stop at the first op whose output is NaN or Inf and name it");
   std::map<CLI::App*, Runner> runners;
   for (auto& c : registry()) {
     CLI::App* sub = app.add_subcommand(c.name, c.help);
@@ -41,23 +62,47 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     app.exit(e);
     return 2;
+  } catch (const mneu::Error& e) {  // a bad --config file (tools/cli/config.cpp)
+    std::fprintf(stderr, "mneu: error: %s\n", e.what());
+    return 1;
   }
+  if (auto* c = app.get_config_ptr(); c && c->count() > 0) g.config_file = c->results().front();
+  std::unique_ptr<LogTee> tee;
+  int rc = 2;
   try {
+    if (!g.run_dir.empty()) {
+      // The run record (tools/cli/config.hpp): outputs redirected, resolved options, then the log.
+      std::error_code ec;
+      std::filesystem::create_directories(g.run_dir, ec);
+      if (!std::filesystem::is_directory(g.run_dir))
+        throw mneu::Error(g.run_dir, "", "cannot create the run directory" + (ec ? ": " + ec.message() : std::string()));
+      redirect_outputs(*chosen_command(app), g.run_dir);
+      std::vector<std::string> args(argv, argv + argc);
+      mneu::write_file_atomic((std::filesystem::path(g.run_dir) / "config.json").string(),
+                              resolved_config(app, args).dump(2) + "\n");
+      stderr_tty_state() = isatty(fileno(stderr)) ? 1 : 0;
+      tee = std::make_unique<LogTee>((std::filesystem::path(g.run_dir) / "log.txt").string());
+    }
     mneu::ThreadScope scope(g.threads);
+    mneu::ad::set_check_numerics(check_numerics);
     for (auto& [sub, run] : runners)
-      if (sub->parsed()) return run();
-    return 2;
+      if (sub->parsed()) {
+        rc = run();
+        break;
+      }
   } catch (const mneu::UsageError& e) {
     std::fprintf(stderr, "mneu: usage error: %s\n", e.what());
-    return 2;
+    rc = 2;
   } catch (const mneu::Error& e) {
     std::fprintf(stderr, "mneu: error: %s\n", e.what());
-    return 1;
+    rc = 1;
   } catch (const std::bad_alloc&) {
     std::fprintf(stderr, "mneu: error: out of memory\n");
-    return 1;
+    rc = 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "mneu: error: %s\n", e.what());
-    return 1;
+    rc = 1;
   }
+  if (tee) tee->finish();
+  return rc;
 }

@@ -9,10 +9,20 @@
 
 namespace mneu::cli {
 
+// Whether stderr is a terminal. main() records it before --run-dir redirects stderr into a pipe (the log
+// tee), so progress keeps updating one line on the terminal (the log keeps only the final lines).
+inline int& stderr_tty_state() {
+  static int s = -1;  // -1: ask isatty
+  return s;
+}
+inline bool stderr_is_tty() { return stderr_tty_state() < 0 ? isatty(fileno(stderr)) != 0 : stderr_tty_state() != 0; }
+
+// One line per stage: "stage done/total detail rate/s eta T". On a terminal the line updates in place
+// (at most 5 times a second); otherwise a plain line every 10 s and at the end; nothing with --quiet.
 class Progress {
  public:
   Progress(std::string stage, long total, bool quiet)
-      : stage_(std::move(stage)), total_(total), quiet_(quiet), tty_(isatty(fileno(stderr))), t0_(now_seconds()) {}
+      : stage_(std::move(stage)), total_(total), quiet_(quiet), tty_(stderr_is_tty()), t0_(now_seconds()) {}
   // Reports item `done` of total with a free-form detail ("loss 0.12 psnr 24.1").
   void update(long done, const std::string& detail) {
     if (quiet_) return;

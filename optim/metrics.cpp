@@ -1,0 +1,96 @@
+#include "optim/metrics.hpp"
+
+#include <cmath>
+#include <map>
+#include <tuple>
+
+#include "core/error.hpp"
+#include "core/parallel.hpp"
+#include "field/camera.hpp"
+
+namespace mneu::optim {
+
+using Eigen::Index;
+
+Tensorf edit_region_points(const Mesh& source, const Mesh& target, const EditDiff& diff) {
+  std::vector<Eigen::Vector3f> pts;
+  for (std::size_t i = 0; i < diff.target.size() && Index(i) < target.V.rows(); ++i)
+    if (diff.target[i] != TargetLabel::Unchanged || (i < diff.painted.size() && diff.painted[i]))
+      pts.push_back(target.V.row(Index(i)).transpose());
+  for (std::size_t i = 0; i < diff.source.size() && Index(i) < source.V.rows(); ++i)
+    if (diff.source[i] != SourceLabel::Unchanged) pts.push_back(source.V.row(Index(i)).transpose());
+  Tensorf P(Index(pts.size()), 3);
+  for (std::size_t i = 0; i < pts.size(); ++i) P.row(Index(i)) = pts[i].transpose();
+  return P;
+}
+
+std::vector<std::uint8_t> rays_near_points(const Tensorf& rays, const Tensorf& points, float margin) {
+  if (rays.cols() != 6 || (points.rows() > 0 && points.cols() != 3))
+    throw Error("rays_near_points: rays N x 6 and points M x 3 expected");
+  if (!(margin > 0)) throw Error("rays_near_points: margin must be > 0");
+  std::vector<std::uint8_t> near(std::size_t(rays.rows()), 0);
+  if (points.rows() == 0) return near;
+  // Merge points on a grid of h = margin / 4: one representative (the cell centre) per occupied cell.
+  const double h = margin / 4.0;
+  std::map<std::tuple<long, long, long>, int> cells;
+  for (Index i = 0; i < points.rows(); ++i) {
+    if (!points.row(i).allFinite()) throw Error("rays_near_points: point " + std::to_string(i) + " is not finite");
+    cells.emplace(std::make_tuple(long(std::floor(points(i, 0) / h)), long(std::floor(points(i, 1) / h)),
+                                  long(std::floor(points(i, 2) / h))),
+                  0);
+  }
+  std::vector<Eigen::Vector3d> rep;
+  rep.reserve(cells.size());
+  for (const auto& [c, unused] : cells)
+    rep.emplace_back((double(std::get<0>(c)) + 0.5) * h, (double(std::get<1>(c)) + 0.5) * h, (double(std::get<2>(c)) + 0.5) * h);
+  const double reach = double(margin) + 0.5 * std::sqrt(3.0) * h, reach2 = reach * reach;
+  parallel_chunks(std::size_t(rays.rows()), 256, [&](std::size_t b, std::size_t e, std::size_t) {
+    for (std::size_t r = b; r < e; ++r) {
+      const Eigen::Vector3d o = rays.row(Index(r)).head<3>().transpose().cast<double>();
+      Eigen::Vector3d d = rays.row(Index(r)).tail<3>().transpose().cast<double>();
+      const double dn = d.norm();
+      if (!(dn > 0)) continue;
+      d /= dn;
+      for (const Eigen::Vector3d& p : rep) {
+        const Eigen::Vector3d q = p - o;
+        const double t = std::max(0.0, q.dot(d));
+        if ((q - t * d).squaredNorm() <= reach2) {
+          near[r] = 1;
+          break;
+        }
+      }
+    }
+  });
+  return near;
+}
+
+PreservationReport preservation_psnr(const NeusModel& source, const NeusModel& edited, const Tensorf& region,
+                                     const PreservationOptions& opt) {
+  if (opt.views < 1 || opt.width < 1 || opt.height < 1) throw Error("preservation: views and size must be positive");
+  PreservationReport rep;
+  rep.views = opt.views;
+  rep.width = opt.width;
+  rep.height = opt.height;
+  rep.margin = opt.margin;
+  double se = 0;
+  for (const Camera& cam : sphere_cameras(opt.views, opt.radius, opt.width, opt.height, opt.fov_x, 0.3)) {
+    const Tensorf rays(camera_rays(cam));
+    const std::vector<std::uint8_t> near = rays_near_points(rays, region, opt.margin);
+    std::vector<Index> keep;
+    for (std::size_t i = 0; i < near.size(); ++i)
+      if (!near[i]) keep.push_back(Index(i));
+    rep.pixels_total += rays.rows();
+    if (keep.empty()) continue;
+    Tensorf kr(Index(keep.size()), 6);
+    for (std::size_t i = 0; i < keep.size(); ++i) kr.row(Index(i)) = rays.row(keep[i]);
+    const Tensorf a = render_rays(source, kr, opt.render).rgb, b = render_rays(edited, kr, opt.render).rgb;
+    se += (a - b).cast<double>().squaredNorm();
+    rep.pixels_kept += Index(keep.size());
+  }
+  if (rep.pixels_kept == 0) throw Error("preservation: every pixel's ray comes near the edited region; no pixel to compare");
+  rep.mse = se / (3.0 * double(rep.pixels_kept));
+  rep.psnr = rep.mse > 1e-10 ? std::min(100.0, -10.0 * std::log10(rep.mse)) : 100.0;
+  return rep;
+}
+
+}  // namespace mneu::optim

@@ -1,0 +1,49 @@
+#pragma once
+// optim/metrics.hpp: how well an edit did (issue 5 "Metrics").
+//
+// Preservation: the edited model should render like the source model wherever the edit is not.
+// preservation_psnr renders both models from `views` cameras on a sphere (sphere_cameras: a Fibonacci
+// lattice of radius `radius` looking at the origin) at width x height pixels and measures the PSNR
+// (peak 1, display colours) over the pixels whose rays stay farther than `margin` from every point of the
+// edited region (rays_near_points). The region is given as points (NeuS space): edit_region_points takes
+// the changed target vertices (moved, added, painted) and the changed source vertices (moved, removed)
+// of an EditDiff; scripted edits give theirs directly.
+#include <cstdint>
+#include <vector>
+
+#include "core/tensor.hpp"
+#include "field/model.hpp"
+#include "field/render.hpp"
+#include "mesh/edit_match.hpp"
+#include "mesh/mesh.hpp"
+
+namespace mneu::optim {
+
+Tensorf edit_region_points(const Mesh& source, const Mesh& target, const EditDiff& diff);
+
+// 1 for each ray (N x 6, unit or not) that comes within `margin` of some point: distance from the point
+// to the half-line o + t d, t >= 0. Points are first merged on a grid of margin / 4 (the test then uses
+// margin + the cell's half diagonal, so it never misses a point: conservative). Parallel, deterministic.
+std::vector<std::uint8_t> rays_near_points(const Tensorf& rays, const Tensorf& points, float margin);
+
+struct PreservationOptions {
+  int views = 6;
+  int width = 64, height = 64;
+  double radius = 2.5;
+  double fov_x = 0.9;
+  float margin = 0.1f;  // NeuS units
+  RenderOptions render;
+};
+
+struct PreservationReport {
+  double psnr = 0;    // dB over the kept pixels (capped at 100 when identical)
+  double mse = 0;
+  std::int64_t pixels_kept = 0, pixels_total = 0;
+  int views = 0, width = 0, height = 0;
+  float margin = 0;
+};
+
+PreservationReport preservation_psnr(const NeusModel& source, const NeusModel& edited, const Tensorf& region,
+                                     const PreservationOptions& opt = {});
+
+}  // namespace mneu::optim

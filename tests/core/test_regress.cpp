@@ -1,0 +1,38 @@
+// tests/core/test_regress.cpp: inputs found by fuzzing (or written to probe the same limits) under
+// tests/data/regress/<reader>/, each accepted or rejected with mneu::Error by the core readers; never a
+// crash, another exception, or an allocation the file cannot back (tools/test_sanitize.sh runs this
+// under ASan, whose allocator fails loudly on huge requests).
+#include <doctest/doctest.h>
+
+#include <filesystem>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "core/image.hpp"
+#include "core/npy.hpp"
+#include "core/pickle.hpp"
+#include "core/safetensors.hpp"
+#include "core/torch_checkpoint.hpp"
+#include "regress_util.hpp"
+
+using namespace mneu;
+
+TEST_CASE("regressions: .npy inputs are accepted or rejected with mneu::Error") {
+  CHECK(regress::each("npy", [](const std::string& p) { (void)parse_npy(read_file(p), p); }) > 0);
+}
+
+TEST_CASE("regressions: .npz inputs are accepted or rejected with mneu::Error") {
+  regress::each("npz", [](const std::string& p) { (void)read_npz(p); });
+}
+
+TEST_CASE("regressions: pickles are accepted or rejected with mneu::Error") {
+  CHECK(regress::each("pickle", [](const std::string& p) { (void)pickle::unpickle(read_file(p), p, "data.pkl"); }) > 0);
+}
+
+TEST_CASE("regressions: safetensors inputs are accepted or rejected with mneu::Error") {
+  CHECK(regress::each("safetensors", [](const std::string& p) { (void)parse_safetensors(read_file(p), p); }) > 0);
+}
+
+TEST_CASE("regressions: PNG inputs are accepted or rejected with mneu::Error") {
+  regress::each("png", [](const std::string& p) { (void)read_png(p); });
+}

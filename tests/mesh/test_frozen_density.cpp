@@ -1,0 +1,178 @@
+#include <doctest/doctest.h>
+
+#include "autodiff/backward.hpp"
+#include "autodiff/ops.hpp"
+#include "core/parallel.hpp"
+#include "field/camera.hpp"
+#include "mesh/colour_extraction.hpp"
+#include "mesh/extract.hpp"
+#include "mesh/frozen_density.hpp"
+#include "mesh/mesh.hpp"
+
+using namespace mneu;
+using Eigen::Index;
+
+namespace {
+
+RenderOptions small_render() {
+  RenderOptions ro;
+  ro.n_samples = 32;
+  ro.n_importance = 32;
+  ro.up_sample_steps = 2;
+  return ro;
+}
+
+Tensorf view_rays(int size) {
+  const Camera cam = look_at({0.3, -0.4, 2.4}, {0, 0, 0}, {0, 0, 1}, size, size, 0.9);
+  const RayBatch rb = camera_rays(cam);
+  return Tensorf(rb);
+}
+
+// A sharper density than the geometric init's inv_s = exp(3), as a trained model has.
+void sharpen(NeusModel& model, float variance) {
+  ad::Var<float> v = model.params().at("variance");
+  v.mutable_value().setConstant(variance);
+}
+
+ModelConfig small_with_background() {
+  ModelConfig c = ModelConfig::small();
+  c.nerf.enabled = true;
+  c.nerf.D = 3;
+  c.nerf.W = 32;
+  c.nerf.skips = {1};
+  return c;
+}
+
+}  // namespace
+
+TEST_CASE("frozen colours equal render_rays within the dropped weight mass, per ray (with and without background)") {
+  for (bool background : {false, true}) {
+    CAPTURE(background);
+    NeusModel model(background ? small_with_background() : ModelConfig::small(), 5);
+    sharpen(model, 0.5f);
+    const Tensorf rays = view_rays(12);
+    const RenderOptions ro = small_render();
+    const RenderResult full = render_rays(model, rays, ro);
+    // Exact cache (nothing dropped): equal to rounding.
+    const FrozenRays all = freeze_rays(model, rays, ro, 0.f);
+    const Tensorf c0 = frozen_colour_infer(model, all);
+    CHECK((c0 - full.rgb).cwiseAbs().maxCoeff() < 2e-5f);
+    CHECK((all.depth - full.depth).cwiseAbs().maxCoeff() < 1e-4f);
+    CHECK((all.weight_sum - full.weight_sum).cwiseAbs().maxCoeff() < 1e-5f);
+    CHECK(all.dropped.maxCoeff() == 0.f);
+    // Pruned caches: the bound |c_full - c_cached| <= dropped mass holds per ray and channel.
+    for (float mw : {1e-4f, 1e-3f, 1e-2f}) {
+      CAPTURE(mw);
+      const FrozenRays fr = freeze_rays(model, rays, ro, mw);
+      const Tensorf c = frozen_colour_infer(model, fr);
+      CHECK(fr.kept() < all.kept());  // something was dropped
+      CHECK(fr.dropped.maxCoeff() > 0.f);
+      int violations = 0;
+      for (Index r = 0; r < rays.rows(); ++r)
+        for (int ch = 0; ch < 3; ++ch)
+          if (std::abs(c(r, ch) - full.rgb(r, ch)) > fr.dropped(r, 0) + 2e-5f) ++violations;
+      CHECK(violations == 0);
+      MESSAGE("min_weight " << mw << ": kept " << fr.kept() << " of " << fr.total_samples << " samples, max dropped mass "
+                            << fr.dropped.maxCoeff() << ", max |error| " << (c - full.rgb).cwiseAbs().maxCoeff());
+    }
+  }
+}
+
+TEST_CASE("the taped frozen colour has the cache's value and the full taped path's gradient w.r.t. the colour network") {
+  NeusModel model(ModelConfig::small(), 6);
+  sharpen(model, 0.45f);
+  const Tensorf rays = view_rays(6);
+  const RenderOptions ro = small_render();
+  const FrozenRays fr = freeze_rays(model, rays, ro, 0.f);
+  Tensorf G = Tensorf::Random(rays.rows(), 3);  // a fixed linear functional of the colours
+  std::vector<ad::Var<float>> colour = model.group("color.");
+  // Cached path.
+  const ad::Var<float> cf = frozen_colour(model, fr);
+  CHECK((cf.value() - frozen_colour_infer(model, fr)).cwiseAbs().maxCoeff() < 1e-6f);
+  const auto g_cache = ad::grad(std::vector<ad::Var<float>>{ad::sum(ad::mul(cf, ad::constant(G)))}, colour);
+  // Full taped renderer.
+  const TrainRender tr = render_rays_train(model, rays, ro, 0);
+  const auto g_full = ad::grad(std::vector<ad::Var<float>>{ad::sum(ad::mul(tr.rgb, ad::constant(G)))}, colour);
+  REQUIRE(g_cache.size() == g_full.size());
+  double num = 0, den = 0;
+  for (std::size_t i = 0; i < colour.size(); ++i) {
+    num += (g_cache[i].value() - g_full[i].value()).squaredNorm();
+    den += g_full[i].value().squaredNorm();
+  }
+  CHECK(den > 0);
+  CHECK(std::sqrt(num / den) < 1e-4);
+  // Central finite differences on a few entries of the first colour layer.
+  ad::Var<float> v = model.params().at("color.lin0.weight_v");
+  const Tensorf gv = ad::grad(std::vector<ad::Var<float>>{ad::sum(ad::mul(frozen_colour(model, fr), ad::constant(G)))},
+                              std::vector<ad::Var<float>>{v})[0].value();
+  for (Index e : {Index(0), Index(7), Index(100)}) {
+    const float h = 1e-2f, x0 = v.value().data()[e];
+    v.mutable_value().data()[e] = x0 + h;
+    const double fp = (frozen_colour_infer(model, fr).array() * G.array()).cast<double>().sum();
+    v.mutable_value().data()[e] = x0 - h;
+    const double fm = (frozen_colour_infer(model, fr).array() * G.array()).cast<double>().sum();
+    v.mutable_value().data()[e] = x0;
+    const double fd = (fp - fm) / (2 * h);
+    CAPTURE(e);
+    CHECK(std::abs(fd - gv.data()[e]) <= 2e-3 + 2e-2 * std::abs(fd));
+  }
+}
+
+TEST_CASE("the frozen path reaches only the colour network; the taped extraction reaches the SDF network too") {
+  NeusModel model(ModelConfig::small(), 7);
+  sharpen(model, 0.45f);
+  const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const auto values = evaluate_grid(model, g);
+  const auto mt = marching_tets(g, values.data(), 0.f);
+  Mesh m;
+  m.V = mt.V;
+  m.F = mt.F;
+  const Tensorf N = vertex_normals(m);
+  ColourExtractionOptions co;
+  co.render = small_render();
+  const auto cams = sphere_cameras(4, 2.5, 32, 32, 0.9);
+  const VisiblePairs vp = visible_pairs(model, m.V, N, cams, co);
+  REQUIRE(vp.vertex.size() > 10);
+  const ColourExtraction ce = colour_extraction(model, m.V, N, cams, co);
+  const FrozenRays fr = freeze_rays(model, vp.rays, co.render, 1e-3f);
+  const ad::Var<float> cf = vertex_colours_frozen(model, vp, fr, m.V.rows());
+  const ad::Var<float> ct = vertex_colours_taped(model, vp, m.V.rows(), co);
+  // Both equal the extraction's colours: the taped one to rounding, the frozen one within the largest
+  // dropped mass (a mean of pair colours, each within its own bound).
+  CHECK((ct.value() - ce.C.leftCols(3)).cwiseAbs().maxCoeff() < 2e-5f);
+  CHECK((cf.value() - ce.C.leftCols(3)).cwiseAbs().maxCoeff() <= fr.dropped.maxCoeff() + 2e-5f);
+  const auto sdf = model.group("sdf.");
+  const auto col = model.group("color.");
+  std::vector<ad::Var<float>> both = sdf;
+  both.insert(both.end(), col.begin(), col.end());
+  auto norm_of = [](const std::vector<ad::Var<float>>& gs, std::size_t b, std::size_t e) {
+    double s = 0;
+    for (std::size_t i = b; i < e; ++i) s += gs[i].value().squaredNorm();
+    return s;
+  };
+  const auto gf = ad::grad(std::vector<ad::Var<float>>{ad::sum(cf)}, both);
+  const auto gt = ad::grad(std::vector<ad::Var<float>>{ad::sum(ct)}, both);
+  CHECK(norm_of(gf, 0, sdf.size()) == 0.0);
+  CHECK(norm_of(gf, sdf.size(), both.size()) > 0.0);
+  CHECK(norm_of(gt, 0, sdf.size()) > 0.0);
+  CHECK(norm_of(gt, sdf.size(), both.size()) > 0.0);
+}
+
+TEST_CASE("freeze_rays gives the same bytes with 1 and 2 threads") {
+  NeusModel model(ModelConfig::small(), 8);
+  const Tensorf rays = view_rays(24);  // 576 rays: three chunks of 256
+  RenderOptions ro = small_render();
+  FrozenRays a, b;
+  {
+    ThreadScope t(1);
+    a = freeze_rays(model, rays, ro, 1e-3f);
+  }
+  {
+    ThreadScope t(2);
+    b = freeze_rays(model, rays, ro, 1e-3f);
+  }
+  CHECK(a.offset == b.offset);
+  CHECK((a.weights.array() == b.weights.array()).all());
+  CHECK((a.features.array() == b.features.array()).all());
+  CHECK((a.constant_rgb.array() == b.constant_rgb.array()).all());
+}

@@ -1,0 +1,144 @@
+#include <doctest/doctest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include <nlohmann/json.hpp>
+
+#include "cli_util.hpp"
+#include "core/atomic_file.hpp"
+#include "core/npy.hpp"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+fs::path fresh(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_batch" / name;
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+// A 12^3 sphere SDF: `mneu extract --grid` on it takes milliseconds.
+std::string sphere_npy(const fs::path& d) {
+  const int n = 12;
+  std::vector<float> v(std::size_t(n) * n * n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j)
+      for (int k = 0; k < n; ++k) {
+        const float x = -1 + 2.f * i / (n - 1), y = -1 + 2.f * j / (n - 1), z = -1 + 2.f * k / (n - 1);
+        v[(std::size_t(i) * n + j) * n + k] = std::sqrt(x * x + y * y + z * z) - 0.6f;
+      }
+  const std::string p = (d / "s.npy").string();
+  mneu::write_npy(p, v.data(), {n, n, n});
+  return p;
+}
+
+json read_json(const fs::path& p) { return json::parse(mneu::read_file(p.string())); }
+
+std::string ok_job(const std::string& id, const std::string& npy) {
+  return json{{"id", id}, {"argv", {"extract", "--grid", npy, "-o", "mesh.ply", "-q"}}}.dump();
+}
+
+}  // namespace
+
+TEST_CASE("mneu batch --shard i/n partitions the jobs: every job in exactly one shard, j % n == i") {
+  const fs::path d = fresh("shard");
+  const std::string npy = sphere_npy(d);
+  const int n_jobs = 7, n = 3;
+  {
+    std::ofstream m(d / "m.jsonl");
+    for (int j = 0; j < n_jobs; ++j) m << ok_job("e" + std::to_string(j), npy) << "\n";
+  }
+  std::multiset<std::string> seen;
+  for (int i = 0; i < n; ++i) {
+    auto r = run_cli("batch " + (d / "m.jsonl").string() + " -o " + (d / "out").string() + " --shard " + std::to_string(i) + "/" +
+                     std::to_string(n));
+    CHECK(r.status == 0);
+    const json s = read_json(d / "out" / ("summary-" + std::to_string(i) + "-of-3.json"));
+    for (const auto& jb : s["jobs"]) {
+      CHECK(jb["index"].get<int>() % n == i);
+      CHECK(jb["status"] == "done");
+      seen.insert(jb["id"].get<std::string>());
+    }
+  }
+  CHECK(seen.size() == std::size_t(n_jobs));  // union = all, each once (disjoint)
+  for (int j = 0; j < n_jobs; ++j) {
+    CHECK(seen.count("e" + std::to_string(j)) == 1);
+    const fs::path jd = d / "out" / ("e" + std::to_string(j));
+    CHECK(fs::exists(jd / "mesh.ply"));  // relative -o lands in the job's directory
+    CHECK(fs::exists(jd / "config.json"));
+    CHECK(fs::exists(jd / "log.txt"));
+    CHECK(read_json(jd / "status.json")["status"] == "done");
+  }
+  // A bad shard is bad usage.
+  CHECK(run_cli("batch " + (d / "m.jsonl").string() + " -o " + (d / "out").string() + " --shard 3/3").status == 2);
+  CHECK(run_cli("batch " + (d / "m.jsonl").string() + " -o " + (d / "out").string() + " --shard x").status == 2);
+}
+
+TEST_CASE("mneu batch: a failing job does not stop the others, and a re-run skips the jobs already done") {
+  const fs::path d = fresh("fail");
+  const std::string npy = sphere_npy(d);
+  {
+    std::ofstream m(d / "m.jsonl");
+    m << ok_job("first", npy) << "\n";
+    m << json{{"id", "broken"}, {"argv", {"extract", "--grid", (d / "missing.npy").string(), "-o", "x.ply"}}}.dump() << "\n";
+    m << "\n";  // blank lines are not jobs
+    m << json{{"id", "third"}, {"cmd", "extract"}, {"args", {{"grid", npy}, {"output", "m.ply"}, {"res", 12}}}}.dump() << "\n";
+  }
+  const std::string cmd = "batch " + (d / "m.jsonl").string() + " -o " + (d / "out").string();
+  auto r = run_cli(cmd);
+  CHECK(r.status == 1);
+  const json s = read_json(d / "out" / "summary.json");
+  REQUIRE(s["jobs"].size() == 3);
+  CHECK(s["jobs"][0]["status"] == "done");
+  CHECK(s["jobs"][1]["status"] == "failed");
+  CHECK(s["jobs"][1]["exit_code"] == 1);
+  CHECK(s["jobs"][2]["status"] == "done");
+  CHECK(s["failed"] == 1);
+  CHECK(fs::exists(d / "out" / "third" / "m.ply"));
+  CHECK(read_json(d / "out" / "broken" / "status.json")["status"] == "failed");
+  CHECK(mneu::read_file((d / "out" / "broken" / "log.txt").string()).find("missing.npy") != std::string::npos);
+  // Re-run: the done jobs are skipped (their outputs untouched), the failed one runs again.
+  const auto t_first = fs::last_write_time(d / "out" / "first" / "mesh.ply");
+  auto r2 = run_cli(cmd);
+  CHECK(r2.status == 1);
+  const json s2 = read_json(d / "out" / "summary.json");
+  CHECK(s2["jobs"][0]["status"] == "skipped");
+  CHECK(s2["jobs"][1]["status"] == "failed");
+  CHECK(s2["jobs"][2]["status"] == "skipped");
+  CHECK(s2["skipped"] == 2);
+  CHECK(fs::last_write_time(d / "out" / "first" / "mesh.ply") == t_first);
+}
+
+TEST_CASE("mneu batch: a malformed manifest line is an error naming the line, and nothing runs") {
+  const fs::path d = fresh("bad");
+  const std::string npy = sphere_npy(d);
+  auto write = [&](const std::vector<std::string>& lines) {
+    std::ofstream m(d / "m.jsonl");
+    for (const auto& l : lines) m << l << "\n";
+  };
+  const std::string cmd = "batch " + (d / "m.jsonl").string() + " -o " + (d / "out").string();
+  write({ok_job("a", npy), ok_job("b", npy), "{\"id\": \"c\", \"argv\": [\"extract\""});
+  auto r = run_cli(cmd);
+  CHECK(r.status == 1);
+  CHECK(r.out.find("line 3") != std::string::npos);
+  CHECK(!fs::exists(d / "out" / "a"));  // the whole manifest is checked before any job runs
+  write({ok_job("a", npy), ok_job("a", npy)});
+  r = run_cli(cmd);
+  CHECK(r.status == 1);
+  CHECK(r.out.find("line 2") != std::string::npos);
+  CHECK(r.out.find("earlier line") != std::string::npos);
+  write({"{\"id\": \"x\", \"argv\": [\"no-such-command\"]}"});
+  r = run_cli(cmd);
+  CHECK(r.status == 1);
+  CHECK(r.out.find("not a mneu subcommand") != std::string::npos);
+  write({"{\"id\": \"../up\", \"argv\": [\"extract\"]}"});
+  CHECK(run_cli(cmd).status == 1);
+  write({"{\"id\": \"x\", \"argv\": [\"extract\"], \"cmd\": \"extract\"}"});
+  CHECK(run_cli(cmd).status == 1);
+  CHECK(!fs::exists(d / "out" / "a"));
+}

@@ -1,0 +1,165 @@
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <limits>
+
+#include <nlohmann/json.hpp>
+
+#include "cli_util.hpp"
+#include "core/atomic_file.hpp"
+#include "mesh/ply.hpp"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+fs::path fresh(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_grad" / name;
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+// A UV sphere of radius r (NeuS space, untagged), optionally coloured.
+mneu::Mesh uv_sphere(float r, int nu, int nv, bool colour) {
+  mneu::Mesh m;
+  const int nvert = 2 + nu * (nv - 1);
+  m.V.resize(nvert, 3);
+  m.V.row(0) << 0, 0, r;
+  m.V.row(1) << 0, 0, -r;
+  for (int j = 1; j < nv; ++j)
+    for (int i = 0; i < nu; ++i) {
+      const double th = M_PI * j / nv, ph = 2 * M_PI * i / nu;
+      m.V.row(2 + (j - 1) * nu + i) << float(r * std::sin(th) * std::cos(ph)), float(r * std::sin(th) * std::sin(ph)),
+          float(r * std::cos(th));
+    }
+  std::vector<std::array<int, 3>> f;
+  auto id = [&](int j, int i) { return 2 + (j - 1) * nu + (i % nu); };
+  for (int i = 0; i < nu; ++i) f.push_back({0, id(1, i), id(1, i + 1)});
+  for (int j = 1; j < nv - 1; ++j)
+    for (int i = 0; i < nu; ++i) {
+      f.push_back({id(j, i), id(j + 1, i), id(j + 1, i + 1)});
+      f.push_back({id(j, i), id(j + 1, i + 1), id(j, i + 1)});
+    }
+  for (int i = 0; i < nu; ++i) f.push_back({1, id(nv - 1, i + 1), id(nv - 1, i)});
+  m.F.resize(Eigen::Index(f.size()), 3);
+  for (std::size_t k = 0; k < f.size(); ++k) m.F.row(Eigen::Index(k)) << f[k][0], f[k][1], f[k][2];
+  if (colour) {
+    m.C.resize(nvert, 4);
+    for (int k = 0; k < nvert; ++k) m.C.row(k) << (m.V(k, 0) > 0 ? 1.f : 0.2f), 0.3f, 0.3f, 1.f;
+  }
+  return m;
+}
+
+// Mean Chamfer in double, by brute force (independent of mneu's k-d trees and tape).
+double chamfer_mean(const std::vector<Eigen::Vector3d>& P, const std::vector<Eigen::Vector3d>& Q) {
+  double a = 0, b = 0;
+  for (const auto& p : P) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& q : Q) best = std::min(best, (p - q).squaredNorm());
+    a += best;
+  }
+  for (const auto& q : Q) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& p : P) best = std::min(best, (p - q).squaredNorm());
+    b += best;
+  }
+  return a / double(P.size()) + b / double(Q.size());
+}
+
+const std::vector<float>& scalar(const mneu::Mesh& m, const std::string& name) {
+  for (const auto& [n, v] : m.scalars)
+    if (n == name) return v;
+  FAIL("no scalar " << name);
+  static std::vector<float> none;
+  return none;
+}
+
+}  // namespace
+
+TEST_CASE("mneu grad: the per-vertex gradient written equals dChamfer/dV by finite differences") {
+  const fs::path d = fresh("geometry");
+  const std::string model = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
+  const mneu::Mesh target = uv_sphere(0.45f, 24, 12, false);
+  mneu::write_ply((d / "t.ply").string(), target);
+  const std::string out = (d / "g.ply").string(), tr = (d / "trace.txt").string();
+  // --samples 0: the target samples are the target's vertices, so the test knows them.
+  auto r = run_cli("grad " + model + " --target " + (d / "t.ply").string() + " -o " + out + " --space neus --samples 0" +
+                   " --octree-depth 5 --eikonal-points 64 --trace " + tr + " --json");
+  REQUIRE(r.status == 0);
+  const mneu::Mesh g = mneu::read_ply(out);
+  REQUIRE(g.V.rows() > 50);
+  REQUIRE(g.has_colors());
+  const auto &gx = scalar(g, "gx"), &gy = scalar(g, "gy"), &gz = scalar(g, "gz"), &mag = scalar(g, "grad_mag");
+  std::vector<Eigen::Vector3d> P, Q;
+  for (Eigen::Index i = 0; i < g.V.rows(); ++i) P.push_back(g.V.row(i).transpose().cast<double>());
+  for (Eigen::Index i = 0; i < target.V.rows(); ++i) Q.push_back(target.V.row(i).transpose().cast<double>());
+  // Central differences on 25 vertices spread over the mesh, every coordinate.
+  const double h = 1e-6;
+  double max_err = 0, max_g = 0;
+  for (int k = 0; k < 25; ++k) {
+    const std::size_t i = std::size_t(k) * P.size() / 25;
+    const float gi[3] = {gx[i], gy[i], gz[i]};
+    CHECK(mag[i] == doctest::Approx(std::sqrt(gi[0] * gi[0] + gi[1] * gi[1] + gi[2] * gi[2])).epsilon(1e-5));
+    for (int c = 0; c < 3; ++c) {
+      std::vector<Eigen::Vector3d> Pp = P, Pm = P;
+      Pp[i][c] += h;
+      Pm[i][c] -= h;
+      const double fd = (chamfer_mean(Pp, Q) - chamfer_mean(Pm, Q)) / (2 * h);
+      max_err = std::max(max_err, std::abs(fd - double(gi[c])));
+      max_g = std::max(max_g, std::abs(fd));
+    }
+  }
+  CHECK(max_g > 0);
+  CHECK(max_err <= 1e-3 * max_g + 1e-7);
+  // The report: SDF parameters only, with non-zero gradients; the trace names the Chamfer op.
+  const json rep = json::parse(r.out.substr(r.out.find('{'), r.out.rfind('}') - r.out.find('{') + 1));
+  REQUIRE(rep["params"].size() > 0);
+  double total = 0;
+  for (const auto& p : rep["params"]) {
+    CHECK(p["name"].get<std::string>().rfind("sdf.", 0) == 0);
+    total += p["grad_norm"].get<double>();
+  }
+  CHECK(total > 0);
+  const std::string t = mneu::read_file(tr);
+  CHECK(t.find("chamfer") != std::string::npos);
+  CHECK(t.find(" vertices") != std::string::npos);  // the vertex leaf, by name
+}
+
+TEST_CASE("mneu grad --mode color: dL/dcolour on seen vertices only, colour-network norms") {
+  const fs::path d = fresh("color");
+  const std::string model = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
+  // The model's own surface (so the depth test passes), painted: red where x > 0.
+  REQUIRE(run_cli("extract " + model + " -o " + (d / "s.ply").string() + " --res 24 --space neus -q").status == 0);
+  mneu::Mesh t = mneu::read_ply((d / "s.ply").string());
+  t.C.resize(t.V.rows(), 4);
+  for (Eigen::Index k = 0; k < t.V.rows(); ++k) t.C.row(k) << (t.V(k, 0) > 0 ? 1.f : 0.5f), 0.3f, 0.3f, 1.f;
+  mneu::write_ply((d / "t.ply").string(), t);
+  const std::string out = (d / "g.ply").string();
+  auto r = run_cli("grad " + model + " --target " + (d / "t.ply").string() + " -o " + out +
+                   " --mode color --views 4 --pairs 48 --space neus --json");
+  REQUIRE(r.status == 0);
+  const mneu::Mesh g = mneu::read_ply(out);
+  const auto &views = scalar(g, "views"), &mag = scalar(g, "grad_mag");
+  int seen = 0;
+  for (std::size_t i = 0; i < views.size(); ++i) {
+    if (views[i] == 0) CHECK(mag[i] == 0);
+    seen += views[i] > 0;
+  }
+  CHECK(seen > 0);
+  const json rep = json::parse(r.out.substr(r.out.find('{'), r.out.rfind('}') - r.out.find('{') + 1));
+  double total = 0;
+  for (const auto& p : rep["params"]) {
+    CHECK(p["name"].get<std::string>().rfind("color.", 0) == 0);
+    total += p["grad_norm"].get<double>();
+  }
+  CHECK(total > 0);
+  // A mesh without colours is an error, and nothing is written.
+  mneu::write_ply((d / "nc.ply").string(), uv_sphere(0.45f, 16, 8, false));
+  r = run_cli("grad " + model + " --target " + (d / "nc.ply").string() + " -o " + (d / "x.ply").string() + " --mode color");
+  CHECK(r.status == 1);
+  CHECK(r.out.find("no vertex colours") != std::string::npos);
+  CHECK(!fs::exists(d / "x.ply"));
+}

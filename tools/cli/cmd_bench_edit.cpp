@@ -1,0 +1,183 @@
+// mneu bench edit: the editing pipeline's figures (issue 5), never run as a test.
+//  1. Per octree depth (7, 8, 9 by default) on the reference 8 x 256 network (geometric init): time per
+//     geometry-edit iteration (octree nodes evaluated, marching tets, Chamfer, backward, Eikonal, Adam)
+//     and the peak RSS after that depth (peak of the process so far: depths run coarse to fine); and the
+//     colour edit's time per iteration on the frozen-density cache and the cache's build time.
+//  2. The four scripted edits (optim/scripted_edits.hpp) end to end on a model of the built-in scene
+//     (--model, default tests/data/models/scene_small.safetensors): source mesh extracted at --res with
+//     colours from --views sphere cameras; add / remove / deform run the geometry edit at --depths,
+//     paint the colour edit; reports Chamfer before/after (and the cut), painted colour error
+//     before/after, preservation PSNR, and wall time.
+#include <cstdio>
+#include <filesystem>
+
+#include <nlohmann/json.hpp>
+
+#include "core/sysinfo.hpp"
+#include "field/camera.hpp"
+#include "field/model.hpp"
+#include "mesh/colour_extraction.hpp"
+#include "mesh/extract.hpp"
+#include "mesh/grid.hpp"
+#include "mesh/marching_tets.hpp"
+#include "optim/colour_edit.hpp"
+#include "optim/geometry_edit.hpp"
+#include "optim/metrics.hpp"
+#include "optim/scripted_edits.hpp"
+#include "tools/cli/common.hpp"
+
+namespace mneu::cli {
+namespace {
+
+struct Opts {
+  std::string model;
+  std::vector<int> depths{7, 8, 9};
+  int depth_iters = 5;     // timed iterations per depth on the reference network
+  int iters = 100;         // geometry iterations per depth for the scripted edits
+  int color_iters = 1000;  // colour iterations for the paint edit
+  int res = 96, views = 32;
+  int metrics_views = 6, metrics_size = 64;
+  bool skip_reference = false, skip_edits = false, json = false;
+};
+
+Mesh extract_mesh(const NeusModel& model, int res) {
+  const RegularGrid g = make_grid(res, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const auto values = evaluate_grid(model, g);
+  const auto r = marching_tets(g, values.data(), 0.f);
+  Mesh m;
+  m.V = r.V;
+  m.F = r.F;
+  return m;
+}
+
+double mb(std::uint64_t b) { return double(b) / 1048576.0; }
+
+nlohmann::json bench_reference(const Opts& o, const Globals& g) {
+  nlohmann::json out = nlohmann::json::array();
+  NeusModel model(ModelConfig::neus(), g.seed + 1);
+  const Mesh source = extract_mesh(model, 64);
+  // Target: the source deformed (the top pulled up), a typical local edit.
+  optim::ScriptedEditOptions so;
+  so.body_centre = Eigen::Vector3d::Zero();
+  so.body_radius = source.V.rowwise().norm().maxCoeff();
+  const auto e = optim::make_scripted_edit(source, optim::ScriptedEditKind::Deform, so);
+  std::printf("reference network (SDF 8 x 256, colour 4 x 256, background NeRF), geometric init; source %lld vertices\n",
+              (long long)source.V.rows());
+  std::printf("%-6s %10s %10s %14s %14s\n", "depth", "nodes", "s/iter", "vertices/iter", "peak RSS MB");
+  for (int d : o.depths) {
+    NeusModel m = model.clone();
+    optim::GeometryEditOptions go;
+    go.depths = {d};
+    go.iters_per_depth = o.depth_iters;
+    go.seed = g.seed;
+    std::vector<double> t;
+    std::int64_t verts = 0;
+    double last = now_seconds();
+    const auto rep = optim::geometry_edit(m, source, e.target, go, [&](const optim::GeometryEditProgress& p) {
+      const double now = now_seconds();
+      t.push_back(now - last);
+      last = now;
+      verts = p.vertices;
+    });
+    // The first iteration's time includes the octree build and the Chamfer before: report the rest.
+    double s = 0;
+    for (std::size_t i = t.size() > 1 ? 1 : 0; i < t.size(); ++i) s += t[i];
+    const double per = s / double(t.size() > 1 ? t.size() - 1 : 1);
+    std::printf("%-6d %10lld %10.2f %14lld %14.0f\n", d, (long long)rep.nodes_per_depth[0], per, (long long)verts,
+                mb(peak_rss_bytes()));
+    std::fflush(stdout);
+    out.push_back({{"depth", d}, {"nodes", rep.nodes_per_depth[0]}, {"seconds_per_iter", per}, {"vertices", verts},
+                   {"peak_rss_mb", mb(peak_rss_bytes())}});
+  }
+  return out;
+}
+
+nlohmann::json bench_edits(const Opts& o, const Globals& g) {
+  const std::string path = o.model.empty() ? std::string("tests/data/models/scene_small.safetensors") : o.model;
+  if (!std::filesystem::exists(path)) throw Error(path, "", "not found: pass --model (a model of the built-in scene, `mneu train builtin`)");
+  const NeusModel base = load_model(path);
+  const double t0 = now_seconds();
+  Mesh src = extract_mesh(base, o.res);
+  const auto cams = sphere_cameras(o.views, 2.5, 256, 256, 0.9);
+  src.C = colour_extraction(base, src.V, vertex_normals(src), cams).C;
+  std::printf("\nscripted edits on %s: source %lld vertices (grid %d, colours from %d views, %.1f s)\n", path.c_str(),
+              (long long)src.V.rows(), o.res, o.views, now_seconds() - t0);
+  optim::PreservationOptions po;
+  po.views = o.metrics_views;
+  po.width = po.height = o.metrics_size;
+  nlohmann::json out = nlohmann::json::array();
+  for (auto kind : optim::kAllScriptedEdits) {
+    const auto e = optim::make_scripted_edit(src, kind);
+    std::printf("%s\n", e.description.c_str());
+    NeusModel model = base.clone();
+    nlohmann::json j{{"edit", optim::to_string(kind)}, {"description", e.description}};
+    const double t1 = now_seconds();
+    if (e.geometry) {
+      optim::GeometryEditOptions go;
+      go.depths = o.depths;
+      go.iters_per_depth = o.iters;
+      go.seed = g.seed;
+      const auto rep = optim::geometry_edit(model, src, e.target, go);
+      std::printf("  mean Chamfer %.4e -> %.4e (%.1fx cut)\n", rep.chamfer_before, rep.chamfer_after,
+                  rep.chamfer_before / std::max(rep.chamfer_after, 1e-30));
+      j["chamfer_before"] = rep.chamfer_before;
+      j["chamfer_after"] = rep.chamfer_after;
+      j["nodes_per_depth"] = rep.nodes_per_depth;
+    } else {
+      optim::ColourEditOptions co;
+      co.iters = o.color_iters;
+      co.seed = g.seed;
+      const auto rep = optim::colour_edit(model, e.target, e.painted, cams, co);
+      std::printf("  painted error %.4f -> %.4f (per pair %.4f -> %.4f), unpainted %.4f -> %.4f; %lld pairs, cache %lld of "
+                  "%lld samples, %.1f s cache, %.1f ms/iter\n",
+                  rep.painted_error_before, rep.painted_error_after, rep.painted_pair_error_before,
+                  rep.painted_pair_error_after, rep.unpainted_error_before, rep.unpainted_error_after,
+                  (long long)rep.pairs, (long long)rep.cached_samples, (long long)rep.total_samples, rep.seconds_cache,
+                  rep.seconds_per_iter * 1e3);
+      j["painted_error_before"] = rep.painted_error_before;
+      j["painted_error_after"] = rep.painted_error_after;
+      j["unpainted_error_before"] = rep.unpainted_error_before;
+      j["unpainted_error_after"] = rep.unpainted_error_after;
+      j["colour_seconds_per_iter"] = rep.seconds_per_iter;
+    }
+    const double secs = now_seconds() - t1;
+    const auto pr = optim::preservation_psnr(base, model, e.region, po);
+    std::printf("  preservation PSNR %.2f dB (%lld of %lld pixels, %d views %dx%d); %.1f s\n", pr.psnr,
+                (long long)pr.pixels_kept, (long long)pr.pixels_total, pr.views, pr.width, pr.height, secs);
+    std::fflush(stdout);
+    j["preservation_psnr"] = pr.psnr;
+    j["seconds"] = secs;
+    out.push_back(j);
+  }
+  return out;
+}
+
+int bench_edit(const Opts& o, const Globals& g) {
+  nlohmann::json j;
+  if (!o.skip_reference) j["reference_depths"] = bench_reference(o, g);
+  if (!o.skip_edits) j["scripted_edits"] = bench_edits(o, g);
+  j["peak_rss_mb"] = mb(peak_rss_bytes());
+  if (o.json) std::printf("%s\n", j.dump(2).c_str());
+  return 0;
+}
+
+RegisterBench reg("edit", "editing: time per iteration and peak RSS per octree depth (reference network); the four scripted edits end to end",
+                  [](CLI::App& sub, Globals& g) -> Runner {
+                    auto o = std::make_shared<Opts>();
+                    sub.add_option("--model", o->model, "a model of the built-in scene (default tests/data/models/scene_small.safetensors)");
+                    sub.add_option("--depths", o->depths, "octree depths")->delimiter(',')->capture_default_str();
+                    sub.add_option("--depth-iters", o->depth_iters, "timed iterations per depth (reference network)")->capture_default_str();
+                    sub.add_option("--iters", o->iters, "geometry iterations per depth (scripted edits)")->capture_default_str();
+                    sub.add_option("--color-iters", o->color_iters, "colour iterations (paint)")->capture_default_str();
+                    sub.add_option("--res", o->res, "source mesh grid resolution")->capture_default_str();
+                    sub.add_option("--views", o->views, "cameras for colours")->capture_default_str();
+                    sub.add_option("--metrics-views", o->metrics_views, "preservation views")->capture_default_str();
+                    sub.add_option("--metrics-size", o->metrics_size, "preservation image size")->capture_default_str();
+                    sub.add_flag("--skip-reference", o->skip_reference, "skip the per-depth timing");
+                    sub.add_flag("--skip-edits", o->skip_edits, "skip the scripted edits");
+                    sub.add_flag("--json", o->json, "also print JSON");
+                    return [o, &g] { return bench_edit(*o, g); };
+                  });
+
+}  // namespace
+}  // namespace mneu::cli

@@ -1,0 +1,118 @@
+// mneu bench train: train a NeuS model on the built-in scene and report held-out PSNR against wall time.
+//
+// Training views: make_scene_dataset(views, size, seed + 1) exactly as `mneu train builtin` makes them
+// (so a model written with -o is the one `mneu train builtin` with the same options writes). Held-out
+// views: a turntable at 30 degrees elevation (write_scene_dataset's test split convention), none of them a
+// training view. Two PSNRs per evaluation: masked (object pixels only, the stricter figure) and full
+// image (background pixels included, the usual NeRF-synthetic figure).
+#include <cmath>
+#include <cstdio>
+#include <memory>
+
+#include <nlohmann/json.hpp>
+
+#include "core/sysinfo.hpp"
+#include "field/camera.hpp"
+#include "field/dataset.hpp"
+#include "field/model.hpp"
+#include "field/scene.hpp"
+#include "optim/train.hpp"
+#include "tools/cli/common.hpp"
+#include "tools/cli/io_util.hpp"
+
+namespace mneu::cli {
+namespace {
+
+struct Opts {
+  std::string preset = "small", out;
+  long iters = 3000;
+  int rays = 256, samples = 32, importance = 32, upsteps = 2;
+  double lr = 1e-3;
+  int views = 48, size = 64, eval_views = 8, eval_every = 500;
+  bool json = false, force = false;
+};
+
+Dataset held_out(int views, int size, std::uint64_t seed) {
+  // A 30-degree turntable at the training distance and fov, its azimuths offset from any regular step.
+  const SceneDatasetOptions so;
+  const double az0 = 21.0 + 5.7 * double(seed % 7) + 180.0 / views;
+  return make_scene_dataset(ProceduralScene(), orbit_cameras(views, so.radius, 30.0, size, size, so.fov_x, az0), so);
+}
+
+int run(const Opts& o, const Globals& g) {
+  if (!o.out.empty()) check_output(o.out, {}, o.force);
+  const ProceduralScene scene;
+  const Dataset ds = make_scene_dataset(scene, o.views, o.size, o.size, g.seed + 1, SceneDatasetOptions{});
+  const Dataset eval = held_out(o.eval_views, o.size, g.seed);
+  Dataset eval_full = eval;
+  eval_full.masks.clear();
+  ModelConfig cfg = ModelConfig::preset(o.preset);
+  cfg.scale_mat = ds.scale_mat;
+  NeusModel model(cfg, g.seed);
+  optim::TrainOptions to;
+  to.iters = o.iters;
+  to.batch_rays = o.rays;
+  to.lr = o.lr;
+  to.seed = g.seed;
+  to.render.n_samples = o.samples;
+  to.render.n_importance = o.importance;
+  to.render.up_sample_steps = o.upsteps;
+  to.checkpoint_every = 0;
+  RenderOptions ro = to.render;
+  ro.perturb = false;
+  nlohmann::json rows = nlohmann::json::array();
+  double t_train = 0, t_last = now_seconds();
+  if (!o.json)
+    std::printf("bench train: preset %s, %d views %dx%d, %d rays, %d+%d samples, lr %.1e; held-out %d views\n"
+                "%8s %10s %10s %12s %12s\n",
+                o.preset.c_str(), o.views, o.size, o.size, o.rays, o.samples, o.importance, o.lr, o.eval_views,
+                "iter", "train_s", "batch_dB", "masked_dB", "full_dB");
+  float batch_psnr = 0;
+  auto evaluate = [&](long it) {
+    const double m = optim::evaluate_psnr(model, eval, 1, 1000, ro);
+    const double f = optim::evaluate_psnr(model, eval_full, 1, 1000, ro);
+    rows.push_back({{"iter", it}, {"train_s", t_train}, {"batch_psnr", batch_psnr}, {"masked_psnr", m},
+                    {"full_psnr", f}});
+    if (!o.json) std::printf("%8ld %10.1f %10.2f %12.2f %12.2f\n", it, t_train, batch_psnr, m, f);
+    std::fflush(stdout);
+  };
+  optim::train(model, ds, to, [&](const optim::TrainProgress& p) {
+    const double now = now_seconds();
+    t_train += now - t_last;
+    batch_psnr = p.psnr;
+    if (p.iter % o.eval_every == 0 || p.iter == o.iters) evaluate(p.iter);
+    t_last = now_seconds();  // evaluation time is not training time
+  });
+  if (!o.out.empty()) save_model(model, o.out);
+  nlohmann::json j = {{"preset", o.preset}, {"iters", o.iters}, {"rays", o.rays}, {"lr", o.lr},
+                      {"views", o.views}, {"size", o.size}, {"rows", rows},
+                      {"peak_rss_mb", double(peak_rss_bytes()) / 1048576.0}};
+  if (o.json) std::printf("%s\n", j.dump(2).c_str());
+  else std::printf("peak RSS %.0f MB%s%s\n", double(peak_rss_bytes()) / 1048576.0,
+                   o.out.empty() ? "" : ", wrote ", o.out.c_str());
+  return 0;
+}
+
+RegisterBench reg("train", "train the small preset on the built-in scene: held-out PSNR against wall time",
+                  [](CLI::App& sub, Globals& g) -> Runner {
+                    auto o = std::make_shared<Opts>();
+                    sub.add_option("--preset", o->preset, "network sizes: small | neus")->capture_default_str();
+                    sub.add_option("--iters", o->iters, "iterations")->capture_default_str()->check(CLI::PositiveNumber);
+                    sub.add_option("--rays", o->rays, "rays per batch")->capture_default_str()->check(CLI::PositiveNumber);
+                    sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
+                    sub.add_option("--samples", o->samples, "coarse samples per ray")->capture_default_str();
+                    sub.add_option("--importance", o->importance, "up-sampled samples per ray")->capture_default_str();
+                    sub.add_option("--up-steps", o->upsteps, "up-sampling steps")->capture_default_str();
+                    sub.add_option("--views", o->views, "training views")->capture_default_str();
+                    sub.add_option("--size", o->size, "image width and height")->capture_default_str();
+                    sub.add_option("--eval-views", o->eval_views, "held-out views")->capture_default_str();
+                    sub.add_option("--eval-every", o->eval_every, "iterations between evaluations")
+                        ->capture_default_str()->check(CLI::PositiveNumber);
+                    sub.add_option("-o,--output", o->out, "also write the trained model");
+                    sub.add_flag("--force", o->force, "overwrite an existing output");
+                    sub.add_flag("--json", o->json, "print JSON");
+                    return [o, &g]() { return run(*o, g); };
+                  });
+
+}  // namespace
+}  // namespace mneu::cli

@@ -1,0 +1,358 @@
+// mneu grad: the gradient of ONE editing step, as per-vertex data on a mesh and per-parameter norms.
+//
+// --mode geometry (optim/geometry_edit.hpp, first step at --octree-depth): an octree built from the
+// source and target vertices, marching tets on the SDF at its nodes, and
+//   L = Chamfer_mean(extracted vertices V, target samples) + eikonal * mean((|grad f| - 1)^2)
+// (Eikonal at --eikonal-points target samples, as the edit's first iteration draws them).
+// The output is the extracted mesh with per-vertex scalars gx gy gz = dL/dV (in the coordinates of the
+// written file: NeuS space with --space neus; world: A^-T dL/dV_neus for scale_mat's 3x3 part A) and
+// grad_mag = |dL/dV|. The parameter table is that of the SDF network (the only one the edit trains).
+//
+// --mode color (optim/colour_edit.hpp): the visible (vertex, camera) pairs of colour extraction over
+// --views cameras (at most --pairs of them, evenly spaced over the list), rendered with the tape; the
+// extracted colour c_v of a vertex is the mean of its pairs' colours and
+//   L = color_weight * mean over seen vertices and channels of (c_v - target colour_v)^2.
+// The output is the target mesh with gr gg gb = dL/dc_v (zero for vertices no selected pair sees),
+// grad_mag = |dL/dc_v| and views (pairs per vertex); the table is that of the colour network.
+//
+// Colour ramp (vertex colours of the output): viridis through 5 stops (dark purple 0, blue, green,
+// light green, yellow 1) of t = min(grad_mag / scale, 1); scale = --ramp-scale, or by default the 99th
+// percentile of the non-zero magnitudes (robust to a few huge values); it is printed and written as the
+// PLY comment "mneu grad ramp viridis scale S".
+// --trace FILE writes the tape trace of the step's backward passes (autodiff/trace.hpp).
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+#include <Eigen/LU>
+#include <nlohmann/json.hpp>
+
+#include "autodiff/backward.hpp"
+#include "autodiff/ops.hpp"
+#include "autodiff/trace.hpp"
+#include "core/atomic_file.hpp"
+#include "field/camera.hpp"
+#include "field/model.hpp"
+#include "field/render.hpp"
+#include "mesh/chamfer.hpp"
+#include "mesh/colour_extraction.hpp"
+#include "mesh/extract.hpp"
+#include "mesh/kdtree.hpp"
+#include "mesh/marching_tets.hpp"
+#include "mesh/ply.hpp"
+#include "mesh/sample.hpp"
+#include "mesh/space.hpp"
+#include "octree/octree.hpp"
+#include "octree/octree_tets.hpp"
+#include "tools/cli/common.hpp"
+#include "tools/cli/io_util.hpp"
+
+namespace mneu::cli {
+namespace {
+
+using Eigen::Index;
+using nlohmann::json;
+
+struct Opts {
+  std::string model, target, source, out, mode = "geometry", trace, space = "world";
+  int octree_depth = 7, octree_k = 8, octree_band = 1;
+  long samples = 100000;
+  int eikonal_points = 4096;
+  float eikonal = 1e-4f;
+  int views = 32, pairs = 512;
+  float color_weight = 0.2f;
+  double ramp_scale = 0;
+  bool json = false, force = false;
+};
+
+// Restores requires_grad on every parameter at scope exit.
+struct TrainOnly {
+  NeusModel& m;
+  TrainOnly(NeusModel& model, const std::string& prefix) : m(model) {
+    for (auto& p : m.params().all()) p.node->requires_grad = p.name().rfind(prefix, 0) == 0;
+  }
+  ~TrainOnly() {
+    for (auto& p : m.params().all()) p.node->requires_grad = true;
+  }
+};
+
+Eigen::Vector3f viridis(double t) {
+  static const float stops[5][3] = {{0.267f, 0.005f, 0.329f}, {0.229f, 0.322f, 0.546f}, {0.128f, 0.567f, 0.551f},
+                                    {0.369f, 0.789f, 0.383f}, {0.993f, 0.906f, 0.144f}};
+  t = std::clamp(std::isfinite(t) ? t : 1.0, 0.0, 1.0) * 4;
+  const int i = std::min(int(t), 3);
+  const float f = float(t - i);
+  return {stops[i][0] * (1 - f) + stops[i + 1][0] * f, stops[i][1] * (1 - f) + stops[i + 1][1] * f,
+          stops[i][2] * (1 - f) + stops[i + 1][2] * f};
+}
+
+double ramp_scale(const std::vector<float>& mag, double given) {
+  if (given > 0) return given;
+  std::vector<float> nz;
+  for (float m : mag)
+    if (m > 0 && std::isfinite(m)) nz.push_back(m);
+  if (nz.empty()) return 1;
+  const std::size_t k = std::min(nz.size() - 1, std::size_t(0.99 * double(nz.size())));
+  std::nth_element(nz.begin(), nz.begin() + std::ptrdiff_t(k), nz.end());
+  return nz[k] > 0 ? nz[k] : 1;
+}
+
+// Adds the vector, its magnitude and the ramp colours to m.
+double attach(Mesh& m, const Tensorf& G, const char* names[3], double given_scale) {
+  std::vector<float> mag(std::size_t(G.rows()));
+  for (int c = 0; c < 3; ++c) {
+    std::vector<float> v(std::size_t(G.rows()));
+    for (Index i = 0; i < G.rows(); ++i) v[std::size_t(i)] = G(i, c);
+    m.scalars.emplace_back(names[c], std::move(v));
+  }
+  for (Index i = 0; i < G.rows(); ++i) mag[std::size_t(i)] = G.row(i).norm();
+  const double s = ramp_scale(mag, given_scale);
+  m.C.resize(G.rows(), 4);
+  for (Index i = 0; i < G.rows(); ++i) {
+    m.C.row(i).head<3>() = viridis(double(mag[std::size_t(i)]) / s).transpose();
+    m.C(i, 3) = 1;
+  }
+  m.scalars.emplace_back("grad_mag", std::move(mag));
+  char buf[128];
+  std::snprintf(buf, sizeof buf, "mneu grad ramp viridis scale %.9g", s);
+  m.comments.push_back(buf);
+  return s;
+}
+
+json param_table(const NeusModel& model, const std::vector<ad::Var<float>>& params, const std::vector<Tensorf>& grads) {
+  json rows = json::array();
+  for (std::size_t k = 0; k < params.size(); ++k) {
+    const auto& p = params[k];
+    rows.push_back({{"name", p.name()},
+                    {"shape", {p.rows(), p.cols()}},
+                    {"norm", double(p.value().norm())},
+                    {"grad_norm", double(grads[k].norm())},
+                    {"grad_max_abs", grads[k].size() ? double(grads[k].cwiseAbs().maxCoeff()) : 0.0},
+                    {"finite", grads[k].allFinite()}});
+  }
+  return rows;
+}
+
+void print_table(const json& rows) {
+  std::printf("%-34s %11s %12s %12s %12s\n", "parameter", "shape", "|param|", "|dL/dparam|", "max |dL/d|");
+  double total = 0;
+  for (const auto& r : rows) {
+    char shape[32];
+    std::snprintf(shape, sizeof shape, "%lldx%lld", (long long)r["shape"][0].get<long long>(), (long long)r["shape"][1].get<long long>());
+    std::printf("%-34s %11s %12.4e %12.4e %12.4e%s\n", r["name"].get<std::string>().c_str(), shape, r["norm"].get<double>(),
+                r["grad_norm"].get<double>(), r["grad_max_abs"].get<double>(), r["finite"].get<bool>() ? "" : "  NON-FINITE");
+    total += r["grad_norm"].get<double>() * r["grad_norm"].get<double>();
+  }
+  std::printf("%-34s %11s %12s %12.4e\n", "total", "", "", std::sqrt(total));
+}
+
+int run(const Opts& o, const Globals& g) {
+  if (o.mode != "geometry" && o.mode != "color") throw UsageError("--mode must be geometry or color");
+  if (o.space != "world" && o.space != "neus") throw UsageError("--space must be world or neus");
+  check_output(o.out, {o.model, o.target, o.source}, o.force);
+  if (!o.trace.empty()) check_output(o.trace, {o.model, o.target, o.source, o.out}, o.force);
+  NeusModel model = load_model(o.model);
+  const Eigen::Matrix4d S = model.config().scale_mat;
+  Mesh target = read_mesh(o.target);
+  to_neus_space(target, S, o.target);
+  validate_mesh(target, o.target);
+  Mesh source;
+  if (!o.source.empty()) {
+    source = read_mesh(o.source);
+    to_neus_space(source, S, o.source);
+    validate_mesh(source, o.source);
+  }
+  ad::Trace trace;
+  json report{{"mode", o.mode}, {"model", o.model}, {"target", o.target}};
+  Mesh out;
+  const char* gnames[3] = {"gx", "gy", "gz"};
+  const char* cnames[3] = {"gr", "gg", "gb"};
+  json table;
+  double scale_used = 0;
+  if (o.mode == "geometry") {
+    for (Index i = 0; i < target.V.rows(); ++i)
+      if ((target.V.row(i).array().abs() > 1.f).any())
+        throw Error(o.target, "vertex " + std::to_string(i), "lies outside the editable box [-1, 1]^3 (NeuS space)");
+    OctreeOptions oo;
+    oo.max_depth = o.octree_depth;
+    oo.min_points = o.octree_k;
+    oo.band = o.octree_band;
+    std::vector<const Tensorf*> sets{&target.V};
+    if (!o.source.empty()) sets.insert(sets.begin(), &source.V);
+    const Octree tree = Octree::build(sets, oo, Eigen::Vector3d::Constant(-1.0), 2.0);
+    OctreeStats st;
+    const TetMesh tm = octree_tets(tree, &st);
+    const std::vector<float> values = evaluate_nodes(model, tm.nodes);
+    const MarchingTetsResult r = marching_tets(tm, values.data(), 0.f);
+    if (r.V.rows() == 0) throw Error(o.model, "", "the field has no surface inside the octree of depth " + std::to_string(o.octree_depth));
+    const Tensorf samples = o.samples > 0 ? sample_surface(target, o.samples, g.seed + 1) : target.V;
+    const KdTree<float> kd(samples, "target samples");
+    TrainOnly only(model, NeusModel::kSdf);
+    model.params().zero_grad();
+    Tensorf dV;
+    float chamfer_v = 0, eik_v = 0;
+    {
+      ad::TraceScope ts(trace);
+      const ad::Var<float> V = ad::param(Tensorf(r.V), "vertices");
+      const ad::Var<float> L = chamfer(V, ad::constant(samples), kd, ChamferReduction::Mean);
+      chamfer_v = L.item();
+      dV = ad::grad(std::vector<ad::Var<float>>{L}, std::vector<ad::Var<float>>{V})[0].value();
+      const SparseNodeGrad ng = marching_tets_backward(tm, values.data(), 0.f, r, dV);
+      backprop_nodes(model, ng, [&](std::int64_t i) { return Eigen::Vector3f(tm.nodes.row(i).transpose()); });
+      // The Eikonal points of the edit's first iteration (optim/geometry_edit.cpp, it = 0).
+      Tensorf P(o.eikonal_points, 3);
+      std::uint64_t s = g.seed * 0x9E3779B97F4A7C15ull + 1;
+      for (int i = 0; i < o.eikonal_points; ++i) {
+        s ^= s >> 31;
+        s *= 0x94D049BB133111EBull;
+        s ^= s >> 29;
+        P.row(i) = samples.row(Index(s % std::uint64_t(samples.rows())));
+      }
+      const SdfOutput so = model.sdf_forward(ad::constant(P), true);
+      const ad::Var<float> eik = eikonal_loss(so.gradient);
+      eik_v = eik.item();
+      ad::backward(ad::scale(eik, o.eikonal));
+    }
+    const std::vector<ad::Var<float>> params = model.group(NeusModel::kSdf);
+    std::vector<Tensorf> grads;
+    for (const auto& p : params)
+      grads.push_back(p.grad().defined() ? p.grad().value() : Tensorf(Tensorf::Zero(p.rows(), p.cols())));
+    table = param_table(model, params, grads);
+    out.V = r.V;
+    out.F = r.F;
+    Tensorf G = dV;
+    if (o.space == "world") {
+      transform_mesh(out, S);
+      tag_space(out, "world", S);
+      const Eigen::Matrix3d A = S.topLeftCorner<3, 3>();
+      const Eigen::Matrix3f AinvT = A.inverse().transpose().cast<float>();
+      for (Index i = 0; i < G.rows(); ++i) G.row(i) = (AinvT * dV.row(i).transpose()).transpose();
+    } else {
+      tag_space(out, "neus", S);
+    }
+    scale_used = attach(out, G, gnames, o.ramp_scale);
+    out.comments.push_back("mneu grad mode geometry: gx gy gz = dL/dvertex in this file's coordinates, L = Chamfer_mean + " +
+                           std::to_string(o.eikonal) + " Eikonal");
+    report["loss"] = {{"chamfer", chamfer_v}, {"eikonal", eik_v}, {"total", chamfer_v + o.eikonal * eik_v}};
+    report["octree"] = {{"depth", o.octree_depth}, {"nodes", st.nodes}, {"tets", st.tets}};
+    report["vertices"] = r.V.rows();
+    report["max_grad_mag"] = dV.rows() ? double(dV.rowwise().norm().maxCoeff()) : 0.0;
+  } else {
+    if (!target.has_colors()) throw Error(o.target, "", "has no vertex colours: --mode color needs a painted mesh");
+    const std::vector<Camera> cams = sphere_cameras(o.views, 2.5, 256, 256, 0.9);
+    ColourExtractionOptions co;
+    co.render.perturb = false;
+    const Tensorf N = vertex_normals(target);
+    const VisiblePairs vp = visible_pairs(model, target.V, N, cams, co);
+    if (vp.vertex.empty()) throw Error(o.target, "", "no camera sees any vertex (normal, frustum and depth tests)");
+    const std::size_t np = std::min<std::size_t>(vp.vertex.size(), std::size_t(std::max(o.pairs, 1)));
+    Tensorf rays(Index(np), 6);
+    std::vector<Index> slot_of_pair(np), vertex_of_slot;
+    std::vector<Index> slot(std::size_t(target.V.rows()), -1);
+    for (std::size_t k = 0; k < np; ++k) {
+      const std::size_t src = k * vp.vertex.size() / np;  // evenly spaced over the pairs
+      rays.row(Index(k)) = vp.rays.row(Index(src));
+      const Index v = vp.vertex[src];
+      if (slot[std::size_t(v)] < 0) {
+        slot[std::size_t(v)] = Index(vertex_of_slot.size());
+        vertex_of_slot.push_back(v);
+      }
+      slot_of_pair[k] = slot[std::size_t(v)];
+    }
+    const Index ns = Index(vertex_of_slot.size());
+    Tensorf inv_count(ns, 3), T(ns, 3);
+    std::vector<float> views(std::size_t(target.V.rows()), 0.f);
+    for (std::size_t k = 0; k < np; ++k) views[std::size_t(vertex_of_slot[std::size_t(slot_of_pair[k])])] += 1;
+    for (Index s = 0; s < ns; ++s) {
+      inv_count.row(s).setConstant(1.f / views[std::size_t(vertex_of_slot[std::size_t(s)])]);
+      T.row(s) = target.C.row(vertex_of_slot[std::size_t(s)]).head<3>();
+    }
+    TrainOnly only(model, NeusModel::kColor);
+    const std::vector<ad::Var<float>> params = model.group(NeusModel::kColor);
+    std::vector<Tensorf> grads;
+    Tensorf dC;
+    float loss_v = 0;
+    {
+      ad::TraceScope ts(trace);
+      const TrainRender tr = render_rays_train(model, rays, co.render, g.seed);
+      const ad::Var<float> C = ad::mul(ad::scatter_add_rows(tr.rgb, slot_of_pair, ns), ad::constant(inv_count));
+      const ad::Var<float> L = ad::scale(ad::mean(ad::square(ad::sub(C, ad::constant(T)))), o.color_weight);
+      loss_v = L.item();
+      std::vector<ad::Var<float>> wrt{C};
+      wrt.insert(wrt.end(), params.begin(), params.end());
+      const auto gr = ad::grad(std::vector<ad::Var<float>>{L}, wrt);
+      dC = gr[0].value();
+      for (std::size_t k = 0; k < params.size(); ++k) grads.push_back(gr[k + 1].value());
+    }
+    table = param_table(model, params, grads);
+    Tensorf G(target.V.rows(), 3);
+    G.setZero();
+    for (Index s = 0; s < ns; ++s) G.row(vertex_of_slot[std::size_t(s)]) = dC.row(s);
+    out.V = target.V;
+    out.F = target.F;
+    if (o.space == "world") {
+      transform_mesh(out, S);
+      tag_space(out, "world", S);
+    } else {
+      tag_space(out, "neus", S);
+    }
+    scale_used = attach(out, G, cnames, o.ramp_scale);
+    out.scalars.emplace_back("views", views);
+    out.comments.push_back("mneu grad mode color: gr gg gb = dL/d(extracted colour), L = " + std::to_string(o.color_weight) +
+                           " mean (colour - target)^2 over seen vertices");
+    report["loss"] = {{"color", loss_v}};
+    report["pairs"] = {{"visible", vp.vertex.size()}, {"used", np}, {"vertices_seen", ns}};
+    report["vertices"] = target.V.rows();
+    report["max_grad_mag"] = G.rows() ? double(G.rowwise().norm().maxCoeff()) : 0.0;
+  }
+  report["ramp"] = {{"name", "viridis"}, {"scale", scale_used}};
+  report["params"] = table;
+  report["trace"] = {{"passes", trace.passes}, {"entries", trace.entries.size()}, {"first_nonfinite_adjoint", trace.first_nonfinite_adjoint()}};
+  write_ply(o.out, out);
+  if (!o.trace.empty()) write_file_atomic(o.trace, trace.to_text());
+  if (o.json) {
+    std::printf("%s\n", report.dump(2).c_str());
+  } else {
+    if (o.mode == "geometry")
+      std::printf("one geometry step: Chamfer %.6e, Eikonal %.6e (weight %g); %lld vertices, max |dL/dV| %.4e\n",
+                  report["loss"]["chamfer"].get<double>(), report["loss"]["eikonal"].get<double>(), double(o.eikonal),
+                  (long long)report["vertices"].get<long long>(), report["max_grad_mag"].get<double>());
+    else
+      std::printf("one colour step: L %.6e over %lld seen vertices (%zu pairs); max |dL/dc| %.4e\n",
+                  report["loss"]["color"].get<double>(), (long long)report["pairs"]["vertices_seen"].get<long long>(),
+                  report["pairs"]["used"].get<std::size_t>(), report["max_grad_mag"].get<double>());
+    print_table(table);
+    std::printf("colour ramp: viridis of grad_mag / %.4e (clamped at 1)\n", scale_used);
+    if (trace.first_nonfinite_adjoint() >= 0) std::printf("warning: non-finite adjoint in the trace (entry %ld)\n", trace.first_nonfinite_adjoint());
+  }
+  std::printf("wrote %s%s%s\n", o.out.c_str(), o.trace.empty() ? "" : " and ", o.trace.c_str());
+  return 0;
+}
+
+Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/dcolour) on the mesh, norms per parameter, tape trace",
+             [](CLI::App& sub, Globals& g) -> Runner {
+               auto o = std::make_shared<Opts>();
+               sub.add_option("model", o->model, "model file (.safetensors or NeuS .pth)")->required();
+               sub.add_option("--target", o->target, "the edited mesh (.ply or .obj)")->required();
+               sub.add_option("--source", o->source, "the mesh before the edit (refines the octree as in mneu edit)");
+               sub.add_option("-o,--output", o->out, "PLY to write: the mesh with gradient scalars and ramp colours")->required();
+               sub.add_option("--mode", o->mode, "geometry (Chamfer + Eikonal) | color (vertex colour L2)");
+               sub.add_option("--octree-depth", o->octree_depth, "geometry: octree depth of the extraction")->check(CLI::Range(1, 11));
+               sub.add_option("--octree-k", o->octree_k, "geometry: a cell with at least K vertices splits")->check(CLI::PositiveNumber);
+               sub.add_option("--octree-band", o->octree_band, "geometry: rings of full-depth cells around vertex cells")->check(CLI::NonNegativeNumber);
+               sub.add_option("--samples", o->samples, "geometry: area-uniform target samples (0: the target's vertices)")->check(CLI::NonNegativeNumber);
+               sub.add_option("--eikonal", o->eikonal, "geometry: Eikonal weight");
+               sub.add_option("--eikonal-points", o->eikonal_points, "geometry: Eikonal points")->check(CLI::PositiveNumber);
+               sub.add_option("--views", o->views, "color: cameras on a sphere of radius 2.5")->check(CLI::PositiveNumber);
+               sub.add_option("--pairs", o->pairs, "color: at most this many visible (vertex, camera) pairs, rendered with the tape")->check(CLI::PositiveNumber);
+               sub.add_option("--color-weight", o->color_weight, "color: loss weight");
+               sub.add_option("--space", o->space, "coordinates of the written mesh and gradient: world (scale_mat) or neus");
+               sub.add_option("--ramp-scale", o->ramp_scale, "grad_mag mapped to the top of the ramp (0: 99th percentile)");
+               sub.add_option("--trace", o->trace, "write the tape trace of the step's backward passes here");
+               sub.add_flag("--json", o->json, "print the report (losses, parameter table) as JSON");
+               sub.add_flag("--force", o->force, "overwrite existing outputs");
+               return [o, &g] { return run(*o, g); };
+             });
+
+}  // namespace
+}  // namespace mneu::cli
