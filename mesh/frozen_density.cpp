@@ -200,7 +200,7 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   fr.weight_sum.resize(N, 1);
   fr.offset.assign(std::size_t(N) + 1, 0);
   Index k = 0, r0 = 0;
-  for (const ChunkOut& co : outs) {
+  for (ChunkOut& co : outs) {
     const Index n = Index(co.w.size()), R = co.constant_rgb.rows();
     if (n > 0) {
       fr.points.middleRows(k, n) = co.pts;
@@ -217,6 +217,7 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
     fr.total_samples += co.total;
     k += n;
     r0 += R;
+    co = ChunkOut{};  // release the chunk as it is merged: peak memory stays near one copy of the cache
   }
   return fr;
 }

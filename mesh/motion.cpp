@@ -390,8 +390,9 @@ MotionWarp::Point MotionWarp::eval(const Vector3d& x, bool with_jacobian) const 
   } else {
     pt.w = x;
   }
-  // Ghost test: away from the posed surface, a point must map comparably far from the source surface.
-  if (sd >= d.rho && d.source_box.exteriorDistance(pt.w) < 0.5 * sd && d.source.signed_distance(pt.w) < 0.5 * sd)
+  // Ghost test: away from the posed surface (beyond the fully mapped inner shell, where the map is the
+  // MLS fit itself), a point must map comparably far from the source surface.
+  if (sd >= std::max(d.rho, r_in) && d.source_box.exteriorDistance(pt.w) < 0.5 * sd && d.source.signed_distance(pt.w) < 0.5 * sd)
     pt.empty = true;
   return pt;
 }

@@ -73,7 +73,9 @@ Image8 rasterize_mesh(const Mesh& mesh, const Camera& cam, const RasterOptions& 
           const double w0 = ((b.x() - x) * (cc.y() - y) - (b.y() - y) * (cc.x() - x)) / area;
           const double w1 = ((cc.x() - x) * (a.y() - y) - (cc.y() - y) * (a.x() - x)) / area;
           const double w2 = 1.0 - w0 - w1;
-          if (w0 < 0 || w1 < 0 || w2 < 0) continue;
+          // a tiny tolerance: a pixel centre on an edge shared by two triangles must not fall between them
+          // through rounding (either may draw it; the z-test settles ties)
+          if (w0 < -1e-7 || w1 < -1e-7 || w2 < -1e-7) continue;
           // perspective-correct depth: 1/z interpolates linearly in the image
           const double iz = w0 / q.z[0] + w1 / q.z[1] + w2 / q.z[2];
           const double z = 1.0 / iz;

@@ -1,5 +1,7 @@
 #include "optim/colour_edit.hpp"
 
+#include <algorithm>
+
 #include <cmath>
 
 #include "autodiff/backward.hpp"
@@ -115,12 +117,35 @@ ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::ve
   const double t0 = now_seconds();
   const VisiblePairs vp = visible_pairs(model, target.V, N, cams, co);
   if (vp.vertex.empty()) throw Error("colour edit: no camera sees any vertex of the target mesh");
+  if (opt.max_pairs < 1) throw Error("colour edit: max_pairs must be >= 1");
+  // The supervising pairs: every visible pair, or an evenly strided subset of at most max_pairs.
+  std::vector<Index> sel;
+  {
+    std::vector<Index> pe, po;
+    for (std::size_t k = 0; k < vp.vertex.size(); ++k) (painted[std::size_t(vp.vertex[k])] ? pe : po).push_back(Index(k));
+    const std::size_t cap = std::size_t(opt.max_pairs);
+    auto take = [&](const std::vector<Index>& from, std::size_t m) {
+      if (m >= from.size()) { sel.insert(sel.end(), from.begin(), from.end()); return; }
+      for (std::size_t j = 0; j < m; ++j) sel.push_back(from[j * from.size() / m]);
+    };
+    const std::size_t ne = std::min(pe.size(), std::max(cap / 2, cap > po.size() ? cap - po.size() : std::size_t(0)));
+    take(pe, ne);
+    take(po, std::min(po.size(), cap - std::min(cap, ne)));
+    std::sort(sel.begin(), sel.end());
+  }
+  Tensorf sel_rays(Index(sel.size()), 6);
+  std::vector<Index> sel_vertex(sel.size());
+  for (std::size_t j = 0; j < sel.size(); ++j) {
+    sel_rays.row(Index(j)) = vp.rays.row(sel[j]);
+    sel_vertex[j] = vp.vertex[std::size_t(sel[j])];
+  }
   std::vector<Index> edited, other;
-  for (std::size_t k = 0; k < vp.vertex.size(); ++k) (painted[std::size_t(vp.vertex[k])] ? edited : other).push_back(Index(k));
-  const FrozenRays fr = freeze_rays(model, vp.rays, ro, opt.min_weight);
+  for (std::size_t k = 0; k < sel.size(); ++k) (painted[std::size_t(sel_vertex[k])] ? edited : other).push_back(Index(k));
+  const FrozenRays fr = freeze_rays(model, sel_rays, ro, opt.min_weight);
   ColourEditReport rep;
   rep.seconds_cache = now_seconds() - t0;
   rep.pairs = std::int64_t(vp.vertex.size());
+  rep.supervised_pairs = std::int64_t(sel.size());
   rep.painted_pairs = std::int64_t(edited.size());
   rep.cameras = std::int64_t(cams.size());
   rep.cached_samples = fr.kept();
@@ -131,8 +156,8 @@ ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::ve
   rep.unpainted_error_before = before.unpainted;
   rep.painted_pair_error_before = before.painted_pair;
   rep.painted_vertices_seen = before.painted_seen;
-  Tensorf target_rgb(Index(vp.vertex.size()), 3);
-  for (std::size_t k = 0; k < vp.vertex.size(); ++k) target_rgb.row(Index(k)) = target.C.row(vp.vertex[k]).head<3>();
+  Tensorf target_rgb(Index(sel.size()), 3);
+  for (std::size_t k = 0; k < sel.size(); ++k) target_rgb.row(Index(k)) = target.C.row(sel_vertex[k]).head<3>();
   {
     TrainOnly only(model, NeusModel::kColor);  // only the colour network trains
     Adam adam(model.group(NeusModel::kColor), AdamOptions{.lr = opt.lr});
@@ -146,7 +171,7 @@ ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::ve
         // The first n_edit draws come from the painted pairs; the rest from all pairs (so painted pairs make
         // up at least edited_fraction of the batch, more where they are common).
         const bool from_edited = (b < n_edit || other.empty()) && !edited.empty();
-        const Index k = from_edited ? edited[std::size_t(s % edited.size())] : Index(s % vp.vertex.size());
+        const Index k = from_edited ? edited[std::size_t(s % edited.size())] : Index(s % sel.size());
         ids[std::size_t(b)] = k;
         tc.row(b) = target_rgb.row(k);
       }

@@ -34,6 +34,10 @@ struct ColourEditOptions {
   double aug_min_distance = 1.5;
   float edited_fraction = 0.25f;  // paper: at least a quarter
   float min_weight = 1e-4f;       // frozen-density pruning threshold
+  // At most this many (vertex, camera) pairs are cached and drawn from (a cached pair costs ~10 kB at
+  // 64 + 64 samples): beyond it a deterministic, evenly strided subset is kept, painted pairs first (up to
+  // half of it). The errors of the report are still measured on every visible pair.
+  std::int64_t max_pairs = 100000;
   RenderOptions render;
   std::uint64_t seed = 0;
 };
@@ -50,6 +54,7 @@ struct ColourEditReport {
   double unpainted_error_before = 0, unpainted_error_after = 0;
   // The same per (vertex, camera) pair instead of per vertex.
   double painted_pair_error_before = 0, painted_pair_error_after = 0;
+  std::int64_t supervised_pairs = 0;  // pairs cached and trained on (<= max_pairs)
   std::int64_t pairs = 0, painted_pairs = 0, painted_vertices_seen = 0, cameras = 0;
   std::int64_t cached_samples = 0, total_samples = 0;  // frozen-density cache: kept / before pruning
   double max_dropped = 0;                             // largest dropped weight mass of a ray

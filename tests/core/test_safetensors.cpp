@@ -84,7 +84,9 @@ TEST_CASE("safetensors round trip preserves metadata, names, dtypes, shapes and 
   mneu::SafeTensors back = mneu::read_safetensors(path);
   CHECK(back.metadata == st.metadata);
   REQUIRE(back.tensors.size() == st.tensors.size());
-  for (auto& [name, t] : st.tensors) {
+  for (auto& kv : st.tensors) {
+    const std::string& name = kv.first;  // a named copy: doctest's CAPTURE cannot capture a binding in C++17
+    const auto& t = kv.second;
     CAPTURE(name);
     REQUIRE(back.tensors.count(name) == 1);
     const mneu::StTensor& u = back.tensors.at(name);

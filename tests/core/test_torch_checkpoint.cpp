@@ -22,7 +22,9 @@ void check_against_torch(const mneu::TorchCheckpoint& ck, const std::string& exp
   CHECK(ck.iter_step == e["iter_step"].get<std::int64_t>());
   CHECK(ck.top_keys == e["top_keys"].get<std::vector<std::string>>());
   CHECK(ck.tensors.size() == e["tensors"].size());
-  for (const auto& [key, t] : e["tensors"].items()) {
+  for (const auto& item : e["tensors"].items()) {
+    const std::string key = item.key();  // a named copy: doctest's INFO cannot capture a binding in C++17
+    const auto& t = item.value();
     INFO(key);
     REQUIRE(ck.tensors.count(key) == 1);
     const mneu::TorchTensor& got = ck.tensors.at(key);

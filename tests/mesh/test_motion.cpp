@@ -100,7 +100,7 @@ TEST_CASE("motion warp: an affine motion of the whole mesh is reproduced exactly
     }
     CHECK(warped == 400);
     CHECK(err < 1e-5);   // float vertex coordinates: rounding of about 1e-7 of the size
-    CHECK(jerr < 1e-4);
+    CHECK(jerr < 5e-4);  // float vertex coordinates through a least-squares fit; the compiler's rounding varies (clang: 1.6e-4)
   }
 }
 

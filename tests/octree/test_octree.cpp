@@ -220,7 +220,8 @@ TEST_CASE("octree grid extraction of a sphere is watertight, genus 0 and within 
   // 50k points at L = 6, 200k at L = 7: enough that the K rule (K = 8) reaches depth L all along the
   // surface, so every crossing tet is in a full-depth leaf (edges <= sqrt(3) h) and the bound of the
   // regular grid holds with h the finest cell size: r - |p| <= 3 h^2 / (8 (r - sqrt(3) h)) + clamp.
-  for (auto [L, N] : {std::pair{6, 50000}, std::pair{7, 200000}}) {
+  for (const auto& LN : {std::pair{6, 50000}, std::pair{7, 200000}}) {
+    const int L = LN.first, N = LN.second;  // named copies: CAPTURE cannot capture a binding in C++17
     CAPTURE(L);
     const Tensor<float> P = sphere_points(N);
     const Octree o = Octree::build({&P}, {.max_depth = L, .min_points = 8, .band = 1});

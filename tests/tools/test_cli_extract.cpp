@@ -78,7 +78,7 @@ TEST_CASE("mneu edit --mode geometry moves the model's surface onto the edited m
   REQUIRE(run_cli("extract " + model + " -o " + src + " --res 40 -q").status == 0);
   if (!fs::exists(tgt)) REQUIRE(run_cli("extract --grid " + (d / "s.npy").string() + " -o " + tgt).status == 0);
   auto r = run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out +
-                   " --depths 5,6 --iters 20 --metrics " + met);
+                   " --depths 5,6 --iters 20 --metrics-views 1 --metrics-size 16 --metrics " + met);
   CHECK(r.status == 0);
   CHECK(r.out.find("added") != std::string::npos);  // the edit summary is printed first
   REQUIRE(fs::exists(met));

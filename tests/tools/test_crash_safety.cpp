@@ -106,11 +106,13 @@ struct Scratch {
 };
 
 // Runs (and resumes) training, killing it `kills` times at random moments after its first checkpoint,
-// then lets the last resume finish. Returns how many kills interrupted a write (left a temporary file).
-int train_with_kills(const std::string& model, long iters, int kills, std::mt19937& rng) {
+// then (with `finish`) lets the last resume finish. Returns how many kills interrupted a write (left a
+// temporary file).
+int train_with_kills(const std::string& model, long iters, int kills, std::mt19937& rng, bool finish = true) {
   int mid_write = 0;
   const fs::path dir = fs::path(model).parent_path();
   for (int k = 0; k <= kills; ++k) {
+    if (k == kills && !finish) break;
     const bool resume = fs::exists(model + ".adam");
     const pid_t pid = spawn(train_args(model, iters, resume));
     if (k == kills) {
@@ -150,7 +152,8 @@ TEST_CASE("crash safety: SIGKILL during checkpoint writes leaves the old or the 
   const Scratch s("kill");
   const std::string model = (s.dir / "m.safetensors").string();
   std::mt19937 rng(20240607);
-  const int mid_write = train_with_kills(model, 100000, 16, rng);
+  // A run far too long to finish: only the kills matter here (each checked by check_checkpoint).
+  const int mid_write = train_with_kills(model, 100000, 16, rng, /*finish=*/false);
   MESSAGE("kills that interrupted a write: " << mid_write << " of 16");
   CHECK(mid_write >= 1);  // the test must actually hit the write window
 }

@@ -56,7 +56,7 @@ struct Opts {
   std::string out = "mneu-demo", model;
   bool train = false, force = false;
   long train_iters = 3000;
-  int res = 96, size = 128, views = 24;
+  int res = 64, size = 128, views = 8;
   std::vector<int> depths{6, 7};
   int iters = 40, color_iters = 300;
 };
@@ -113,6 +113,7 @@ void write_mesh_neus(const std::string& path, Mesh m, const Eigen::Matrix4d& S) 
 
 int run(const Opts& o, const Globals& g) {
   const double t_start = now_seconds();
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);  // each step's line shows as it finishes, also in a log file
   std::error_code ec;
   if (fs::exists(o.out, ec) && !fs::is_directory(o.out, ec)) throw Error(o.out, "", "exists and is not a directory");
   if (fs::exists(fs::path(o.out) / "summary.png", ec) && !o.force)
@@ -229,6 +230,9 @@ int run(const Opts& o, const Globals& g) {
       e["unpainted_error_before"] = rep.unpainted_error_before;
       e["unpainted_error_after"] = rep.unpainted_error_after;
       e["color_iters"] = o.color_iters;
+      e["visible_pairs"] = rep.pairs;
+      e["supervised_pairs"] = rep.supervised_pairs;
+      e["cameras"] = rep.cameras;
     }
     save_model(edited, path("edit_" + name + ".safetensors"));
     optim::PreservationOptions po;
