@@ -9,6 +9,7 @@
 #include "autodiff/ops.hpp"
 #include "core/error.hpp"
 #include "core/parallel.hpp"
+#include "field/ray_samples.hpp"
 
 namespace mneu {
 
@@ -41,15 +42,6 @@ std::vector<float> linspace(float a, float b, int n) {
   const float step = (b - a) / float(n - 1);
   for (int i = 0; i < n; ++i) v[i] = i < n / 2 ? a + step * float(i) : b - step * float(n - 1 - i);
   return v;
-}
-
-Tensorf points_at(const Tensorf& rays, const Tensorf& z) {
-  const Index R = z.rows(), S = z.cols();
-  Tensorf p(R * S, 3);
-  for (Index r = 0; r < R; ++r)
-    for (Index k = 0; k < S; ++k)
-      for (int c = 0; c < 3; ++c) p(r * S + k, c) = rays(r, c) + rays(r, 3 + c) * z(r, k);
-  return p;
 }
 
 // up_sample: new distances from the weights of the current ones, with inv_s fixed (renderer.py).
@@ -132,33 +124,6 @@ void check_rays(const Tensorf& rays) {
   }
 }
 
-// z_vals_feed of renderer.py: inner and background distances merged and sorted. For rays whose sphere
-// lies behind the origin (far < 0) the background distances come first; unsorted, their intervals
-// would be negative and alpha = 1 - exp(+...) would blow up.
-Tensorf background_feed(const RaySamples& rs) {
-  Tensorf zf = rs.z, unused;
-  merge_sorted(zf, unused, rs.z_out, nullptr);
-  return zf;
-}
-
-// Distances between samples (the last gets sample_dist) and mid-interval distances.
-void dists_and_mids(const Tensorf& z, float sample_dist, Tensorf& dist, Tensorf& mid) {
-  const Index R = z.rows(), S = z.cols();
-  dist.resize(R, S);
-  mid.resize(R, S);
-  for (Index r = 0; r < R; ++r)
-    for (Index k = 0; k < S; ++k) {
-      dist(r, k) = k + 1 < S ? z(r, k + 1) - z(r, k) : sample_dist;
-      mid(r, k) = z(r, k) + dist(r, k) * 0.5f;
-    }
-}
-
-Tensorf repeat_dirs(const Tensorf& rays, Index S) {
-  Tensorf d(rays.rows() * S, 3);
-  for (Index r = 0; r < rays.rows(); ++r)
-    for (Index k = 0; k < S; ++k) d.row(r * S + k) = rays.row(r).rightCols(3);
-  return d;
-}
 
 
 // The SDF alone at sample points (up-sampling), through the warp when there is one: empty points take
@@ -221,6 +186,52 @@ void warped_values(const NeusModel& model, const Tensorf& pts, const Tensorf& di
 }
 
 }  // namespace
+
+namespace ray {
+
+Tensorf points_at(const Tensorf& rays, const Tensorf& z) {
+  const Index R = z.rows(), S = z.cols();
+  Tensorf p(R * S, 3);
+  for (Index r = 0; r < R; ++r)
+    for (Index k = 0; k < S; ++k)
+      for (int c = 0; c < 3; ++c) p(r * S + k, c) = rays(r, c) + rays(r, 3 + c) * z(r, k);
+  return p;
+}
+
+// z_vals_feed of renderer.py: inner and background distances merged and sorted. For rays whose sphere
+// lies behind the origin (far < 0) the background distances come first; unsorted, their intervals
+// would be negative and alpha = 1 - exp(+...) would blow up.
+Tensorf background_feed(const Tensorf& z, const Tensorf& z_out) {
+  Tensorf zf = z, unused;
+  merge_sorted(zf, unused, z_out, nullptr);
+  return zf;
+}
+
+// Distances between samples (the last gets sample_dist) and mid-interval distances.
+void dists_and_mids(const Tensorf& z, float sample_dist, Tensorf& dist, Tensorf& mid) {
+  const Index R = z.rows(), S = z.cols();
+  dist.resize(R, S);
+  mid.resize(R, S);
+  for (Index r = 0; r < R; ++r)
+    for (Index k = 0; k < S; ++k) {
+      dist(r, k) = k + 1 < S ? z(r, k + 1) - z(r, k) : sample_dist;
+      mid(r, k) = z(r, k) + dist(r, k) * 0.5f;
+    }
+}
+
+Tensorf repeat_dirs(const Tensorf& rays, Index S) {
+  Tensorf d(rays.rows() * S, 3);
+  for (Index r = 0; r < rays.rows(); ++r)
+    for (Index k = 0; k < S; ++k) d.row(r * S + k) = rays.row(r).rightCols(3);
+  return d;
+}
+
+}  // namespace ray
+
+using ray::background_feed;
+using ray::dists_and_mids;
+using ray::points_at;
+using ray::repeat_dirs;
 
 int resolved_outside(const NeusModel& model, const RenderOptions& opt) {
   if (opt.n_outside >= 0) {
@@ -328,7 +339,7 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
       }
     if (n_out > 0) {
       // render_core_outside on the sorted union of distances; mixed in where |x| >= 1.
-      const Tensorf zf = background_feed(rs);
+      const Tensorf zf = background_feed(rs.z, rs.z_out);
       Tensorf dist_b, mid_b;
       dists_and_mids(zf, sample_dist, dist_b, mid_b);
       const Tensorf pts_b = points_at(rc, mid_b), dirs_b = repeat_dirs(rc, St);
@@ -408,7 +419,7 @@ TrainRender render_rays_train(const NeusModel& model, const Tensorf& rays, const
       relax(r * S + k, 0) = nrm < 1.2f ? 1.f : 0.f;
     }
   if (n_out > 0) {
-    const Tensorf zf = background_feed(rs);
+    const Tensorf zf = background_feed(rs.z, rs.z_out);
     Tensorf dist_b, mid_b;
     dists_and_mids(zf, sample_dist, dist_b, mid_b);
     Tensorf db = dist_b;

@@ -10,6 +10,7 @@
 #include "autodiff/ops.hpp"
 #include "core/error.hpp"
 #include "core/parallel.hpp"
+#include "field/ray_samples.hpp"
 
 namespace mneu {
 
@@ -18,49 +19,6 @@ using Eigen::Index;
 namespace {
 
 float sigmoidf(float x) { return 1.f / (1.f + std::exp(-x)); }
-
-Tensorf points_at(const Tensorf& rays, const Tensorf& z) {
-  const Index R = z.rows(), S = z.cols();
-  Tensorf p(R * S, 3);
-  for (Index r = 0; r < R; ++r)
-    for (Index k = 0; k < S; ++k)
-      for (int c = 0; c < 3; ++c) p(r * S + k, c) = rays(r, c) + rays(r, 3 + c) * z(r, k);
-  return p;
-}
-
-void dists_and_mids(const Tensorf& z, float sample_dist, Tensorf& dist, Tensorf& mid) {
-  const Index R = z.rows(), S = z.cols();
-  dist.resize(R, S);
-  mid.resize(R, S);
-  for (Index r = 0; r < R; ++r)
-    for (Index k = 0; k < S; ++k) {
-      dist(r, k) = k + 1 < S ? z(r, k + 1) - z(r, k) : sample_dist;
-      mid(r, k) = z(r, k) + dist(r, k) * 0.5f;
-    }
-}
-
-Tensorf repeat_dirs(const Tensorf& rays, Index S) {
-  Tensorf d(rays.rows() * S, 3);
-  for (Index r = 0; r < rays.rows(); ++r)
-    for (Index k = 0; k < S; ++k) d.row(r * S + k) = rays.row(r).rightCols(3);
-  return d;
-}
-
-// The renderer's merged inner + background distances (stable sort, inner first on ties).
-Tensorf merged(const Tensorf& z, const Tensorf& zo) {
-  const Index R = z.rows(), S = z.cols(), n = zo.cols();
-  Tensorf out(R, S + n);
-  std::vector<Index> idx(std::size_t(S + n));
-  std::vector<float> all(std::size_t(S + n));
-  for (Index r = 0; r < R; ++r) {
-    for (Index k = 0; k < S; ++k) all[std::size_t(k)] = z(r, k);
-    for (Index k = 0; k < n; ++k) all[std::size_t(S + k)] = zo(r, k);
-    std::iota(idx.begin(), idx.end(), Index(0));
-    std::stable_sort(idx.begin(), idx.end(), [&](Index a, Index b) { return all[std::size_t(a)] < all[std::size_t(b)]; });
-    for (Index k = 0; k < S + n; ++k) out(r, k) = all[std::size_t(idx[std::size_t(k)])];
-  }
-  return out;
-}
 
 struct ChunkOut {
   std::vector<Index> sample;  // row in the chunk's sample arrays
@@ -94,9 +52,9 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
     const RaySamples rs = place_samples(model, rc, opt, 0, ci);
     const Index S = rs.z.cols(), n_out = rs.z_out.cols(), St = S + n_out;
     Tensorf dist, mid;
-    dists_and_mids(rs.z, sample_dist, dist, mid);
-    co.pts = points_at(rc, mid);
-    co.dirs = repeat_dirs(rc, S);
+    ray::dists_and_mids(rs.z, sample_dist, dist, mid);
+    co.pts = ray::points_at(rc, mid);
+    co.dirs = ray::repeat_dirs(rc, S);
     SdfValues sv = model.sdf_infer(co.pts, true, true);
     Tensorf alpha(R, St), zmid(R, St), bg = Tensorf::Zero(R * St, 3);
     std::vector<float> inside(std::size_t(R * S));
@@ -112,10 +70,10 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
         inside[std::size_t(i)] = co.pts.row(i).norm() < 1.f ? 1.f : 0.f;
       }
     if (n_out > 0) {
-      const Tensorf zf = merged(rs.z, rs.z_out);
+      const Tensorf zf = ray::background_feed(rs.z, rs.z_out);
       Tensorf dist_b, mid_b;
-      dists_and_mids(zf, sample_dist, dist_b, mid_b);
-      const BackgroundValues bv = model.background_infer(points_at(rc, mid_b), repeat_dirs(rc, St));
+      ray::dists_and_mids(zf, sample_dist, dist_b, mid_b);
+      const BackgroundValues bv = model.background_infer(ray::points_at(rc, mid_b), ray::repeat_dirs(rc, St));
       for (Index r = 0; r < R; ++r)
         for (Index k = 0; k < St; ++k) {
           const float raw = bv.alpha(r * St + k, 0);
