@@ -19,16 +19,14 @@
 #include "optim/train.hpp"
 #include "tools/cli/common.hpp"
 #include "tools/cli/io_util.hpp"
+#include "tools/cli/train_util.hpp"
 
 namespace mneu::cli {
 namespace {
 
-struct Opts {
+struct Opts : TrainSettings {
   std::string preset = "small", out;
-  long iters = 3000;
-  int rays = 256, samples = 32, importance = 32, upsteps = 2;
-  double lr = 1e-3;
-  int views = 48, size = 64, eval_views = 8, eval_every = 500;
+  int eval_views = 8, eval_every = 500;
   bool json = false, force = false;
 };
 
@@ -42,21 +40,14 @@ Dataset held_out(int views, int size, std::uint64_t seed) {
 int run(const Opts& o, const Globals& g) {
   if (!o.out.empty()) check_output(o.out, {}, o.force);
   const ProceduralScene scene;
-  const Dataset ds = make_scene_dataset(scene, o.views, o.size, o.size, g.seed + 1, SceneDatasetOptions{});
-  const Dataset eval = held_out(o.eval_views, o.size, g.seed);
+  const Dataset ds = builtin_dataset(o, g.seed);
+  const Dataset eval = held_out(o.eval_views, o.scene_size, g.seed);
   Dataset eval_full = eval;
   eval_full.masks.clear();
   ModelConfig cfg = ModelConfig::preset(o.preset);
   cfg.scale_mat = ds.scale_mat;
   NeusModel model(cfg, g.seed);
-  optim::TrainOptions to;
-  to.iters = o.iters;
-  to.batch_rays = o.rays;
-  to.lr = o.lr;
-  to.seed = g.seed;
-  to.render.n_samples = o.samples;
-  to.render.n_importance = o.importance;
-  to.render.up_sample_steps = o.upsteps;
+  optim::TrainOptions to = train_options(o, g.seed);
   to.checkpoint_every = 0;
   RenderOptions ro = to.render;
   ro.perturb = false;
@@ -65,7 +56,7 @@ int run(const Opts& o, const Globals& g) {
   if (!o.json)
     std::printf("bench train: preset %s, %d views %dx%d, %d rays, %d+%d samples, lr %.1e; held-out %d views\n"
                 "%8s %10s %10s %12s %12s\n",
-                o.preset.c_str(), o.views, o.size, o.size, o.rays, o.samples, o.importance, o.lr, o.eval_views,
+                o.preset.c_str(), o.scene_views, o.scene_size, o.scene_size, o.rays, o.samples, o.importance, o.lr, o.eval_views,
                 "iter", "train_s", "batch_dB", "masked_dB", "full_dB");
   float batch_psnr = 0;
   auto evaluate = [&](long it) {
@@ -85,7 +76,7 @@ int run(const Opts& o, const Globals& g) {
   });
   if (!o.out.empty()) save_model(model, o.out);
   nlohmann::json j = {{"preset", o.preset}, {"iters", o.iters}, {"rays", o.rays}, {"lr", o.lr},
-                      {"views", o.views}, {"size", o.size}, {"rows", rows},
+                      {"views", o.scene_views}, {"size", o.scene_size}, {"rows", rows},
                       {"peak_rss_mb", double(peak_rss_bytes()) / 1048576.0}};
   if (o.json) std::printf("%s\n", j.dump(2).c_str());
   else std::printf("peak RSS %.0f MB%s%s\n", double(peak_rss_bytes()) / 1048576.0,
@@ -103,8 +94,8 @@ RegisterBench reg("train", "train the small preset on the built-in scene: held-o
                     sub.add_option("--samples", o->samples, "coarse samples per ray")->capture_default_str();
                     sub.add_option("--importance", o->importance, "up-sampled samples per ray")->capture_default_str();
                     sub.add_option("--up-steps", o->upsteps, "up-sampling steps")->capture_default_str();
-                    sub.add_option("--views", o->views, "training views")->capture_default_str();
-                    sub.add_option("--size", o->size, "image width and height")->capture_default_str();
+                    sub.add_option("--views", o->scene_views, "training views")->capture_default_str();
+                    sub.add_option("--size", o->scene_size, "image width and height")->capture_default_str();
                     sub.add_option("--eval-views", o->eval_views, "held-out views")->capture_default_str();
                     sub.add_option("--eval-every", o->eval_every, "iterations between evaluations")
                         ->capture_default_str()->check(CLI::PositiveNumber);

@@ -41,7 +41,9 @@
 #include "tools/cli/common.hpp"
 #include "tools/cli/io_util.hpp"
 #include "tools/cli/progress.hpp"
+#include "tools/cli/render_util.hpp"
 #include "tools/cli/sheet.hpp"
+#include "tools/cli/train_util.hpp"
 
 #ifndef MNEU_DEMO_MODEL
 #define MNEU_DEMO_MODEL ""
@@ -61,22 +63,10 @@ struct Opts {
   int iters = 40, color_iters = 300;
 };
 
-Image8 to_image(const Tensorf& rgb, int w, int h) {
-  Image8 im;
-  im.width = w;
-  im.height = h;
-  im.channels = 3;
-  im.data.resize(std::size_t(w) * h * 3);
-  for (Eigen::Index i = 0; i < rgb.rows(); ++i)
-    for (int c = 0; c < 3; ++c)
-      im.data[std::size_t(i) * 3 + c] = std::uint8_t(std::lround(std::clamp(rgb(i, c), 0.f, 1.f) * 255.f));
-  return im;
-}
-
 Image8 render_view(const NeusModel& m, const Camera& cam) {
   const RayBatch rb = camera_rays(cam);
   Tensorf rays = rb;
-  return to_image(render_rays(m, rays, RenderOptions{}).rgb, cam.width, cam.height);
+  return to_png(render_rays(m, rays, RenderOptions{}).rgb, cam.width, cam.height);
 }
 
 // A camera 2.5 from the origin looking at the region's centroid, from the side the region faces.
@@ -145,18 +135,13 @@ int run(const Opts& o, const Globals& g) {
     if (!o.train && !g.quiet)
       std::printf("shipped model %s not found: training one (about 10 minutes; --model M to use another)\n",
                   MNEU_DEMO_MODEL);
-    const Dataset ds = make_scene_dataset(scene, 48, 64, 64, g.seed + 1, SceneDatasetOptions{});
+    TrainSettings ts;  // `mneu train builtin`'s defaults
+    ts.iters = o.train_iters;
+    const Dataset ds = builtin_dataset(ts, g.seed);
     ModelConfig cfg = ModelConfig::small();
     cfg.scale_mat = ds.scale_mat;
     model = std::make_unique<NeusModel>(cfg, g.seed);
-    optim::TrainOptions to;
-    to.iters = o.train_iters;
-    to.batch_rays = 256;
-    to.lr = 1e-3;
-    to.seed = g.seed;
-    to.render.n_samples = 32;
-    to.render.n_importance = 32;
-    to.render.up_sample_steps = 2;
+    const optim::TrainOptions to = train_options(ts, g.seed);
     Progress pr("train", to.iters, g.quiet);
     optim::train(*model, ds, to, [&](const optim::TrainProgress& p) {
       char d[96];

@@ -9,27 +9,20 @@
 #include "tools/cli/common.hpp"
 #include "tools/cli/io_util.hpp"
 #include "tools/cli/progress.hpp"
+#include "tools/cli/train_util.hpp"
 
 namespace mneu::cli {
 namespace {
 
-struct Opts {
+struct Opts : TrainSettings {
   std::string dataset, out, preset = "small";
-  long iters = 3000;
-  int rays = 256, samples = 32, importance = 32, upsteps = 2;
-  double lr = 1e-3;
   long checkpoint_every = 500;
   long stop_after = -1;
   bool resume = false, force = false, white = false;
-  int scene_views = 48, scene_size = 64;
 };
 
 Dataset load_dataset(const Opts& o, const Globals& g) {
-  if (o.dataset == "builtin") {
-    SceneDatasetOptions so;
-    so.white_background = o.white;
-    return make_scene_dataset(ProceduralScene(), o.scene_views, o.scene_size, o.scene_size, g.seed + 1, so);
-  }
+  if (o.dataset == "builtin") return builtin_dataset(o, g.seed, o.white);
   return read_dataset(o.dataset, "train");  // NeRF-synthetic or NeuS/IDR
 }
 
@@ -41,14 +34,7 @@ int run(const Opts& o, const Globals& g) {
   ModelConfig cfg = ModelConfig::preset(o.preset);
   cfg.scale_mat = ds.scale_mat;
   NeusModel model(cfg, g.seed);
-  optim::TrainOptions to;
-  to.iters = o.iters;
-  to.batch_rays = o.rays;
-  to.lr = o.lr;
-  to.seed = g.seed;
-  to.render.n_samples = o.samples;
-  to.render.n_importance = o.importance;
-  to.render.up_sample_steps = o.upsteps;
+  optim::TrainOptions to = train_options(o, g.seed);
   to.render.white_background = o.white;
   to.checkpoint_every = o.checkpoint_every;
   to.checkpoint_path = o.out;
