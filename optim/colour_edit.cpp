@@ -158,6 +158,13 @@ ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::ve
   rep.painted_vertices_seen = before.painted_seen;
   Tensorf target_rgb(Index(sel.size()), 3);
   for (std::size_t k = 0; k < sel.size(); ++k) target_rgb.row(Index(k)) = target.C.row(sel_vertex[k]).head<3>();
+  if (opt.keep_unpainted_renders && !other.empty()) {
+    // Unpainted pairs keep what the source model renders for them (view-dependent), not the view-averaged
+    // vertex colour: supervising them with the average would flatten every view's shading, away from the
+    // paint as much as near it.
+    const Tensorf own = frozen_colour_infer(model, fr);
+    for (const Index k : other) target_rgb.row(k) = own.row(k);
+  }
   {
     TrainOnly only(model, NeusModel::kColor);  // only the colour network trains
     Adam adam(model.group(NeusModel::kColor), AdamOptions{.lr = opt.lr});

@@ -8,7 +8,9 @@
 // aug_min_distance from the origin, i.e. outside the unit sphere that bounds the object). Each step draws
 // `batch` pairs of which at least `edited_fraction` belong to painted vertices (vertex augmentation) and
 // minimises
-//   loss_weight * mean((rendered colour - target vertex colour)^2)      (paper: weight 0.2, L2, Adam 1e-3)
+//   loss_weight * mean((rendered colour - target colour)^2)      (paper: weight 0.2, L2, Adam 1e-3)
+// with target colour = the painted vertex colour on painted pairs, and on the others the source model's
+// own render of that pair (keep_unpainted_renders; the paper uses the vertex colour there too).
 // on the frozen-density fast path (mesh/frozen_density.hpp): the rays of all pairs are cached once
 // (samples with weight < min_weight dropped) and only the colour network runs per step.
 // The errors of the report are measured with the full renderer (render_rays), not the cache.
@@ -38,6 +40,10 @@ struct ColourEditOptions {
   // 64 + 64 samples): beyond it a deterministic, evenly strided subset is kept, painted pairs first (up to
   // half of it). The errors of the report are still measured on every visible pair.
   std::int64_t max_pairs = 100000;
+  // The target of an unpainted pair: true (mneu's default) = the colour the source model renders for that
+  // very (vertex, camera) pair, so what was not painted keeps its view-dependent look; false (the paper's
+  // loss) = the target mesh's vertex colour, a mean over views, which pulls every view towards the mean.
+  bool keep_unpainted_renders = true;
   RenderOptions render;
   std::uint64_t seed = 0;
 };

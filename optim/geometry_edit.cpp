@@ -1,11 +1,14 @@
 #include "optim/geometry_edit.hpp"
 
 #include <cmath>
+#include <optional>
+#include <tuple>
 
 #include "autodiff/backward.hpp"
 #include "autodiff/ops.hpp"
 #include "core/error.hpp"
 #include "mesh/chamfer.hpp"
+#include "mesh/edit_match.hpp"
 #include "mesh/extract.hpp"
 #include "mesh/kdtree.hpp"
 #include "mesh/marching_tets.hpp"
@@ -13,6 +16,7 @@
 #include "octree/octree.hpp"
 #include "octree/octree_tets.hpp"
 #include "optim/adam.hpp"
+#include "optim/metrics.hpp"
 
 namespace mneu::optim {
 
@@ -56,12 +60,18 @@ void check_finite(float v, const char* what, long it) {
                 " at iteration " + std::to_string(it) + "; nothing is written");
 }
 
-double mean_chamfer(const NeusModel& model, const Grid& g, const Tensorf& samples, const KdTree<float>& tree) {
+// (surface Chamfer to the target, vertex Chamfer to its samples) of the field's mesh on grid g.
+std::pair<double, double> measure(const NeusModel& model, const Grid& g, const Mesh& target, const Tensorf& samples,
+                                  const KdTree<float>& tree, std::uint64_t seed) {
   const auto values = evaluate_nodes(model, g.tm.nodes);
   const auto r = marching_tets(g.tm, values.data(), 0.f);
-  if (r.V.rows() == 0) return INFINITY;
+  if (r.V.rows() == 0 || r.F.rows() == 0) return {INFINITY, INFINITY};
+  Mesh m;
+  m.V = r.V;
+  m.F = r.F;
   ad::NoGrad off;
-  return chamfer(ad::constant(Tensorf(r.V)), ad::constant(samples), tree, ChamferReduction::Mean).item();
+  const double vc = chamfer(ad::constant(Tensorf(r.V)), ad::constant(samples), tree, ChamferReduction::Mean).item();
+  return {surface_chamfer(m, target, 100000, seed + 11).total(), vc};
 }
 
 }  // namespace
@@ -86,8 +96,38 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
   TrainOnlySdf only(model);
   Adam adam(sdf_params, AdamOptions{.lr = opt.lr});
   GeometryEditReport rep;
+  // Preservation anchors: source vertices on the target surface (unchanged), with their normals.
+  std::vector<Index> anchors;
+  Tensorf source_normals;
+  std::optional<NeusModel> original;
+  if (opt.preserve_weight > 0 && opt.preserve_points > 0 && source.F.rows() > 0) {
+    const double tol = 0.1 * mean_edge_length(source), tol2 = tol * tol;
+    const auto cp = closest_surface_points(target, source.V);  // source vertex -> target surface
+    const auto tp = closest_surface_points(source, target.V);  // target vertex -> source surface
+    // The changed points: source vertices off the target surface, target vertices off the source surface.
+    std::vector<Eigen::Vector3f> changed;
+    for (Index i = 0; i < source.V.rows(); ++i)
+      if (double(cp[std::size_t(i)].d2) > tol2) changed.push_back(source.V.row(i).transpose());
+    for (Index i = 0; i < target.V.rows(); ++i)
+      if (double(tp[std::size_t(i)].d2) > tol2) changed.push_back(target.V.row(i).transpose());
+    std::vector<Index> near_idx;
+    std::vector<float> near_d2(std::size_t(source.V.rows()), INFINITY);
+    if (!changed.empty()) {
+      Tensorf Cp(Index(changed.size()), 3);
+      for (std::size_t i = 0; i < changed.size(); ++i) Cp.row(Index(i)) = changed[i].transpose();
+      KdTree<float>(Cp, "changed points").nearest(source.V, near_idx, near_d2);
+    }
+    const float clear2 = opt.preserve_clearance * opt.preserve_clearance;
+    for (Index i = 0; i < source.V.rows(); ++i)
+      if (double(cp[std::size_t(i)].d2) <= tol2 && near_d2[std::size_t(i)] >= clear2) anchors.push_back(i);
+    if (!anchors.empty()) {
+      source_normals = vertex_normals(source);
+      original.emplace(model.clone());
+    }
+  }
+  rep.preserve_anchors = std::int64_t(anchors.size());
   const Grid finest = octree_grid(source, target, opt.depths.back(), opt);
-  rep.chamfer_before = mean_chamfer(model, finest, samples, tree);
+  std::tie(rep.chamfer_before, rep.vertex_chamfer_before) = measure(model, finest, target, samples, tree, opt.seed);
   const long total = long(opt.depths.size()) * opt.iters_per_depth;
   long it = 0;
   for (int depth : opt.depths) {
@@ -116,7 +156,31 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
       const SdfOutput so = model.sdf_forward(constant(P), true);
       const Var<float> eik = eikonal_loss(so.gradient);
       check_finite(eik.item(), "Eikonal", it);
-      backward(scale(eik, opt.eikonal_weight));
+      Var<float> step_loss = scale(eik, opt.eikonal_weight);
+      float pres = 0;
+      if (!anchors.empty()) {
+        Tensorf A(opt.preserve_points, 3);
+        for (int i = 0; i < opt.preserve_points; ++i) {
+          s ^= s >> 31;
+          s *= 0x94D049BB133111EBull;
+          s ^= s >> 29;
+          const Index v = anchors[std::size_t(s % std::uint64_t(anchors.size()))];
+          const float t = (float(double(s >> 11) * 0x1.0p-53) * 2 - 1) * opt.preserve_band;
+          A.row(i) = source.V.row(v) + t * source_normals.row(v);
+        }
+        SdfOutput ref;
+        {
+          NoGrad off;
+          ref = original->sdf_forward(constant(A), false);
+        }
+        const SdfOutput cur = model.sdf_forward(constant(A), false);
+        const Var<float> lp = add(mean(square(sub(cur.sdf, constant(ref.sdf.value())))),
+                                  mean(square(sub(cur.feature, constant(ref.feature.value())))));
+        pres = lp.item();
+        check_finite(pres, "preservation", it);
+        step_loss = add(step_loss, scale(lp, opt.preserve_weight));
+      }
+      backward(step_loss);
       adam.step();
       if (progress) {
         GeometryEditProgress p;
@@ -125,6 +189,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
         p.iters = total;
         p.chamfer = L.item();
         p.eikonal = eik.item();
+        p.preserve = pres;
         p.nodes = g.nodes;
         p.vertices = r.V.rows();
         progress(p);
@@ -133,7 +198,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
   }
   for (const auto& p : sdf_params)
     if (!p.value().allFinite()) throw Error("geometry edit: the SDF network's parameters became NaN or Inf; nothing is written");
-  rep.chamfer_after = mean_chamfer(model, finest, samples, tree);
+  std::tie(rep.chamfer_after, rep.vertex_chamfer_after) = measure(model, finest, target, samples, tree, opt.seed);
   return rep;
 }
 

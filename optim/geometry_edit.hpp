@@ -27,19 +27,39 @@ struct GeometryEditOptions {
   std::int64_t target_samples = 100000;  // area-uniform samples of the target mesh
   int eikonal_points = 4096;             // target samples per step for the Eikonal term
   float root_size = 2.f;                 // the octree root cube [-1, 1]^3 (NeuS space)
+  // Preservation (mneu's addition; preserve_weight = 0 is the paper's loss): the colour network reads the
+  // SDF network's features, so an SDF update that keeps the unedited surface in place can still recolour
+  // it. This term holds the SDF network's whole output (sdf and features) at the unedited part of the
+  // source surface to the source model's:
+  //   preserve_weight * [mean_points (f - f0)^2 + mean_points,channels (z - z0)^2]   (f sdf, z feature)
+  // at preserve_points per step drawn from the source vertices that lie on the target surface (within
+  // 0.1 mean source edge: unchanged) and at least preserve_clearance from every changed vertex (source
+  // vertices off the target surface, target vertices off the source surface), each moved along its normal
+  // by U(-preserve_band, preserve_band). The clearance leaves the field free where the true SDF of the
+  // target differs from the source's within the band (an added part's neighbourhood).
+  float preserve_weight = 1.f;
+  int preserve_points = 4096;
+  float preserve_band = 0.02f;
+  float preserve_clearance = 0.05f;
   std::uint64_t seed = 0;
 };
 
 struct GeometryEditProgress {
   int depth = 0;
   long iter = 0, iters = 0;  // over all depths
-  float chamfer = 0, eikonal = 0;
+  float chamfer = 0, eikonal = 0, preserve = 0;
   std::int64_t nodes = 0, vertices = 0;
 };
 
 struct GeometryEditReport {
-  double chamfer_before = 0, chamfer_after = 0;  // mean Chamfer, extraction at the finest depth
+  // The metric: surface Chamfer (optim/metrics.hpp: sampled surface to exact closest point, both ways)
+  // between the field's mesh extracted on the finest depth's octree grid and the target mesh.
+  double chamfer_before = 0, chamfer_after = 0;
+  // The loss's own form (mean Chamfer of the extracted VERTICES against the target samples), which has a
+  // floor of about (vertex spacing)^2 / 3 even when the surfaces agree: kept for comparison with the log.
+  double vertex_chamfer_before = 0, vertex_chamfer_after = 0;
   std::vector<std::int64_t> nodes_per_depth;
+  std::int64_t preserve_anchors = 0;  // unchanged source vertices the preservation term draws from
 };
 
 GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mesh& target,

@@ -7,10 +7,26 @@
 #include "core/error.hpp"
 #include "core/parallel.hpp"
 #include "field/camera.hpp"
+#include "mesh/sample.hpp"
 
 namespace mneu::optim {
 
 using Eigen::Index;
+
+SurfaceChamfer surface_chamfer(const Mesh& a, const Mesh& b, std::int64_t samples, std::uint64_t seed) {
+  if (samples < 1) throw Error("surface_chamfer: samples must be >= 1");
+  auto one_way = [&](const Mesh& from, const Mesh& to, std::uint64_t s) {
+    const Tensorf P = sample_surface(from, samples, s);
+    const auto cp = closest_surface_points(to, P);
+    double sum = 0;
+    for (const auto& c : cp) sum += double(c.d2);  // in sample order: the same for any thread count
+    return sum / double(cp.size());
+  };
+  SurfaceChamfer c;
+  c.a_to_b = one_way(a, b, seed);
+  c.b_to_a = one_way(b, a, seed + 1);
+  return c;
+}
 
 Tensorf edit_region_points(const Mesh& source, const Mesh& target, const EditDiff& diff) {
   std::vector<Eigen::Vector3f> pts;
@@ -72,7 +88,7 @@ PreservationReport preservation_psnr(const NeusModel& source, const NeusModel& e
   rep.width = opt.width;
   rep.height = opt.height;
   rep.margin = opt.margin;
-  double se = 0;
+  double se = 0, se_obj = 0;
   for (const Camera& cam : sphere_cameras(opt.views, opt.radius, opt.width, opt.height, opt.fov_x, 0.3)) {
     const Tensorf rays(camera_rays(cam));
     const std::vector<std::uint8_t> near = rays_near_points(rays, region, opt.margin);
@@ -83,13 +99,20 @@ PreservationReport preservation_psnr(const NeusModel& source, const NeusModel& e
     if (keep.empty()) continue;
     Tensorf kr(Index(keep.size()), 6);
     for (std::size_t i = 0; i < keep.size(); ++i) kr.row(Index(i)) = rays.row(keep[i]);
-    const Tensorf a = render_rays(source, kr, opt.render).rgb, b = render_rays(edited, kr, opt.render).rgb;
-    se += (a - b).cast<double>().squaredNorm();
+    const RenderResult ra = render_rays(source, kr, opt.render), rb = render_rays(edited, kr, opt.render);
+    se += (ra.rgb - rb.rgb).cast<double>().squaredNorm();
+    for (Index i = 0; i < kr.rows(); ++i)
+      if (ra.weight_sum(i, 0) > 0.5f || rb.weight_sum(i, 0) > 0.5f) {
+        se_obj += (ra.rgb.row(i) - rb.rgb.row(i)).cast<double>().squaredNorm();
+        ++rep.object_pixels_kept;
+      }
     rep.pixels_kept += Index(keep.size());
   }
   if (rep.pixels_kept == 0) throw Error("preservation: every pixel's ray comes near the edited region; no pixel to compare");
   rep.mse = se / (3.0 * double(rep.pixels_kept));
-  rep.psnr = rep.mse > 1e-10 ? std::min(100.0, -10.0 * std::log10(rep.mse)) : 100.0;
+  auto psnr = [](double mse) { return mse > 1e-10 ? std::min(100.0, -10.0 * std::log10(mse)) : 100.0; };
+  rep.psnr = psnr(rep.mse);
+  if (rep.object_pixels_kept > 0) rep.object_psnr = psnr(se_obj / (3.0 * double(rep.object_pixels_kept)));
   return rep;
 }
 

@@ -19,6 +19,18 @@
 
 namespace mneu::optim {
 
+// Chamfer distance between two SURFACES (the metric of a geometry edit): n area-uniform samples of a
+// (mesh/sample.hpp), each one's squared distance to the closest point on b's triangles (exact,
+// closest_surface_points), averaged; the same from b to a; the sum. Unlike the loss (extracted VERTICES
+// against target samples, mesh/chamfer.hpp), it has no floor from the vertex spacing: two triangulations
+// of the same surface measure ~0, and a surface moved by h along its normal measures ~2 h^2. Both meshes
+// valid, with faces and non-zero area (Error otherwise). Deterministic for a seed.
+struct SurfaceChamfer {
+  double a_to_b = 0, b_to_a = 0;  // mean squared distances
+  double total() const { return a_to_b + b_to_a; }
+};
+SurfaceChamfer surface_chamfer(const Mesh& a, const Mesh& b, std::int64_t samples = 100000, std::uint64_t seed = 7);
+
 Tensorf edit_region_points(const Mesh& source, const Mesh& target, const EditDiff& diff);
 
 // 1 for each ray (N x 6, unit or not) that comes within `margin` of some point: distance from the point
@@ -39,6 +51,11 @@ struct PreservationReport {
   double psnr = 0;    // dB over the kept pixels (capped at 100 when identical)
   double mse = 0;
   std::int64_t pixels_kept = 0, pixels_total = 0;
+  // The same over the kept pixels that show the object (opacity > 0.5 in either render): the background
+  // of a scene without a background network renders identically, so `psnr` alone flatters an edit that
+  // changes the object's colours away from the edit. 0 (and object_pixels_kept 0) when none is kept.
+  double object_psnr = 0;
+  std::int64_t object_pixels_kept = 0;
   int views = 0, width = 0, height = 0;
   float margin = 0;
 };

@@ -5,6 +5,7 @@
 #include "mesh/extract.hpp"
 #include "optim/colour_edit.hpp"
 #include "autodiff/var.hpp"
+#include "field/render.hpp"
 
 using namespace mneu;
 
@@ -88,4 +89,45 @@ TEST_CASE("a colour edit whose loss becomes NaN stops with a clear error") {
   o.render.up_sample_steps = 1;
   CHECK_THROWS_WITH(optim::colour_edit(model, m, painted, sphere_cameras(2, 2.5, 16, 16, 0.9), o),
                     doctest::Contains("loss became NaN"));
+}
+
+TEST_CASE("unpainted pairs keep the source model's own renders; vertex-colour targets would flatten its shading") {
+  // A colour edit with nothing painted: with keep_unpainted_renders the field is already at the loss's
+  // minimum (up to the cache's pruning) and its renders stay; with the vertex colours (a mean over views)
+  // as targets, it is pulled away from its own view-dependent look everywhere.
+  const Camera probe = look_at(Eigen::Vector3d(0.3, 0.2, -2.5), Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitY(), 24, 24, 0.6);
+  const Tensorf rays(camera_rays(probe));
+  double change[2] = {0, 0};
+  for (int keep = 0; keep < 2; ++keep) {
+    NeusModel model(ModelConfig::small(), 2);
+    ad::Var<float> v = model.params().at("variance");
+    v.mutable_value().setConstant(0.5f);
+    // A strongly view-dependent look (as trained models have: highlights): the view-direction inputs'
+    // weights of the colour network's first layer scaled up.
+    ad::Var<float> w0 = model.params().at("color.lin0.weight_v");
+    w0.mutable_value().middleCols(3, 3 * (1 + 2 * model.config().color.multires_view)) *= 6.f;
+    const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+    const auto values = evaluate_grid(model, g);
+    const auto r = marching_tets(g, values.data(), 0.f);
+    Mesh m;
+    m.V = r.V;
+    m.F = r.F;
+    RenderOptions ro;
+    ro.n_samples = 16;
+    ro.n_importance = 16;
+    ro.up_sample_steps = 2;
+    const auto cams = sphere_cameras(8, 2.5, 32, 32, 0.9);
+    m.C = colour_extraction(model, m.V, vertex_normals(m), cams, {.render = ro}).C;
+    const Tensorf before = render_rays(model, rays, ro).rgb;
+    optim::ColourEditOptions o;
+    o.iters = 150;
+    o.batch = 256;
+    o.render = ro;
+    o.keep_unpainted_renders = keep == 1;
+    optim::colour_edit(model, m, std::vector<std::uint8_t>(std::size_t(m.V.rows()), 0), cams, o);
+    change[keep] = std::sqrt((render_rays(model, rays, ro).rgb - before).squaredNorm() / double(before.size()));
+  }
+  MESSAGE("rms change of a render: vertex-colour targets " << change[0] << ", own renders " << change[1]);
+  CHECK(change[0] > 0.001);  // measured 0.0031: the flattening this test would catch
+  CHECK(change[1] < 0.1 * change[0]);  // measured 0.00011
 }

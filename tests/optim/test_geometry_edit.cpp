@@ -1,5 +1,6 @@
 #include <doctest/doctest.h>
 
+#include "mesh/edit_match.hpp"
 #include "mesh/grid.hpp"
 #include "mesh/marching_tets.hpp"
 #include "optim/geometry_edit.hpp"
@@ -7,11 +8,15 @@
 using namespace mneu;
 
 namespace {
-// A sphere mesh of radius r, centre c, from an analytic SDF on a grid.
-Mesh sphere(float r, Eigen::Vector3f c, int n = 40) {
+// A sphere mesh of radius r, centre c, from an analytic SDF on a grid; with bump_r > 0, united with a
+// sphere of that radius centred at bump.
+Mesh sphere(float r, Eigen::Vector3f c, int n = 40, float bump_r = 0, Eigen::Vector3f bump = Eigen::Vector3f::Zero()) {
   const RegularGrid g = make_grid(n, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
   std::vector<float> v(static_cast<std::size_t>(g.num_nodes()));
-  for (std::int64_t i = 0; i < g.num_nodes(); ++i) v[std::size_t(i)] = (g.node(i) - c).norm() - r;
+  for (std::int64_t i = 0; i < g.num_nodes(); ++i) {
+    v[std::size_t(i)] = (g.node(i) - c).norm() - r;
+    if (bump_r > 0) v[std::size_t(i)] = std::min(v[std::size_t(i)], (g.node(i) - bump).norm() - bump_r);
+  }
   const auto mt = marching_tets(g, v.data(), 0.f);
   Mesh m;
   m.V = mt.V;
@@ -47,4 +52,45 @@ TEST_CASE("a target outside the editable box is an error and the model is untouc
   CHECK_THROWS_WITH(optim::geometry_edit(model, sphere(0.4f, Eigen::Vector3f::Zero()), target, {}),
                     doctest::Contains("outside the editable box"));
   CHECK((model.params().at("sdf.lin0.weight_v").value().array() == before.array()).all());
+}
+
+TEST_CASE("the preservation term holds the SDF network's output on the unedited surface, and the edit still lands") {
+  // Source: the field's own surface (geometric init: about the sphere of radius 0.5); target: the same
+  // with a bump at +x. Probe: the far side (x < -0.2) of the source surface, where nothing was edited.
+  const Mesh source = sphere(0.5f, Eigen::Vector3f::Zero(), 32);
+  const Mesh target = sphere(0.5f, Eigen::Vector3f::Zero(), 32, 0.15f, Eigen::Vector3f(0.5f, 0, 0));
+  std::vector<Eigen::Index> far;
+  for (Eigen::Index i = 0; i < source.V.rows(); ++i)
+    if (source.V(i, 0) < -0.2f) far.push_back(i);
+  REQUIRE(far.size() > 50);
+  Tensorf probe(Eigen::Index(far.size()), 3);
+  for (std::size_t i = 0; i < far.size(); ++i) probe.row(Eigen::Index(i)) = source.V.row(far[i]);
+  double drift[2] = {0, 0}, ratio[2] = {0, 0};
+  std::int64_t anchors = 0;
+  for (int w = 0; w < 2; ++w) {
+    NeusModel model(ModelConfig::small(), 1);
+    const NeusModel original = model.clone();
+    optim::GeometryEditOptions o;
+    o.depths = {5, 6};
+    o.iters_per_depth = 80;  // the held term slows the edit down (measured: 4.8x cut at 40 per depth)
+    o.lr = 3e-3;
+    o.target_samples = 20000;
+    o.eikonal_points = 1024;
+    o.preserve_points = 1024;
+    o.preserve_weight = float(w);
+    const auto rep = optim::geometry_edit(model, source, target, o);
+    ratio[w] = rep.chamfer_before / rep.chamfer_after;
+    if (w == 1) anchors = rep.preserve_anchors;
+    ad::NoGrad off;
+    const auto a = model.sdf_forward(ad::constant(probe), false), b = original.sdf_forward(ad::constant(probe), false);
+    drift[w] = (a.feature.value() - b.feature.value()).squaredNorm() / double(b.feature.value().size()) +
+               (a.sdf.value() - b.sdf.value()).squaredNorm() / double(b.sdf.value().size());
+  }
+  MESSAGE("far-side output drift (mean squared, sdf + features): without " << drift[0] << ", with " << drift[1]
+                                                                          << "; Chamfer cut " << ratio[0] << "x, "
+                                                                          << ratio[1] << "x; anchors " << anchors);
+  CHECK(anchors > 0);
+  CHECK(anchors < source.V.rows());  // the bump's neighbourhood is left free
+  CHECK(drift[1] < 0.25 * drift[0]);
+  CHECK(ratio[1] > 5);
 }

@@ -118,8 +118,11 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
       go.iters_per_depth = o.iters;
       go.seed = g.seed;
       const auto rep = optim::geometry_edit(model, src, e.target, go);
-      std::printf("  mean Chamfer %.4e -> %.4e (%.1fx cut)\n", rep.chamfer_before, rep.chamfer_after,
-                  rep.chamfer_before / std::max(rep.chamfer_after, 1e-30));
+      std::printf("  surface Chamfer %.4e -> %.4e (%.1fx cut); vertex Chamfer %.4e -> %.4e\n", rep.chamfer_before,
+                  rep.chamfer_after, rep.chamfer_before / std::max(rep.chamfer_after, 1e-30), rep.vertex_chamfer_before,
+                  rep.vertex_chamfer_after);
+      j["vertex_chamfer_before"] = rep.vertex_chamfer_before;
+      j["vertex_chamfer_after"] = rep.vertex_chamfer_after;
       j["chamfer_before"] = rep.chamfer_before;
       j["chamfer_after"] = rep.chamfer_after;
       j["nodes_per_depth"] = rep.nodes_per_depth;

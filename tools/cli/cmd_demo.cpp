@@ -60,7 +60,8 @@ struct Opts {
   long train_iters = 3000;
   int res = 64, size = 128, views = 8;
   std::vector<int> depths{6, 7};
-  int iters = 40, color_iters = 300;
+  int iters = 120, color_iters = 1000;
+  double color_lr = 3e-3;  // above the paper's 1e-3 (`mneu edit`'s default) to converge in the demo's budget
 };
 
 Image8 render_view(const NeusModel& m, const Camera& cam) {
@@ -112,6 +113,8 @@ int run(const Opts& o, const Globals& g) {
   if (ec) throw Error(o.out, "", "cannot create the output directory: " + ec.message());
   const std::string dir = o.out;
   auto path = [&](const std::string& f) { return (fs::path(dir) / f).string(); };
+  // The output directory is the run's record too: config.json (resolved options) and log.txt.
+  if (g.run_dir.empty() && g.record_run) g.record_run(dir);
   nlohmann::json metrics;
 
   // 1. The scene's images (exact renderer).
@@ -196,11 +199,14 @@ int run(const Opts& o, const Globals& g) {
       e["chamfer_before"] = rep.chamfer_before;
       e["chamfer_after"] = rep.chamfer_after;
       e["chamfer_ratio"] = rep.chamfer_before / std::max(rep.chamfer_after, 1e-30);
+      e["vertex_chamfer_before"] = rep.vertex_chamfer_before;
+      e["vertex_chamfer_after"] = rep.vertex_chamfer_after;
       e["depths"] = o.depths;
       e["iters_per_depth"] = o.iters;
     } else {
       optim::ColourEditOptions co;
       co.iters = o.color_iters;
+      co.lr = o.color_lr;
       co.seed = g.seed;
       Progress pr("[4/5] " + name, o.color_iters, g.quiet);
       const auto rep = optim::colour_edit(edited, se.target, se.painted, sphere_cameras(o.views, 2.5, o.size, o.size, 0.9),
@@ -215,6 +221,7 @@ int run(const Opts& o, const Globals& g) {
       e["unpainted_error_before"] = rep.unpainted_error_before;
       e["unpainted_error_after"] = rep.unpainted_error_after;
       e["color_iters"] = o.color_iters;
+      e["color_lr"] = o.color_lr;
       e["visible_pairs"] = rep.pairs;
       e["supervised_pairs"] = rep.supervised_pairs;
       e["cameras"] = rep.cameras;
@@ -223,8 +230,11 @@ int run(const Opts& o, const Globals& g) {
     optim::PreservationOptions po;
     const optim::PreservationReport pres = optim::preservation_psnr(*model, edited, se.region, po);
     e["preservation_psnr"] = pres.psnr;
-    e["preservation"] = {{"views", pres.views}, {"width", pres.width}, {"height", pres.height},
-                         {"margin", pres.margin}, {"pixels_kept", pres.pixels_kept}, {"pixels_total", pres.pixels_total}};
+    e["preservation_object_psnr"] = pres.object_psnr;
+    e["preservation"] = {{"views", pres.views},         {"width", pres.width},
+                         {"height", pres.height},       {"margin", pres.margin},
+                         {"pixels_kept", pres.pixels_kept}, {"pixels_total", pres.pixels_total},
+                         {"object_pixels_kept", pres.object_pixels_kept}};
     // The same view before and after, and the two meshes from it.
     const Camera cam = view_of(se.region, o.size);
     const Image8 before = render_view(*model, cam), after = render_view(edited, cam);
@@ -236,12 +246,14 @@ int run(const Opts& o, const Globals& g) {
     if (!g.quiet) {
       std::printf("[4/5] %d/4 %s: %s\n      ", k, name.c_str(), se.description.c_str());
       if (se.geometry)
-        std::printf("Chamfer %.3e -> %.3e (%.1fx)", e["chamfer_before"].get<double>(), e["chamfer_after"].get<double>(),
-                    e["chamfer_ratio"].get<double>());
+        std::printf("surface Chamfer %.3e -> %.3e (%.1fx)", e["chamfer_before"].get<double>(),
+                    e["chamfer_after"].get<double>(), e["chamfer_ratio"].get<double>());
       else
-        std::printf("painted colour error %.3f -> %.3f", e["painted_error_before"].get<double>(),
-                    e["painted_error_after"].get<double>());
-      std::printf(", unedited region %.1f dB, %.0f s\n", pres.psnr, e["seconds"].get<double>());
+        std::printf("painted colour error %.3f -> %.3f (unpainted vertices %.3f -> %.3f)",
+                    e["painted_error_before"].get<double>(), e["painted_error_after"].get<double>(),
+                    e["unpainted_error_before"].get<double>(), e["unpainted_error_after"].get<double>());
+      std::printf(", unedited region %.1f dB (its object pixels %.1f dB), %.0f s\n", pres.psnr, pres.object_psnr,
+                  e["seconds"].get<double>());
     }
     edits.push_back(e);
   }
@@ -274,6 +286,7 @@ Register reg("demo", "the whole method on the built-in scene: model, coloured me
                sub.add_option("--depths", o->depths, "octree depths of the geometry edits")->capture_default_str();
                sub.add_option("--iters", o->iters, "geometry-edit iterations per depth")->capture_default_str();
                sub.add_option("--color-iters", o->color_iters, "colour-edit iterations")->capture_default_str();
+               sub.add_option("--color-lr", o->color_lr, "colour-edit Adam learning rate (mneu edit: 1e-3, the paper's)")->capture_default_str();
                sub.add_flag("--force", o->force, "overwrite a previous demo in the output directory");
                return [o, &g]() { return run(*o, g); };
              });

@@ -36,6 +36,7 @@ struct Opts {
   std::string dataset;
   double lr = 1e-3;
   float eikonal = 1e-4f;
+  float preserve = optim::GeometryEditOptions{}.preserve_weight;
   bool force = false;
 };
 
@@ -92,21 +93,26 @@ int run(const Opts& o, const Globals& g) {
     eo.iters_per_depth = o.iters;
     eo.lr = o.lr;
     eo.eikonal_weight = o.eikonal;
+    eo.preserve_weight = o.preserve;
     eo.octree_k = o.k;
     eo.band = o.band;
     eo.seed = g.seed;
     Progress pr("geometry", long(o.depths.size()) * o.iters, g.quiet);
     const auto rep = optim::geometry_edit(model, source, target, eo, [&](const optim::GeometryEditProgress& p) {
       char d[160];
-      std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f nodes %lld", p.depth, p.chamfer, p.eikonal,
-                    (long long)p.nodes);
+      std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld", p.depth, p.chamfer,
+                    p.eikonal, p.preserve, (long long)p.nodes);
       pr.update(p.iter, d);
     });
     pr.done();
-    std::printf("mean Chamfer to the target: %.4e before, %.4e after (%.1fx)\n", rep.chamfer_before,
-                rep.chamfer_after, rep.chamfer_before / std::max(rep.chamfer_after, 1e-30));
+    std::printf("surface Chamfer to the target: %.4e before, %.4e after (%.1fx); loss form (vertices to target "
+                "samples) %.4e -> %.4e\n",
+                rep.chamfer_before, rep.chamfer_after, rep.chamfer_before / std::max(rep.chamfer_after, 1e-30),
+                rep.vertex_chamfer_before, rep.vertex_chamfer_after);
     metrics["chamfer_before"] = rep.chamfer_before;
     metrics["chamfer_after"] = rep.chamfer_after;
+    metrics["vertex_chamfer_before"] = rep.vertex_chamfer_before;
+    metrics["vertex_chamfer_after"] = rep.vertex_chamfer_after;
     metrics["octree_nodes_per_depth"] = rep.nodes_per_depth;
     metrics["depths"] = o.depths;
   }
@@ -148,11 +154,15 @@ int run(const Opts& o, const Globals& g) {
                 "%.3g from the edit (%d views on a sphere of radius %.2g, %dx%d)\n",
                 pr.psnr, (long long)pr.pixels_kept, (long long)pr.pixels_total, double(pr.margin), pr.views, po.radius,
                 pr.width, pr.height);
+    std::printf("preservation on the object's pixels alone (opacity > 0.5): %.2f dB on %lld pixels\n", pr.object_psnr,
+                (long long)pr.object_pixels_kept);
     metrics["preservation_psnr"] = pr.psnr;
+    metrics["preservation_object_psnr"] = pr.object_psnr;
     metrics["preservation"] = {{"views", pr.views},           {"width", pr.width},
                                {"height", pr.height},         {"radius", po.radius},
                                {"margin", pr.margin},         {"pixels_kept", pr.pixels_kept},
-                               {"pixels_total", pr.pixels_total}, {"region_points", region.rows()}};
+                               {"pixels_total", pr.pixels_total}, {"object_pixels_kept", pr.object_pixels_kept},
+                               {"region_points", region.rows()}};
   }
   save_model(model, o.out);
   std::printf("wrote %s\n", o.out.c_str());
@@ -180,6 +190,8 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                sub.add_option("--iters", o->iters, "iterations per depth")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
                sub.add_option("--eikonal", o->eikonal, "Eikonal weight")->capture_default_str();
+               sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "
+                              "unedited surface to the source model's, so its colours stay (0: the paper's loss)")->capture_default_str();
                sub.add_option("--octree-k", o->k, "a cell with at least K vertices splits")->capture_default_str();
                sub.add_option("--octree-band", o->band, "rings of full-depth cells around vertex cells")->capture_default_str();
                sub.add_option("--metrics", o->metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)");

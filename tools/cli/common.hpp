@@ -14,6 +14,9 @@ struct Globals {
   bool quiet = false;
   std::string run_dir;      // --run-dir: the run's record (tools/cli/config.hpp); empty = none
   std::string config_file;  // --config: the file options were read from; empty = none
+  // Starts the run record (config.json, log.txt) in `dir` when --run-dir was not given: for commands whose
+  // output IS a directory (demo), called once they have checked that they may write there. Set by main.
+  std::function<void(const std::string& dir)> record_run;
 };
 
 // A subcommand registers its options on `sub` and returns the function that runs it (exit status).

@@ -69,19 +69,23 @@ int main(int argc, char** argv) {
   if (auto* c = app.get_config_ptr(); c && c->count() > 0) g.config_file = c->results().front();
   std::unique_ptr<LogTee> tee;
   int rc = 2;
+  const std::vector<std::string> args(argv, argv + argc);
+  // The run record (tools/cli/config.hpp): resolved options, then the log.
+  auto start_record = [&](const std::string& dir) {
+    if (tee) return;
+    mneu::write_file_atomic((std::filesystem::path(dir) / "config.json").string(), resolved_config(app, args).dump(2) + "\n");
+    stderr_tty_state() = isatty(fileno(stderr)) ? 1 : 0;
+    tee = std::make_unique<LogTee>((std::filesystem::path(dir) / "log.txt").string());
+  };
+  g.record_run = start_record;
   try {
     if (!g.run_dir.empty()) {
-      // The run record (tools/cli/config.hpp): outputs redirected, resolved options, then the log.
       std::error_code ec;
       std::filesystem::create_directories(g.run_dir, ec);
       if (!std::filesystem::is_directory(g.run_dir))
         throw mneu::Error(g.run_dir, "", "cannot create the run directory" + (ec ? ": " + ec.message() : std::string()));
       redirect_outputs(*chosen_command(app), g.run_dir);
-      std::vector<std::string> args(argv, argv + argc);
-      mneu::write_file_atomic((std::filesystem::path(g.run_dir) / "config.json").string(),
-                              resolved_config(app, args).dump(2) + "\n");
-      stderr_tty_state() = isatty(fileno(stderr)) ? 1 : 0;
-      tee = std::make_unique<LogTee>((std::filesystem::path(g.run_dir) / "log.txt").string());
+      start_record(g.run_dir);
     }
     mneu::ThreadScope scope(g.threads);
     mneu::ad::set_check_numerics(check_numerics);
