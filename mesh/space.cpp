@@ -25,6 +25,27 @@ UpAxis parse_up_axis(const std::string& s, const std::string& what) {
   throw Error(what, "", "unknown up axis '" + s + "' (expected z or y)");
 }
 
+MeshSpaceSel parse_space_sel(const std::string& s, const std::string& what) {
+  if (s == "world") return MeshSpaceSel::World;
+  if (s == "neus") return MeshSpaceSel::Neus;
+  if (s.empty() || s == "file") return MeshSpaceSel::FromFile;
+  throw Error(what, "", "unknown space '" + s + "' (expected file, world or neus)");
+}
+
+void inherit_frame(Mesh& edited, const Mesh& reference) {
+  auto has = [](const Mesh& m, const char* prefix) {
+    for (const auto& c : m.comments)
+      if (c.rfind(prefix, 0) == 0) return true;
+    return false;
+  };
+  const bool space = has(edited, "mneu space "), up = has(edited, "mneu up ");
+  for (const auto& c : reference.comments) {
+    const bool is_space = c.rfind("mneu space ", 0) == 0 || c.rfind("mneu scale_mat ", 0) == 0;
+    const bool is_up = c.rfind("mneu up ", 0) == 0;
+    if ((is_space && !space) || (is_up && !up)) edited.comments.push_back(c);
+  }
+}
+
 Eigen::Matrix4d up_rotation(UpAxis up) {
   Eigen::Matrix4d R = Eigen::Matrix4d::Identity();
   if (up == UpAxis::Y) {

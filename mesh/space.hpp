@@ -30,6 +30,15 @@ enum class MeshSpaceSel { FromFile, World, Neus };
 // "z" -> Z, "y" -> Y, "" or "file" -> FromFile; anything else throws Error(what, "", ...).
 UpAxis parse_up_axis(const std::string& s, const std::string& what = "--up");
 
+// "world" -> World, "neus" -> Neus, "" or "file" -> FromFile; anything else throws Error(what, "", ...).
+MeshSpaceSel parse_space_sel(const std::string& s, const std::string& what = "--space");
+
+// A mesh edited in another tool from `reference` (a mesh mneu wrote): Blender's and MeshLab's exporters
+// drop comments, so where `edited` records no space (no "mneu space" comment) it takes the reference's
+// space and scale_mat comments, and where it records no "mneu up" it takes the reference's. A mesh with
+// its own comments keeps them.
+void inherit_frame(Mesh& edited, const Mesh& reference);
+
 // The rotation from z-up world axes to the file's axes (identity for Z; R_y above for Y), as a 4 x 4.
 // Z or Y only (FromFile throws).
 Eigen::Matrix4d up_rotation(UpAxis up);

@@ -1,5 +1,7 @@
 #include <doctest/doctest.h>
 
+#include <algorithm>
+
 #include <cmath>
 #include <filesystem>
 #include <limits>
@@ -126,6 +128,27 @@ TEST_CASE("mneu grad: the per-vertex gradient written equals dChamfer/dV by fini
   const std::string t = mneu::read_file(tr);
   CHECK(t.find("chamfer") != std::string::npos);
   CHECK(t.find(" vertices") != std::string::npos);  // the vertex leaf, by name
+  // --up y: the same mesh and gradient in y-up axes, (x, y, z) -> (x, z, -y) for positions and vectors.
+  // The target is read in those axes too: give it as a y-up file of the same vertices.
+  mneu::Mesh ty = target;
+  for (Eigen::Index i = 0; i < ty.V.rows(); ++i) ty.V.row(i) << target.V(i, 0), target.V(i, 2), -target.V(i, 1);
+  mneu::write_ply((d / "ty.ply").string(), ty);
+  const std::string outy = (d / "gy.ply").string();
+  REQUIRE(run_cli("grad " + model + " --target " + (d / "ty.ply").string() + " -o " + outy +
+                  " --space neus --samples 0 --octree-depth 5 --eikonal-points 64 --up y -q").status == 0);
+  const mneu::Mesh y = mneu::read_ply(outy);
+  REQUIRE(y.V.rows() == g.V.rows());
+  const auto &yx = scalar(y, "gx"), &yy = scalar(y, "gy"), &yz = scalar(y, "gz");
+  double dv = 0, dg = 0;
+  for (Eigen::Index i = 0; i < g.V.rows(); ++i) {
+    const std::size_t k = std::size_t(i);
+    dv = std::max({dv, double(std::abs(y.V(i, 0) - g.V(i, 0))), double(std::abs(y.V(i, 1) - g.V(i, 2))),
+                   double(std::abs(y.V(i, 2) + g.V(i, 1)))});
+    dg = std::max({dg, double(std::abs(yx[k] - gx[k])), double(std::abs(yy[k] - gz[k])), double(std::abs(yz[k] + gy[k]))});
+  }
+  CHECK(dv < 1e-6);
+  CHECK(dg <= 1e-6 * max_g + 1e-9);
+  CHECK(std::find(y.comments.begin(), y.comments.end(), "mneu up y") != y.comments.end());
 }
 
 TEST_CASE("mneu grad --mode color: dL/dcolour on seen vertices only, colour-network norms") {

@@ -109,9 +109,28 @@ TEST_CASE("round trip: extract in world space, edit the PLY by a world offset, t
     const float h = (e.V(i, 2) - t.z()) / R;
     if (h > 0.5f) e.V(i, 2) += D * (h - 0.5f) / ((ztop - t.z()) / R - 0.5f);
   }
-  write_ply(tgt, e);  // keeps the comments: space world and the scale_mat
+  // Three ways the edited mesh comes back: with mneu's comments (space world, scale_mat, up z); as
+  // Blender's or MeshLab's exporters write it, without comments (it then takes the source's frame); and
+  // without comments in y-up axes, (x, z, -y), with --up y.
+  int variant = 0;
+  SUBCASE("with mneu's comments") { variant = 0; }
+  SUBCASE("without comments: the source's frame") { variant = 1; }
+  SUBCASE("without comments, y-up axes, --up y") { variant = 2; }
+  std::string extra;
+  if (variant == 0) {
+    write_ply(tgt, e);
+  } else {
+    Mesh bare = e;
+    bare.comments.clear();
+    if (variant == 2) {
+      for (Eigen::Index i = 0; i < bare.V.rows(); ++i) bare.V.row(i) << e.V(i, 0), e.V(i, 2), -e.V(i, 1);
+      extra = " --up y";
+    }
+    write_ply(tgt, bare);
+  }
+  CAPTURE(variant);
   const auto r = run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + edited +
-                         " --mode geometry --depths 5,6 --iters 30 -q");
+                         " --mode geometry --depths 5,6 --iters 30 -q" + extra);
   REQUIRE_MESSAGE(r.status == 0, r.out);
   REQUIRE(run_cli("extract " + edited + " -o " + out + " --res 40 --keep largest -q").status == 0);
   const Mesh o = read_ply(out);

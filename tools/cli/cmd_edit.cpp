@@ -37,6 +37,7 @@ struct Opts {
   double lr = 1e-3;
   float eikonal = 1e-4f;
   float preserve = optim::GeometryEditOptions{}.preserve_weight;
+  std::string up = "file", space = "file";
   bool force = false;
 };
 
@@ -66,10 +67,14 @@ int run(const Opts& o, const Globals& g) {
   check_output(o.out, {o.model, o.target, o.source}, o.force);
   if (!o.metrics.empty()) check_output(o.metrics, {o.model, o.target, o.source, o.out}, o.force);
   NeusModel model = load_model(o.model);
+  const UpAxis up = parse_up_axis(o.up);
+  const MeshSpaceSel space = parse_space_sel(o.space);
   Mesh source = read_mesh(o.source), target = read_mesh(o.target);
-  // Meshes come back in the space mneu wrote them in (PLY comments): map them into NeuS space.
+  // Meshes come back in the space mneu wrote them in (PLY comments): map them into NeuS space. A target
+  // saved by Blender or MeshLab has lost the comments: it is in the source's frame unless --up/--space say.
+  inherit_frame(target, source);
   to_neus_space(source, model.config().scale_mat, o.source);
-  to_neus_space(target, model.config().scale_mat, o.target);
+  to_neus_space(target, model.config().scale_mat, o.target, up, space);
   // Every check of the inputs before any work (an empty mesh, NaN vertices, bad faces, a target outside
   // the box, a colour edit without colours): Error, exit 1, nothing written.
   validate_mesh(source, o.source);
@@ -190,6 +195,10 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                sub.add_option("--iters", o->iters, "iterations per depth")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
                sub.add_option("--eikonal", o->eikonal, "Eikonal weight")->capture_default_str();
+               sub.add_option("--up", o->up, "the target's axes: file (its mneu comment, else the source's), z, or y "
+                              "(y-up tools, e.g. Blender's OBJ export)")->capture_default_str();
+               sub.add_option("--space", o->space, "the target's coordinates: file (its mneu comment, else the source's), "
+                              "world (the model's scale_mat) or neus")->capture_default_str();
                sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "
                               "unedited surface to the source model's, so its colours stay (0: the paper's loss)")->capture_default_str();
                sub.add_option("--octree-k", o->k, "a cell with at least K vertices splits")->capture_default_str();

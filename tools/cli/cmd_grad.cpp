@@ -54,7 +54,7 @@ using Eigen::Index;
 using nlohmann::json;
 
 struct Opts {
-  std::string model, target, source, out, mode = "geometry", trace, space = "world";
+  std::string model, target, source, out, mode = "geometry", trace, space = "world", up = "file";
   int octree_depth = 7, octree_k = 8, octree_band = 1;
   long samples = 100000;
   int eikonal_points = 4096;
@@ -153,15 +153,28 @@ int run(const Opts& o, const Globals& g) {
   if (!o.trace.empty()) check_output(o.trace, {o.model, o.target, o.source, o.out}, o.force);
   NeusModel model = load_model(o.model);
   const Eigen::Matrix4d S = model.config().scale_mat;
+  const UpAxis up_arg = parse_up_axis(o.up);
   Mesh target = read_mesh(o.target);
-  to_neus_space(target, S, o.target);
-  validate_mesh(target, o.target);
   Mesh source;
   if (!o.source.empty()) {
     source = read_mesh(o.source);
+    inherit_frame(target, source);  // a target saved by another tool lost mneu's comments
     to_neus_space(source, S, o.source);
     validate_mesh(source, o.source);
   }
+  // The written mesh's axes: --up, else the target's own (its comment, else the source's).
+  const UpAxis up_out = up_arg != UpAxis::FromFile ? up_arg : mesh_up(target, o.target);
+  to_neus_space(target, S, o.target, up_arg);
+  validate_mesh(target, o.target);
+  // Rotates positions and per-vertex vectors into the written axes and records them.
+  auto to_up = [&](Mesh& m, Tensorf& G) {
+    if (up_out == UpAxis::Y) {
+      const Eigen::Matrix3f R = up_rotation(UpAxis::Y).topLeftCorner<3, 3>().cast<float>();
+      m.V = (m.V * R.transpose()).eval();
+      G = (G * R.transpose()).eval();
+    }
+    tag_up(m, up_out);
+  };
   ad::Trace trace;
   json report{{"mode", o.mode}, {"model", o.model}, {"target", o.target}};
   Mesh out;
@@ -230,6 +243,7 @@ int run(const Opts& o, const Globals& g) {
     } else {
       tag_space(out, "neus", S);
     }
+    to_up(out, G);
     scale_used = attach(out, G, gnames, o.ramp_scale);
     out.comments.push_back("mneu grad mode geometry: gx gy gz = dL/dvertex in this file's coordinates, L = Chamfer_mean + " +
                            std::to_string(o.eikonal) + " Eikonal");
@@ -296,6 +310,7 @@ int run(const Opts& o, const Globals& g) {
     } else {
       tag_space(out, "neus", S);
     }
+    to_up(out, G);
     scale_used = attach(out, G, cnames, o.ramp_scale);
     out.scalars.emplace_back("views", views);
     out.comments.push_back("mneu grad mode color: gr gg gb = dL/d(extracted colour), L = " + std::to_string(o.color_weight) +
@@ -346,6 +361,8 @@ Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/
                sub.add_option("--views", o->views, "color: cameras on a sphere of radius 2.5")->check(CLI::PositiveNumber);
                sub.add_option("--pairs", o->pairs, "color: at most this many visible (vertex, camera) pairs, rendered with the tape")->check(CLI::PositiveNumber);
                sub.add_option("--color-weight", o->color_weight, "color: loss weight");
+               sub.add_option("--up", o->up, "axes of the target (read) and of the written mesh: file (the target's mneu "
+                              "comment, else the source's), z, or y")->capture_default_str();
                sub.add_option("--space", o->space, "coordinates of the written mesh and gradient: world (scale_mat) or neus");
                sub.add_option("--ramp-scale", o->ramp_scale, "grad_mag mapped to the top of the ramp (0: 99th percentile)");
                sub.add_option("--trace", o->trace, "write the tape trace of the step's backward passes here");

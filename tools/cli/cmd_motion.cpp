@@ -34,7 +34,7 @@ namespace {
 namespace fs = std::filesystem;
 
 struct Opts {
-  std::string model, source, target, sequence, dataset, split = "test", output, size;
+  std::string model, source, target, sequence, dataset, split = "test", output, size, up = "file";
   int orbit = 0, samples = 64, importance = 64, neighbours = 16;
   double radius = kOrbitRadius, fov = kOrbitFov, elevation = kOrbitElevation, shell = 0;
   bool white = false, force = false;
@@ -57,13 +57,11 @@ std::vector<std::string> glob_files(const std::string& pattern) {
   return out;
 }
 
-// A posed mesh without mneu's space comments takes the source's (space, scale_mat, up).
-Mesh read_posed(const std::string& path, const Mesh& source_raw, const Eigen::Matrix4d& S) {
+// A posed mesh without mneu's comments takes the source's (space, scale_mat, up); --up overrides its axes.
+Mesh read_posed(const std::string& path, const Mesh& source_raw, const Eigen::Matrix4d& S, UpAxis up) {
   Mesh m = read_mesh(path);
-  if (mesh_space(m, path).empty())
-    for (const auto& c : source_raw.comments)
-      if (c.rfind("mneu ", 0) == 0) m.comments.push_back(c);
-  to_neus_space(m, S, path);
+  inherit_frame(m, source_raw);
+  to_neus_space(m, S, path, up);
   return m;
 }
 
@@ -128,7 +126,7 @@ int run(const Opts& o, const Globals& g) {
   mo.shell = o.shell;
   std::vector<std::unique_ptr<MotionWarp>> warps;
   for (const std::string& t : targets) {
-    const Mesh posed = read_posed(t, source_raw, S);
+    const Mesh posed = read_posed(t, source_raw, S, parse_up_axis(o.up));
     warps.push_back(std::make_unique<MotionWarp>(source, posed, mo, o.source, t));
   }
 
@@ -165,6 +163,7 @@ Register reg("motion", "render the model in the pose of a posed copy of its mesh
                sub.add_option("model", o->model, "model file (.safetensors, or an official .pth)")->required();
                sub.add_option("--source", o->source, "the mesh mneu extracted (.ply or .obj)")->required();
                sub.add_option("--target", o->target, "the posed mesh: same vertices and faces, moved");
+               sub.add_option("--up", o->up, "posed meshes' axes: file (their mneu comment, else the source's), z, or y")->capture_default_str();
                sub.add_option("--sequence", o->sequence, "a glob of posed meshes ('posed_*.ply'): one frame each, sorted by name");
                sub.add_option("-o,--output", o->output, "output directory (view_NNN.png, or frame_NNNN/view_NNN.png)")->required();
                sub.add_option("--orbit", o->orbit, "render K views on a circle around the object")->check(CLI::PositiveNumber);
