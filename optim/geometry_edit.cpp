@@ -100,7 +100,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
   std::vector<Index> anchors;
   Tensorf source_normals;
   std::optional<NeusModel> original;
-  if (opt.preserve_weight > 0 && opt.preserve_points > 0 && source.F.rows() > 0) {
+  if (opt.preserve_weight > 0 && opt.preserve_points > 0) {
     const double tol = 0.1 * mean_edge_length(source), tol2 = tol * tol;
     const auto cp = closest_surface_points(target, source.V);  // source vertex -> target surface
     const auto tp = closest_surface_points(source, target.V);  // target vertex -> source surface
@@ -120,11 +120,16 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
     const float clear2 = opt.preserve_clearance * opt.preserve_clearance;
     for (Index i = 0; i < source.V.rows(); ++i)
       if (double(cp[std::size_t(i)].d2) <= tol2 && near_d2[std::size_t(i)] >= clear2) anchors.push_back(i);
-    if (!anchors.empty()) {
-      source_normals = vertex_normals(source);
-      original.emplace(model.clone());
-    }
+    source_normals = vertex_normals(source);
+    original.emplace(model.clone());
   }
+  // Free space: the box around both meshes, grown by preserve_clearance; outside it the target has no
+  // surface, so the field must not grow one there (a floater the coarse octree cells would not see).
+  Eigen::AlignedBox3f box;
+  for (const Mesh* m : {&source, &target})
+    for (Index i = 0; i < m->V.rows(); ++i) box.extend(Eigen::Vector3f(m->V.row(i).transpose()));
+  box.min().array() -= opt.preserve_clearance;
+  box.max().array() += opt.preserve_clearance;
   rep.preserve_anchors = std::int64_t(anchors.size());
   const Grid finest = octree_grid(source, target, opt.depths.back(), opt);
   std::tie(rep.chamfer_before, rep.vertex_chamfer_before) = measure(model, finest, target, samples, tree, opt.seed);
@@ -158,9 +163,9 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
       check_finite(eik.item(), "Eikonal", it);
       Var<float> step_loss = scale(eik, opt.eikonal_weight);
       float pres = 0;
-      if (!anchors.empty()) {
-        Tensorf A(opt.preserve_points, 3);
-        for (int i = 0; i < opt.preserve_points; ++i) {
+      if (original) {
+        Tensorf A(anchors.empty() ? 0 : opt.preserve_points, 3);
+        for (Index i = 0; i < A.rows(); ++i) {
           s ^= s >> 31;
           s *= 0x94D049BB133111EBull;
           s ^= s >> 29;
@@ -168,14 +173,46 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
           const float t = (float(double(s >> 11) * 0x1.0p-53) * 2 - 1) * opt.preserve_band;
           A.row(i) = source.V.row(v) + t * source_normals.row(v);
         }
-        SdfOutput ref;
-        {
-          NoGrad off;
-          ref = original->sdf_forward(constant(A), false);
+        // Free-space points: uniform in the root cube, outside the box (at most 8 tries each).
+        const int n_free = std::max(1, opt.preserve_points / 4);
+        std::vector<Eigen::Vector3f> fp;
+        for (int i = 0; i < n_free; ++i)
+          for (int t = 0; t < 8; ++t) {
+            Eigen::Vector3f x;
+            for (int c = 0; c < 3; ++c) {
+              s ^= s >> 31;
+              s *= 0x94D049BB133111EBull;
+              s ^= s >> 29;
+              x[c] = (float(double(s >> 11) * 0x1.0p-53) * 2 - 1) * half;
+            }
+            if (!box.contains(x)) {
+              fp.push_back(x);
+              break;
+            }
+          }
+        Var<float> lp = constant(Tensorf(Tensorf::Zero(1, 1)));
+        if (A.rows() > 0) {
+          SdfOutput ref;
+          {
+            NoGrad off;
+            ref = original->sdf_forward(constant(A), false);
+          }
+          const SdfOutput cur = model.sdf_forward(constant(A), false);
+          lp = add(mean(square(sub(cur.sdf, constant(ref.sdf.value())))),
+                   mean(square(sub(cur.feature, constant(ref.feature.value())))));
         }
-        const SdfOutput cur = model.sdf_forward(constant(A), false);
-        const Var<float> lp = add(mean(square(sub(cur.sdf, constant(ref.sdf.value())))),
-                                  mean(square(sub(cur.feature, constant(ref.feature.value())))));
+        if (!fp.empty()) {
+          // Hinge: the sdf may not fall below min(f0, preserve_clearance) there (may rise: free to clear).
+          Tensorf F(Index(fp.size()), 3);
+          for (std::size_t i = 0; i < fp.size(); ++i) F.row(Index(i)) = fp[i].transpose();
+          Tensorf floor_v;
+          {
+            NoGrad off;
+            floor_v = original->sdf_forward(constant(F), false).sdf.value().cwiseMin(opt.preserve_clearance);
+          }
+          const SdfOutput cur = model.sdf_forward(constant(F), false);
+          lp = add(lp, mean(square(relu(sub(constant(floor_v), cur.sdf)))));
+        }
         pres = lp.item();
         check_finite(pres, "preservation", it);
         step_loss = add(step_loss, scale(lp, opt.preserve_weight));

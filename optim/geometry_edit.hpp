@@ -36,8 +36,11 @@ struct GeometryEditOptions {
   // 0.1 mean source edge: unchanged) and at least preserve_clearance from every changed vertex (source
   // vertices off the target surface, target vertices off the source surface), each moved along its normal
   // by U(-preserve_band, preserve_band). The clearance leaves the field free where the true SDF of the
-  // target differs from the source's within the band (an added part's neighbourhood).
-  float preserve_weight = 1.f;
+  // target differs from the source's within the band (an added part's neighbourhood). And free space:
+  // preserve_points / 4 points per step uniform in the root cube outside the box of both meshes (grown
+  // by the clearance), where the target has no surface, add mean relu(min(f0, clearance) - f)^2: the
+  // field may not grow a floater there (coarse octree cells would not show it to the Chamfer term).
+  float preserve_weight = 3.f;
   int preserve_points = 4096;
   float preserve_band = 0.02f;
   float preserve_clearance = 0.05f;

@@ -72,12 +72,12 @@ TEST_CASE("the preservation term holds the SDF network's output on the unedited 
     const NeusModel original = model.clone();
     optim::GeometryEditOptions o;
     o.depths = {5, 6};
-    o.iters_per_depth = 80;  // the held term slows the edit down (measured: 4.8x cut at 40 per depth)
+    o.iters_per_depth = 150;  // the held term slows the edit down (default weight: 4.5x cut at 80 per depth)
     o.lr = 3e-3;
     o.target_samples = 20000;
     o.eikonal_points = 1024;
     o.preserve_points = 1024;
-    o.preserve_weight = float(w);
+    o.preserve_weight = w == 1 ? optim::GeometryEditOptions{}.preserve_weight : 0.f;
     const auto rep = optim::geometry_edit(model, source, target, o);
     ratio[w] = rep.chamfer_before / rep.chamfer_after;
     if (w == 1) anchors = rep.preserve_anchors;

@@ -37,6 +37,7 @@ struct Opts {
   double lr = 1e-3;
   float eikonal = 1e-4f;
   float preserve = optim::GeometryEditOptions{}.preserve_weight;
+  float preserve_clearance = optim::GeometryEditOptions{}.preserve_clearance;
   std::string up = "file", space = "file";
   bool force = false;
 };
@@ -99,6 +100,7 @@ int run(const Opts& o, const Globals& g) {
     eo.lr = o.lr;
     eo.eikonal_weight = o.eikonal;
     eo.preserve_weight = o.preserve;
+    eo.preserve_clearance = o.preserve_clearance;
     eo.octree_k = o.k;
     eo.band = o.band;
     eo.seed = g.seed;
@@ -199,6 +201,8 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                               "(y-up tools, e.g. Blender's OBJ export)")->capture_default_str();
                sub.add_option("--space", o->space, "the target's coordinates: file (its mneu comment, else the source's), "
                               "world (the model's scale_mat) or neus")->capture_default_str();
+               sub.add_option("--preserve-clearance", o->preserve_clearance, "--preserve holds only surface farther than this "
+                              "from every changed vertex (NeuS units)")->capture_default_str();
                sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "
                               "unedited surface to the source model's, so its colours stay (0: the paper's loss)")->capture_default_str();
                sub.add_option("--octree-k", o->k, "a cell with at least K vertices splits")->capture_default_str();
