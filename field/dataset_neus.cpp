@@ -74,6 +74,15 @@ Dataset read_neus_dataset(const std::string& dir) {
   const auto npz = read_npz(cams.string());
   const auto images = pngs(root / "image"), masks = pngs(root / "mask");
   if (images.empty()) throw Error((root / "image").string(), "", "no PNG images");
+  // Image i pairs with world_mat_i by sorted name, so a missing or extra image would shift every pair
+  // after it: the counts must agree.
+  std::size_t n_cams = 0;
+  while (npz.count("world_mat_" + std::to_string(n_cams))) ++n_cams;
+  if (n_cams != images.size())
+    throw Error((root / "image").string(), "",
+                std::to_string(images.size()) + " PNG images for " + std::to_string(n_cams) + " cameras (world_mat_0.." +
+                    std::to_string(n_cams == 0 ? 0 : n_cams - 1) + " in " + cams.string() +
+                    "): one image per camera, paired in sorted name order");
   if (!masks.empty() && masks.size() != images.size())
     throw Error((root / "mask").string(), "", std::to_string(masks.size()) + " masks for " + std::to_string(images.size()) + " images");
   Dataset ds;
