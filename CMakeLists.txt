@@ -33,9 +33,13 @@ find_package(OpenEXR REQUIRED)
 
 add_library(mneu_options INTERFACE)
 target_compile_definitions(mneu_options INTERFACE EIGEN_DONT_PARALLELIZE)
-target_compile_options(mneu_options INTERFACE -Wall -Wextra -Wno-unused-parameter $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
+# Warnings and -O3 are this build's own (BUILD_INTERFACE): a project using the installed package keeps
+# its flags. -march=native is exported: Eigen's alignment of fixed-size members in mneu's headers must
+# match between the library and its users.
+target_compile_options(mneu_options INTERFACE
+  "$<BUILD_INTERFACE:-Wall;-Wextra;-Wno-unused-parameter;$<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>>")
 if(CMAKE_BUILD_TYPE STREQUAL "Release")
-  target_compile_options(mneu_options INTERFACE -O3)
+  target_compile_options(mneu_options INTERFACE $<BUILD_INTERFACE:-O3>)
 endif()
 if(MNEU_NATIVE)
   target_compile_options(mneu_options INTERFACE -march=native)
