@@ -445,3 +445,4 @@ TEST_CASE("bending: a part moved rigidly leaves far pixels unchanged and matches
     CHECK(iou >= 0.95);
   }
 }
+

@@ -57,7 +57,8 @@ namespace fs = std::filesystem;
 struct Opts {
   std::string out = "mneu-demo", model;
   bool train = false, force = false;
-  long train_iters = 3000;
+  long train_iters = 8000;   // with train_lr: the recipe of the shipped model (tests/data/models/README.md)
+  double train_lr = 4e-3;
   int res = 64, size = 128, views = 8;
   std::vector<int> depths{6, 7};
   int iters = 120, color_iters = 1000;
@@ -136,10 +137,11 @@ int run(const Opts& o, const Globals& g) {
     model_from = MNEU_DEMO_MODEL;
   } else {
     if (!o.train && !g.quiet)
-      std::printf("shipped model %s not found: training one (about 10 minutes; --model M to use another)\n",
+      std::printf("shipped model %s not found: training one (8000 iterations, about 15 minutes on 2 cores; --model M to use another)\n",
                   MNEU_DEMO_MODEL);
     TrainSettings ts;  // `mneu train builtin`'s defaults
     ts.iters = o.train_iters;
+    ts.lr = o.train_lr;
     const Dataset ds = builtin_dataset(ts, g.seed);
     ModelConfig cfg = ModelConfig::small();
     cfg.scale_mat = ds.scale_mat;
@@ -280,6 +282,7 @@ Register reg("demo", "the whole method on the built-in scene: model, coloured me
                sub.add_option("--model", o->model, "use this model instead of the shipped one (.safetensors or .pth)");
                sub.add_flag("--train", o->train, "train the model here instead of loading the shipped one");
                sub.add_option("--train-iters", o->train_iters, "iterations for --train")->capture_default_str();
+               sub.add_option("--train-lr", o->train_lr, "learning rate for --train")->capture_default_str();
                sub.add_option("--res", o->res, "marching-tetrahedra grid resolution")->capture_default_str();
                sub.add_option("--size", o->size, "render and tile size (pixels)")->capture_default_str();
                sub.add_option("--views", o->views, "cameras for vertex colours and colour editing")->capture_default_str();
