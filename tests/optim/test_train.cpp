@@ -82,3 +82,50 @@ TEST_CASE("training is bit-identical with 1 and 2 threads") {
   const auto a = run(1), b = run(2);
   CHECK(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
 }
+
+namespace {
+// The held-out views of `mneu bench train` (seed 0, 6 views): a 30-degree turntable at the training
+// distance and fov, azimuths from 51 degrees, none a training view.
+Dataset held_out_views(int size) {
+  const SceneDatasetOptions so;
+  return make_scene_dataset(ProceduralScene(), orbit_cameras(6, so.radius, 30.0, size, size, so.fov_x, 21.0 + 180.0 / 6), so);
+}
+}  // namespace
+
+TEST_CASE("the shipped model of the built-in scene reaches 25 dB on held-out views (masked and full image)") {
+  // Trained by the command in tests/data/models/README.md (8000 iterations of `mneu train builtin`).
+  const NeusModel m = load_model(std::string(MNEU_TEST_DATA) + "/models/scene_small.safetensors");
+  const Dataset eval = held_out_views(64);
+  Dataset full = eval;
+  full.masks.clear();
+  RenderOptions ro;
+  ro.n_samples = 32;
+  ro.n_importance = 32;
+  ro.up_sample_steps = 2;
+  const double masked = optim::evaluate_psnr(m, eval, 1, 1000, ro), whole = optim::evaluate_psnr(m, full, 1, 1000, ro);
+  MESSAGE("held-out PSNR: masked " << masked << " dB, full " << whole << " dB");
+  CHECK(masked >= 25.0);  // bench train: 25.86
+  CHECK(whole >= 25.0);   // bench train: 29.96
+}
+
+TEST_CASE("a short training run of the small preset raises held-out PSNR well above the initial model's") {
+  // The CI-sized run (the 25 dB figure is the benchmark's, above): 400 iterations on 24 views of 24 x 24;
+  // held-out masked PSNR rises slowly this early (bench train: 14.8 dB at 1000 iterations).
+  const Dataset ds = make_scene_dataset(ProceduralScene(), 24, 24, 24, 1);
+  const Dataset eval = held_out_views(24);
+  NeusModel m(ModelConfig::small(), 0);
+  RenderOptions ro;
+  ro.n_samples = 16;
+  ro.n_importance = 16;
+  ro.up_sample_steps = 2;
+  const double before = optim::evaluate_psnr(m, eval, 1, 1000, ro);
+  auto o = tiny(400, "");
+  o.checkpoint_every = 0;
+  o.batch_rays = 128;
+  o.lr = 4e-3;
+  o.render = ro;
+  optim::train(m, ds, o);
+  const double after = optim::evaluate_psnr(m, eval, 1, 1000, ro);
+  MESSAGE("held-out masked PSNR " << before << " -> " << after << " dB");
+  CHECK(after > before + 1.0);  // measured: 11.91 -> 13.56
+}
