@@ -125,12 +125,14 @@ MeshDistance::MeshDistance(const Mesh& m, int candidates) : impl_(std::make_uniq
       const double nu = u.norm(), nv2 = v.norm();
       const double ang = nu > 0 && nv2 > 0 ? std::acos(std::clamp(u.dot(v) / (nu * nv2), -1.0, 1.0)) : 0.0;
       d.vertex_n[std::size_t(d.F(f, e))] += ang * n;
-      edges[key(d.F(f, e), d.F(f, (e + 1) % 3))] += n;
+      // try_emplace with an explicit zero: operator[] would value-initialise an Eigen vector, which
+      // leaves it uninitialised (the edge pseudonormals then summed onto garbage).
+      edges.try_emplace(key(d.F(f, e), d.F(f, (e + 1) % 3)), Vector3d::Zero()).first->second += n;
     }
   }
   d.edge_n.resize(std::size_t(nf));
   for (Index f = 0; f < nf; ++f)
-    for (int e = 0; e < 3; ++e) d.edge_n[std::size_t(f)][std::size_t(e)] = edges[key(d.F(f, e), d.F(f, (e + 1) % 3))];
+    for (int e = 0; e < 3; ++e) d.edge_n[std::size_t(f)][std::size_t(e)] = edges.at(key(d.F(f, e), d.F(f, (e + 1) % 3)));
   d.vf_off.assign(std::size_t(nv) + 1, 0);
   for (Index f = 0; f < nf; ++f)
     for (int e = 0; e < 3; ++e) ++d.vf_off[std::size_t(d.F(f, e)) + 1];

@@ -61,7 +61,7 @@ struct Opts {
   double train_lr = 4e-3;
   int res = 64, size = 128, views = 8;
   std::vector<int> depths{6, 7};
-  int iters = 120, color_iters = 1000;
+  int iters = 160, color_iters = 1000;
   double color_lr = 3e-3;  // above the paper's 1e-3 (`mneu edit`'s default) to converge in the demo's budget
 };
 
