@@ -3,7 +3,8 @@
 // --mode geometry (optim/geometry_edit.hpp, first step at --octree-depth): an octree built from the
 // source and target vertices, marching tets on the SDF at its nodes, and
 //   L = Chamfer_mean(extracted vertices V, target samples) + eikonal * mean((|grad f| - 1)^2)
-// (Eikonal at --eikonal-points target samples, as the edit's first iteration draws them).
+// (Eikonal at --eikonal-points target samples, as the edit's first iteration draws them). The edit's
+// preservation term (--preserve) is zero with zero gradient at the first step, so this is its gradient.
 // The output is the extracted mesh with per-vertex scalars gx gy gz = dL/dV (in the coordinates of the
 // written file: NeuS space with --space neus; world: A^-T dL/dV_neus for scale_mat's 3x3 part A) and
 // grad_mag = |dL/dV|. The parameter table is that of the SDF network (the only one the edit trains).
