@@ -198,9 +198,9 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
                sub.add_option("--eikonal", o->eikonal, "Eikonal weight")->capture_default_str();
                sub.add_option("--up", o->up, "the target's axes: file (its mneu comment, else the source's), z, or y "
-                              "(y-up tools, e.g. Blender's OBJ export)")->capture_default_str();
+                              "(y-up tools, e.g. Blender's OBJ export)")->capture_default_str()->check(CLI::IsMember({"file", "z", "y"}));
                sub.add_option("--space", o->space, "the target's coordinates: file (its mneu comment, else the source's), "
-                              "world (the model's scale_mat) or neus")->capture_default_str();
+                              "world (the model's scale_mat) or neus")->capture_default_str()->check(CLI::IsMember({"file", "world", "neus"}));
                sub.add_option("--preserve-clearance", o->preserve_clearance, "--preserve holds only surface farther than this "
                               "from every changed vertex (NeuS units)")->capture_default_str();
                sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "

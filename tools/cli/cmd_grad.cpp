@@ -363,7 +363,7 @@ Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/
                sub.add_option("--pairs", o->pairs, "color: at most this many visible (vertex, camera) pairs, rendered with the tape")->check(CLI::PositiveNumber);
                sub.add_option("--color-weight", o->color_weight, "color: loss weight");
                sub.add_option("--up", o->up, "axes of the target (read) and of the written mesh: file (the target's mneu "
-                              "comment, else the source's), z, or y")->capture_default_str();
+                              "comment, else the source's), z, or y")->capture_default_str()->check(CLI::IsMember({"file", "z", "y"}));
                sub.add_option("--space", o->space, "coordinates of the written mesh and gradient: world (scale_mat) or neus");
                sub.add_option("--ramp-scale", o->ramp_scale, "grad_mag mapped to the top of the ramp (0: 99th percentile)");
                sub.add_option("--trace", o->trace, "write the tape trace of the step's backward passes here");

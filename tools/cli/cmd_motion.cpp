@@ -163,7 +163,7 @@ Register reg("motion", "render the model in the pose of a posed copy of its mesh
                sub.add_option("model", o->model, "model file (.safetensors, or an official .pth)")->required();
                sub.add_option("--source", o->source, "the mesh mneu extracted (.ply or .obj)")->required();
                sub.add_option("--target", o->target, "the posed mesh: same vertices and faces, moved");
-               sub.add_option("--up", o->up, "posed meshes' axes: file (their mneu comment, else the source's), z, or y")->capture_default_str();
+               sub.add_option("--up", o->up, "posed meshes' axes: file (their mneu comment, else the source's), z, or y")->capture_default_str()->check(CLI::IsMember({"file", "z", "y"}));
                sub.add_option("--sequence", o->sequence, "a glob of posed meshes ('posed_*.ply'): one frame each, sorted by name");
                sub.add_option("-o,--output", o->output, "output directory (view_NNN.png, or frame_NNNN/view_NNN.png)")->required();
                sub.add_option("--orbit", o->orbit, "render K views on a circle around the object")->check(CLI::PositiveNumber);
