@@ -253,3 +253,18 @@ TEST_CASE("an unknown space or up axis in a PLY comment is an error naming the f
     CHECK_FALSE(fs::exists(out));
   }
 }
+
+TEST_CASE("edit, motion and grad reject an unknown --up or --space as bad usage (exit 2)") {
+  const fs::path d = tmpdir();
+  const std::string src = (d / "usage_src.ply").string(), out = (d / "usage_out").string();
+  fs::remove(src);
+  REQUIRE(run_cli("extract " + kCkpt + " -o " + src + " --res 16 -q").status == 0);
+  const std::string io = " --source " + src + " --target " + src;
+  CHECK(run_cli("edit " + kCkpt + io + " -o " + out + ".safetensors --up x").status == 2);
+  CHECK(run_cli("edit " + kCkpt + io + " -o " + out + ".safetensors --space mars").status == 2);
+  CHECK(run_cli("grad " + kCkpt + io + " -o " + out + ".ply --up w").status == 2);
+  CHECK(run_cli("motion " + kCkpt + io + " --orbit 1 -o " + out + " --up q").status == 2);
+  CHECK_FALSE(fs::exists(out + ".safetensors"));
+  CHECK_FALSE(fs::exists(out + ".ply"));
+  CHECK_FALSE(fs::exists(out));
+}
