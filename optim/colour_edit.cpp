@@ -11,6 +11,7 @@
 #include "mesh/colour_extraction.hpp"
 #include "mesh/frozen_density.hpp"
 #include "optim/adam.hpp"
+#include "optim/train_only.hpp"
 
 namespace mneu::optim {
 
@@ -23,17 +24,6 @@ std::uint64_t mix(std::uint64_t z) {
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
   return z ^ (z >> 31);
 }
-
-// Restores requires_grad on every parameter when the edit ends, normally or by an exception.
-struct TrainOnly {
-  NeusModel& m;
-  TrainOnly(NeusModel& model, const char* prefix) : m(model) {
-    for (auto& p : m.params().all()) p.node->requires_grad = p.name().rfind(prefix, 0) == 0;
-  }
-  ~TrainOnly() {
-    for (auto& p : m.params().all()) p.node->requires_grad = true;
-  }
-};
 
 struct Errors {
   double painted = 0, unpainted = 0, painted_pair = 0;

@@ -17,6 +17,7 @@
 #include "octree/octree_tets.hpp"
 #include "optim/adam.hpp"
 #include "optim/metrics.hpp"
+#include "optim/train_only.hpp"
 
 namespace mneu::optim {
 
@@ -42,17 +43,6 @@ Grid octree_grid(const Mesh& source, const Mesh& target, int depth, const Geomet
   g.nodes = st.nodes;
   return g;
 }
-
-// Restores requires_grad on every parameter when the edit ends, normally or by an exception.
-struct TrainOnlySdf {
-  NeusModel& m;
-  explicit TrainOnlySdf(NeusModel& model) : m(model) {
-    for (auto& p : m.params().all()) p.node->requires_grad = p.name().rfind(NeusModel::kSdf, 0) == 0;
-  }
-  ~TrainOnlySdf() {
-    for (auto& p : m.params().all()) p.node->requires_grad = true;
-  }
-};
 
 void check_finite(float v, const char* what, long it) {
   if (!std::isfinite(v))
@@ -93,7 +83,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
   const Var<float> Q = constant(samples);
   // Only the SDF network trains.
   std::vector<Var<float>> sdf_params = model.group("sdf.");
-  TrainOnlySdf only(model);
+  TrainOnly only(model, NeusModel::kSdf);
   Adam adam(sdf_params, AdamOptions{.lr = opt.lr});
   GeometryEditReport rep;
   // Preservation anchors: source vertices on the target surface (unchanged), with their normals.
@@ -152,11 +142,14 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
       // Eikonal term at a fixed-size, per-step subset of the target samples.
       Tensorf P(opt.eikonal_points, 3);
       std::uint64_t s = opt.seed * 0x9E3779B97F4A7C15ull + std::uint64_t(it) * 0xBF58476D1CE4E5B9ull + 1;
-      for (int i = 0; i < opt.eikonal_points; ++i) {
+      auto next = [&s]() {  // one step of the per-iteration stream
         s ^= s >> 31;
         s *= 0x94D049BB133111EBull;
         s ^= s >> 29;
-        P.row(i) = samples.row(Index(s % std::uint64_t(samples.rows())));
+        return s;
+      };
+      for (int i = 0; i < opt.eikonal_points; ++i) {
+        P.row(i) = samples.row(Index(next() % std::uint64_t(samples.rows())));
       }
       const SdfOutput so = model.sdf_forward(constant(P), true);
       const Var<float> eik = eikonal_loss(so.gradient);
@@ -166,11 +159,9 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
       if (original) {
         Tensorf A(anchors.empty() ? 0 : opt.preserve_points, 3);
         for (Index i = 0; i < A.rows(); ++i) {
-          s ^= s >> 31;
-          s *= 0x94D049BB133111EBull;
-          s ^= s >> 29;
-          const Index v = anchors[std::size_t(s % std::uint64_t(anchors.size()))];
-          const float t = (float(double(s >> 11) * 0x1.0p-53) * 2 - 1) * opt.preserve_band;
+          const std::uint64_t r = next();
+          const Index v = anchors[std::size_t(r % std::uint64_t(anchors.size()))];
+          const float t = (float(double(r >> 11) * 0x1.0p-53) * 2 - 1) * opt.preserve_band;
           A.row(i) = source.V.row(v) + t * source_normals.row(v);
         }
         // Free-space points: uniform in the root cube, outside the box (at most 8 tries each).
@@ -179,12 +170,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
         for (int i = 0; i < n_free; ++i)
           for (int t = 0; t < 8; ++t) {
             Eigen::Vector3f x;
-            for (int c = 0; c < 3; ++c) {
-              s ^= s >> 31;
-              s *= 0x94D049BB133111EBull;
-              s ^= s >> 29;
-              x[c] = (float(double(s >> 11) * 0x1.0p-53) * 2 - 1) * half;
-            }
+            for (int c = 0; c < 3; ++c) x[c] = (float(double(next() >> 11) * 0x1.0p-53) * 2 - 1) * half;
             if (!box.contains(x)) {
               fp.push_back(x);
               break;

@@ -11,6 +11,27 @@ using namespace mneu;
 
 constexpr int kCiColourIters = 400;  // CI size; `mneu bench edit` runs the defaults
 
+namespace {
+// The model's zero level set: marching tets on a 20^3 grid over [-1, 1]^3.
+Mesh model_surface(const NeusModel& model) {
+  const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const auto values = evaluate_grid(model, g);
+  const auto r = marching_tets(g, values.data(), 0.f);
+  Mesh m;
+  m.V = r.V;
+  m.F = r.F;
+  return m;
+}
+
+RenderOptions test_render() {
+  RenderOptions ro;
+  ro.n_samples = 16;
+  ro.n_importance = 16;
+  ro.up_sample_steps = 2;
+  return ro;
+}
+}  // namespace
+
 TEST_CASE("a colour edit paints the field where the mesh was painted and only the colour network moves") {
   NeusModel model(ModelConfig::small(), 2);
   {
@@ -20,16 +41,8 @@ TEST_CASE("a colour edit paints the field where the mesh was painted and only th
     v.mutable_value().setConstant(0.5f);
   }
   const Tensorf sdf_before = model.params().at("sdf.lin0.weight_v").value();
-  const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(model, g);
-  const auto r = marching_tets(g, values.data(), 0.f);
-  Mesh m;
-  m.V = r.V;
-  m.F = r.F;
-  RenderOptions ro;
-  ro.n_samples = 16;
-  ro.n_importance = 16;
-  ro.up_sample_steps = 2;
+  Mesh m = model_surface(model);
+  const RenderOptions ro = test_render();
   const auto cams = sphere_cameras(8, 2.5, 48, 48, 0.9);
   m.C = colour_extraction(model, m.V, vertex_normals(m), cams, {.render = ro}).C;
   // Paint a cap red.
@@ -70,12 +83,7 @@ TEST_CASE("a colour edit of a mesh without colours is a clear error") {
 
 TEST_CASE("a colour edit whose loss becomes NaN stops with a clear error") {
   NeusModel model(ModelConfig::small(), 2);
-  const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(model, g);
-  const auto r = marching_tets(g, values.data(), 0.f);
-  Mesh m;
-  m.V = r.V;
-  m.F = r.F;
+  Mesh m = model_surface(model);
   m.C = Tensorf::Constant(m.V.rows(), 4, 0.5f);
   std::vector<std::uint8_t> painted(std::size_t(m.V.rows()), 1);
   ad::Var<float> b = model.params().at("color.lin0.bias");
@@ -106,16 +114,8 @@ TEST_CASE("unpainted pairs keep the source model's own renders; vertex-colour ta
     // weights of the colour network's first layer scaled up.
     ad::Var<float> w0 = model.params().at("color.lin0.weight_v");
     w0.mutable_value().middleCols(3, 3 * (1 + 2 * model.config().color.multires_view)) *= 6.f;
-    const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-    const auto values = evaluate_grid(model, g);
-    const auto r = marching_tets(g, values.data(), 0.f);
-    Mesh m;
-    m.V = r.V;
-    m.F = r.F;
-    RenderOptions ro;
-    ro.n_samples = 16;
-    ro.n_importance = 16;
-    ro.up_sample_steps = 2;
+    Mesh m = model_surface(model);
+    const RenderOptions ro = test_render();
     const auto cams = sphere_cameras(8, 2.5, 32, 32, 0.9);
     m.C = colour_extraction(model, m.V, vertex_normals(m), cams, {.render = ro}).C;
     const Tensorf before = render_rays(model, rays, ro).rgb;

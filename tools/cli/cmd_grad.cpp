@@ -43,6 +43,7 @@
 #include "mesh/ply.hpp"
 #include "mesh/sample.hpp"
 #include "mesh/space.hpp"
+#include "optim/train_only.hpp"
 #include "octree/octree.hpp"
 #include "octree/octree_tets.hpp"
 #include "tools/cli/common.hpp"
@@ -64,17 +65,6 @@ struct Opts {
   float color_weight = 0.2f;
   double ramp_scale = 0;
   bool json = false, force = false;
-};
-
-// Restores requires_grad on every parameter at scope exit.
-struct TrainOnly {
-  NeusModel& m;
-  TrainOnly(NeusModel& model, const std::string& prefix) : m(model) {
-    for (auto& p : m.params().all()) p.node->requires_grad = p.name().rfind(prefix, 0) == 0;
-  }
-  ~TrainOnly() {
-    for (auto& p : m.params().all()) p.node->requires_grad = true;
-  }
 };
 
 Eigen::Vector3f viridis(double t) {
@@ -201,7 +191,7 @@ int run(const Opts& o, const Globals& g) {
     if (r.V.rows() == 0) throw Error(o.model, "", "the field has no surface inside the octree of depth " + std::to_string(o.octree_depth));
     const Tensorf samples = o.samples > 0 ? sample_surface(target, o.samples, g.seed + 1) : target.V;
     const KdTree<float> kd(samples, "target samples");
-    TrainOnly only(model, NeusModel::kSdf);
+    optim::TrainOnly only(model, NeusModel::kSdf);
     model.params().zero_grad();
     Tensorf dV;
     float chamfer_v = 0, eik_v = 0;
@@ -282,7 +272,7 @@ int run(const Opts& o, const Globals& g) {
       inv_count.row(s).setConstant(1.f / views[std::size_t(vertex_of_slot[std::size_t(s)])]);
       T.row(s) = target.C.row(vertex_of_slot[std::size_t(s)]).head<3>();
     }
-    TrainOnly only(model, NeusModel::kColor);
+    optim::TrainOnly only(model, NeusModel::kColor);
     const std::vector<ad::Var<float>> params = model.group(NeusModel::kColor);
     std::vector<Tensorf> grads;
     Tensorf dC;
