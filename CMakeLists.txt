@@ -47,7 +47,8 @@ endif()
 if(MNEU_SANITIZE OR MNEU_FUZZ)
   # -O1 after the build type's -O3: sanitized code stays debuggable and the suite fast enough for CI
   # (tools/test_sanitize.sh). Every UB report is fatal, so a clean run means no report at all.
-  target_compile_options(mneu_options INTERFACE -O1 -g1 -fsanitize=address,undefined -fno-omit-frame-pointer
+  set(MNEU_SANITIZE_OPT "-O1" CACHE STRING "optimisation level of the sanitizer build")
+  target_compile_options(mneu_options INTERFACE ${MNEU_SANITIZE_OPT} -g1 -fsanitize=address,undefined -fno-omit-frame-pointer
                          -fno-sanitize-recover=undefined)
   target_link_options(mneu_options INTERFACE -fsanitize=address,undefined)
 endif()

@@ -172,15 +172,17 @@ void softplus_inplace(const MlpSpec& sp, Tensor<S>& z, Tensor<S>* s1) {
   }
 }
 
+// The input of layer l: the encoding, the previous activation, or (skip layers) both scaled by 1/sqrt 2,
+// built in buf (a reference, not a per-layer copy).
 template <class S>
-Tensor<S> layer_input(const MlpSpec& sp, int l, const Chunk<S>& c) {
+const Tensor<S>& layer_input(const MlpSpec& sp, int l, const Chunk<S>& c, Tensor<S>& buf) {
   if (l == 0) return c.e;
   if (!sp.is_skip(l)) return c.a[l - 1];
-  Tensor<S> p(c.e.rows(), sp.in_dim(l));
+  buf.resize(c.e.rows(), sp.in_dim(l));
   const Index n = c.a[l - 1].cols();
-  p.leftCols(n) = c.a[l - 1] * S(kInvSqrt2);
-  p.rightCols(c.e.cols()) = c.e * S(kInvSqrt2);
-  return p;
+  buf.leftCols(n) = c.a[l - 1] * S(kInvSqrt2);
+  buf.rightCols(c.e.cols()) = c.e * S(kInvSqrt2);
+  return buf;
 }
 
 // Forward on one chunk. Writes y (and g) into out rows; keeps what backward needs in c when `keep`.
@@ -192,14 +194,19 @@ void forward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, co
   encode(sp, xin, c, with_grad || keep);
   c.a.assign(L - 1, Tensor<S>());
   c.s1.assign(L - 1, Tensor<S>());
-  Tensor<S> z;
+  // Inference (no input gradient, nothing kept for backward) needs neither sigma' nor a copy of z.
+  const bool need_s1 = with_grad || keep;
+  Tensor<S> z, buf;
   for (int l = 0; l < L; ++l) {
-    const Tensor<S> p = layer_input(sp, l, c);
-    z.noalias() = p * W[l]->transpose();
+    z.noalias() = layer_input(sp, l, c, buf) * W[l]->transpose();
     z.rowwise() += B[l]->row(0);
     if (l < L - 1) {
-      softplus_inplace(sp, z, &c.s1[l]);
-      c.a[l] = z;
+      softplus_inplace(sp, z, need_s1 ? &c.s1[l] : nullptr);
+      if (need_s1) {
+        c.a[l] = z;
+      } else {
+        c.a[l].swap(z);  // z is rewritten by the next layer's product
+      }
     }
   }
   const Index d_out = sp.d_out();
@@ -291,11 +298,10 @@ void backward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, c
   Tensor<S> zbar = Ybar.leftCols(d_out);
   zbar.col(0) /= scale;
   const bool ybar_zero = zbar.isZero(0);
-  Tensor<S> pbar;
+  Tensor<S> pbar, buf;
   for (int l = L - 1; l >= 0; --l) {
     if (!(l == L - 1 && ybar_zero)) {
-      const Tensor<S> p = layer_input(sp, l, c);
-      G.W[l].noalias() += zbar.transpose() * p;
+      G.W[l].noalias() += zbar.transpose() * layer_input(sp, l, c, buf);
       G.b[l] += zbar.colwise().sum();
       if (l > 0 || want_x) pbar.noalias() = zbar * (*W[l]);
     } else if (l > 0 || want_x) {

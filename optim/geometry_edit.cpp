@@ -1,6 +1,7 @@
 #include "optim/geometry_edit.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <optional>
 #include <tuple>
 
@@ -24,6 +25,8 @@ namespace mneu::optim {
 using Eigen::Index;
 
 namespace {
+
+constexpr int kDivergenceSteps = 5;
 
 struct Grid {
   TetMesh tm;
@@ -125,19 +128,76 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
   std::tie(rep.chamfer_before, rep.vertex_chamfer_before) = measure(model, finest, target, samples, tree, opt.seed);
   const long total = long(opt.depths.size()) * opt.iters_per_depth;
   long it = 0;
+  float first_chamfer = 0;
+  int over = 0;
   for (int depth : opt.depths) {
     const Grid g = depth == opt.depths.back() ? finest : octree_grid(source, target, depth, opt);
     rep.nodes_per_depth.push_back(g.nodes);
+    const std::size_t n_nodes = std::size_t(g.tm.nodes.rows());
+    // Incremental evaluation: between full passes only the active nodes are re-evaluated (see the
+    // header); the others keep their last value.
+    const float band_abs = opt.active_band * opt.root_size / float(1 << depth);
+    std::vector<char> near_target(n_nodes, 0), crossing(n_nodes, 0), active(n_nodes, 1);
+    if (opt.refresh_every > 1) {
+      std::vector<Index> idx;
+      std::vector<float> d2;
+      tree.nearest(g.tm.nodes, idx, d2);
+      for (std::size_t i = 0; i < n_nodes; ++i) near_target[i] = d2[i] < band_abs * band_abs;
+    }
+    std::vector<float> values;
     for (int k = 0; k < opt.iters_per_depth; ++k, ++it) {
-      const auto values = evaluate_nodes(model, g.tm.nodes);
+      std::int64_t evaluated = 0;
+      if (opt.refresh_every <= 1 || k % opt.refresh_every == 0) {
+        std::vector<float> fresh = evaluate_nodes(model, g.tm.nodes);
+        for (std::size_t i = 0; i < values.size(); ++i)
+          if (!active[i] && ((fresh[i] < 0) != (values[i] < 0))) ++rep.missed_sign_changes;
+        values = std::move(fresh);
+        std::fill(active.begin(), active.end(), char(1));
+        evaluated = std::int64_t(n_nodes);
+      } else {
+        std::vector<std::int64_t> list;
+        for (std::size_t i = 0; i < n_nodes; ++i) {
+          active[i] = near_target[i] || crossing[i] || std::abs(values[i]) < band_abs;
+          if (active[i]) list.push_back(std::int64_t(i));
+        }
+        Tensorf P(Index(list.size()), 3);
+        for (std::size_t j = 0; j < list.size(); ++j) P.row(Index(j)) = g.tm.nodes.row(list[j]);
+        const std::vector<float> v = evaluate_nodes(model, P);
+        for (std::size_t j = 0; j < list.size(); ++j) values[std::size_t(list[j])] = v[j];
+        evaluated = std::int64_t(list.size());
+      }
+      rep.nodes_evaluated += evaluated;
+      rep.nodes_stepped += std::int64_t(n_nodes);
       const auto r = marching_tets(g.tm, values.data(), 0.f);
-      if (r.V.rows() == 0) throw Error("geometry edit: the field has no surface inside the octree (depth " + std::to_string(depth) + ")");
+      if (r.V.rows() == 0) {
+        if (it == 0) throw Error("geometry edit: the field has no surface inside the octree (depth " + std::to_string(depth) + ")");
+        throw Error("geometry edit: diverging: the field lost its surface at iteration " + std::to_string(it) +
+                    " (a learning rate too large for this network? try a smaller --lr, e.g. 1e-4); nothing is written");
+      }
       adam.zero_grad();
       const Var<float> V = param(Tensorf(r.V));
       const Var<float> L = chamfer(V, Q, tree, ChamferReduction::Mean);
       check_finite(L.item(), "Chamfer", it);
+      // Blow-up: an edit lowers the Chamfer loss; one that rises far above its first value is diverging
+      // (seen with a step too large for the network, e.g. lr 1e-3 on a reference-width network near
+      // its initialisation), and would end with no surface or a wrong one.
+      // Adam's first steps may jump and recover (a coarse depth shows it most), so only a rise that
+      // lasts kDivergenceSteps steps counts.
+      if (it == 0) first_chamfer = L.item();
+      over = opt.divergence_factor > 0 && L.item() > opt.divergence_factor * first_chamfer ? over + 1 : 0;
+      if (over >= kDivergenceSteps) {
+        char m[320];
+        std::snprintf(m, sizeof m,
+                      "geometry edit: diverging: the Chamfer loss rose from %.3g to %.3g and stayed above %g x its first value "
+                      "for %d steps (iteration %ld; a learning rate too large for this network? try a smaller --lr, e.g. "
+                      "1e-4); nothing is written",
+                      double(first_chamfer), double(L.item()), double(opt.divergence_factor), kDivergenceSteps, it);
+        throw Error(m);
+      }
       const Tensorf dV = grad(std::vector<Var<float>>{L}, std::vector<Var<float>>{V})[0].value();
       const SparseNodeGrad ng = marching_tets_backward(g.tm, values.data(), 0.f, r, dV);
+      std::fill(crossing.begin(), crossing.end(), char(0));
+      for (std::int64_t i : ng.node) crossing[std::size_t(i)] = 1;
       backprop_nodes(model, ng, [&](std::int64_t i) { return Eigen::Vector3f(g.tm.nodes.row(i).transpose()); });
       // Eikonal term at a fixed-size, per-step subset of the target samples.
       Tensorf P(opt.eikonal_points, 3);
@@ -214,6 +274,7 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
         p.eikonal = eik.item();
         p.preserve = pres;
         p.nodes = g.nodes;
+        p.evaluated = evaluated;
         p.vertices = r.V.rows();
         progress(p);
       }

@@ -44,6 +44,19 @@ struct GeometryEditOptions {
   int preserve_points = 4096;
   float preserve_band = 0.02f;
   float preserve_clearance = 0.05f;
+  // Incremental evaluation (DESIGN.md: most nodes keep their sign from step to step). Every
+  // refresh_every-th step of a depth (and its first) evaluates the SDF at every octree node; the steps
+  // between re-evaluate only the active nodes: those within active_band finest cells of the target
+  // samples, those whose last value is within active_band cells of 0, and the nodes of the last step's
+  // crossing edges; the rest keep their last value. Each full pass counts the nodes whose sign it
+  // changed although they were not re-evaluated in the step before (GeometryEditReport::
+  // missed_sign_changes): a surface the partial steps did not see. refresh_every = 1 evaluates every
+  // node at every step (the paper's).
+  int refresh_every = 10;
+  // A Chamfer loss above divergence_factor x the first step's for 5 steps in a row stops the edit with
+  // an Error, as does a field that loses its surface (0: only the latter).
+  float divergence_factor = 20.f;
+  float active_band = 3.f;
   std::uint64_t seed = 0;
 };
 
@@ -51,7 +64,7 @@ struct GeometryEditProgress {
   int depth = 0;
   long iter = 0, iters = 0;  // over all depths
   float chamfer = 0, eikonal = 0, preserve = 0;
-  std::int64_t nodes = 0, vertices = 0;
+  std::int64_t nodes = 0, evaluated = 0, vertices = 0;  // evaluated: nodes whose SDF this step computed
 };
 
 struct GeometryEditReport {
@@ -63,6 +76,9 @@ struct GeometryEditReport {
   double vertex_chamfer_before = 0, vertex_chamfer_after = 0;
   std::vector<std::int64_t> nodes_per_depth;
   std::int64_t preserve_anchors = 0;  // unchanged source vertices the preservation term draws from
+  // Incremental evaluation: node evaluations over all steps, nodes x steps, and sign changes a full pass
+  // found at nodes the step before had not re-evaluated.
+  std::int64_t nodes_evaluated = 0, nodes_stepped = 0, missed_sign_changes = 0;
 };
 
 GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mesh& target,

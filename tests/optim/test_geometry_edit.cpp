@@ -26,8 +26,6 @@ Mesh sphere(float r, Eigen::Vector3f c, int n = 40, float bump_r = 0, Eigen::Vec
 }  // namespace
 
 TEST_CASE("a geometry edit moves the field's surface to the target mesh (Chamfer cut at least 5x)") {
-  NeusModel model(ModelConfig::small(), 1);
-  const Tensorf color_before = model.params().at("color.lin0.weight_v").value();
   // Source: the geometric-init surface (about a sphere of radius 0.5); target: a shifted, larger sphere.
   const Mesh source = sphere(0.45f, Eigen::Vector3f::Zero());
   const Mesh target = sphere(0.55f, Eigen::Vector3f(0.1f, 0.f, 0.f));
@@ -37,11 +35,79 @@ TEST_CASE("a geometry edit moves the field's surface to the target mesh (Chamfer
   o.lr = 3e-3;
   o.target_samples = 20000;
   o.eikonal_points = 1024;
-  const auto rep = optim::geometry_edit(model, source, target, o);
-  MESSAGE("mean Chamfer before " << rep.chamfer_before << " after " << rep.chamfer_after);
+  NeusModel model(ModelConfig::small(), 1);
+  const Tensorf color_before = model.params().at("color.lin0.weight_v").value();
+  const auto rep = optim::geometry_edit(model, source, target, o);  // incremental evaluation (the default)
+  // The same edit evaluating every node at every step.
+  NeusModel model_full(ModelConfig::small(), 1);
+  optim::GeometryEditOptions of = o;
+  of.refresh_every = 1;
+  const auto full = optim::geometry_edit(model_full, source, target, of);
+  const double frac = double(rep.nodes_evaluated) / double(rep.nodes_stepped);
+  MESSAGE("mean Chamfer before " << rep.chamfer_before << " after " << rep.chamfer_after << " (" << 100 * frac
+          << "% of node evaluations, " << rep.missed_sign_changes << " missed); every node every step: after "
+          << full.chamfer_after);
   CHECK(rep.chamfer_after * 5 < rep.chamfer_before);  // measured: 79x
+  CHECK(full.chamfer_after * 5 < full.chamfer_before);
+  CHECK(rep.chamfer_after < 1.5 * full.chamfer_after);
+  CHECK(frac < 0.8);
+  CHECK(full.nodes_evaluated == full.nodes_stepped);
+  CHECK(full.missed_sign_changes == 0);
   // The colour network is frozen.
   CHECK((model.params().at("color.lin0.weight_v").value().array() == color_before.array()).all());
+}
+
+TEST_CASE("incremental evaluation counts the sign changes its partial steps missed") {
+  // The edit above at one depth, with the default band and with a zero band (only the last step's
+  // crossing nodes are re-evaluated between full passes), which must miss many and say so.
+  const Mesh source = sphere(0.45f, Eigen::Vector3f::Zero());
+  const Mesh target = sphere(0.55f, Eigen::Vector3f(0.1f, 0.f, 0.f));
+  optim::GeometryEditOptions o;
+  o.depths = {5};
+  o.iters_per_depth = 30;  // full passes at steps 0, 10, 20
+  o.lr = 3e-3;
+  o.target_samples = 10000;
+  o.eikonal_points = 512;
+  o.preserve_points = 1024;
+  auto run = [&](float band) {
+    NeusModel model(ModelConfig::small(), 1);
+    optim::GeometryEditOptions oo = o;
+    oo.active_band = band;
+    return optim::geometry_edit(model, source, target, oo);
+  };
+  const auto inc = run(3.f), blind = run(0.f);
+  MESSAGE("missed sign changes: band 3 cells " << inc.missed_sign_changes << ", no band " << blind.missed_sign_changes);
+  CHECK(blind.missed_sign_changes > 0);
+  CHECK(inc.missed_sign_changes * 20 < blind.missed_sign_changes);
+}
+
+TEST_CASE("a diverging geometry edit stops with an error naming the blow-up") {
+  // The field's own surface as the target (nothing to do).
+  const Mesh source = sphere(0.5f, Eigen::Vector3f::Zero(), 24);
+  optim::GeometryEditOptions o;
+  o.depths = {5};
+  o.iters_per_depth = 20;
+  o.target_samples = 5000;
+  o.eikonal_points = 256;
+  o.preserve_weight = 0;
+  // A learning rate far too large: the surface is gone within a few steps.
+  {
+    NeusModel model(ModelConfig::small(), 1);
+    o.lr = 0.05;
+    CHECK_THROWS_WITH(optim::geometry_edit(model, source, source, o), doctest::Contains("diverging: the field lost its surface"));
+  }
+  // A sane one does not trip the default threshold (20 x the first step's Chamfer) ...
+  o.lr = 1e-3;
+  {
+    NeusModel model(ModelConfig::small(), 1);
+    CHECK_NOTHROW(optim::geometry_edit(model, source, source, o));
+  }
+  // ... and the rise check is live: a threshold of 0.1 x (the loss must fall tenfold within 5 steps) trips.
+  {
+    NeusModel model(ModelConfig::small(), 1);
+    o.divergence_factor = 0.1f;
+    CHECK_THROWS_WITH(optim::geometry_edit(model, source, source, o), doctest::Contains("diverging: the Chamfer loss rose"));
+  }
 }
 
 TEST_CASE("a target outside the editable box is an error and the model is untouched") {

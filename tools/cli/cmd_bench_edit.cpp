@@ -4,23 +4,32 @@
 //     and the peak RSS after that depth (peak of the process so far: depths run coarse to fine); and the
 //     colour edit's time per iteration on the frozen-density cache and the cache's build time.
 //  2. The four scripted edits (optim/scripted_edits.hpp) end to end on a model of the built-in scene
-//     (--model, default tests/data/models/scene_small.safetensors): source mesh extracted at --res with
-//     colours from --views sphere cameras; add / remove / deform run the geometry edit at --depths,
-//     paint the colour edit; reports Chamfer before/after (and the cut), painted colour error
-//     before/after, preservation PSNR, and wall time.
+//     (--model, default tests/data/models/scene_small.safetensors; `--model reference` fits the
+//     reference architecture to the scene first, optim/fit_scene.hpp, and --save-model keeps it):
+//     source mesh extracted at --res with colours from --views sphere cameras, written to PLY and read
+//     back, each edited target likewise (as a user's files would be); add / remove / deform run the
+//     geometry edit at --depths, paint the colour edit; reports Chamfer before/after (and the cut),
+//     painted colour error before/after, preservation PSNR, and wall time.
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
+
+#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
 #include "core/sysinfo.hpp"
 #include "field/camera.hpp"
 #include "field/model.hpp"
+#include "field/scene.hpp"
 #include "mesh/colour_extraction.hpp"
 #include "mesh/extract.hpp"
 #include "mesh/grid.hpp"
 #include "mesh/marching_tets.hpp"
+#include "mesh/ply.hpp"
 #include "optim/colour_edit.hpp"
+#include "optim/fit_scene.hpp"
 #include "optim/geometry_edit.hpp"
 #include "optim/metrics.hpp"
 #include "optim/scripted_edits.hpp"
@@ -30,11 +39,14 @@ namespace mneu::cli {
 namespace {
 
 struct Opts {
-  std::string model;
+  std::string model, save_model;
+  long fit_sdf_iters = optim::FitSceneOptions{}.sdf_iters, fit_color_iters = optim::FitSceneOptions{}.color_iters;
   std::vector<int> depths{7, 8, 9};
-  int depth_iters = 5;     // timed iterations per depth on the reference network
+  int depth_iters = 12;    // timed iterations per depth on the reference network (> refresh_every)
   int iters = 100;         // geometry iterations per depth for the scripted edits
   int color_iters = 1000;  // colour iterations for the paint edit
+  double lr = optim::GeometryEditOptions{}.lr;
+  std::vector<std::string> only;  // scripted edits to run (empty: all four)
   int res = 96, views = 32;
   int metrics_views = 6, metrics_size = 64;
   bool skip_reference = false, skip_edits = false, json = false;
@@ -63,43 +75,92 @@ nlohmann::json bench_reference(const Opts& o, const Globals& g) {
   const auto e = optim::make_scripted_edit(source, optim::ScriptedEditKind::Deform, so);
   std::printf("reference network (SDF 8 x 256, colour 4 x 256, background NeRF), geometric init; source %lld vertices\n",
               (long long)source.V.rows());
-  std::printf("%-6s %10s %10s %14s %14s\n", "depth", "nodes", "s/iter", "vertices/iter", "peak RSS MB");
+  std::printf("each depth twice, side by side: every node every step (full) and incremental evaluation (refresh every %d)\n",
+              optim::GeometryEditOptions{}.refresh_every);
+  std::printf("%-6s %-12s %10s %10s %10s %14s %8s %16s %14s\n", "depth", "evaluation", "nodes", "s/iter", "evaluated",
+              "vertices/iter", "missed", "vertex Chamfer", "peak RSS MB");
   for (int d : o.depths) {
-    NeusModel m = model.clone();
-    optim::GeometryEditOptions go;
-    go.depths = {d};
-    go.iters_per_depth = o.depth_iters;
-    go.seed = g.seed;
-    std::vector<double> t;
-    std::int64_t verts = 0;
-    double last = now_seconds();
-    const auto rep = optim::geometry_edit(m, source, e.target, go, [&](const optim::GeometryEditProgress& p) {
-      const double now = now_seconds();
-      t.push_back(now - last);
-      last = now;
-      verts = p.vertices;
-    });
-    // The first iteration's time includes the octree build and the Chamfer before: report the rest.
-    double s = 0;
-    for (std::size_t i = t.size() > 1 ? 1 : 0; i < t.size(); ++i) s += t[i];
-    const double per = s / double(t.size() > 1 ? t.size() - 1 : 1);
-    std::printf("%-6d %10lld %10.2f %14lld %14.0f\n", d, (long long)rep.nodes_per_depth[0], per, (long long)verts,
-                mb(peak_rss_bytes()));
-    std::fflush(stdout);
-    out.push_back({{"depth", d}, {"nodes", rep.nodes_per_depth[0]}, {"seconds_per_iter", per}, {"vertices", verts},
-                   {"peak_rss_mb", mb(peak_rss_bytes())}});
+    double full_per = 0;
+    for (const int refresh : {1, optim::GeometryEditOptions{}.refresh_every}) {
+      NeusModel m = model.clone();
+      optim::GeometryEditOptions go;
+      go.depths = {d};
+      go.iters_per_depth = o.depth_iters;
+      go.refresh_every = refresh;
+      go.seed = g.seed;
+      std::vector<double> t;
+      std::int64_t verts = 0;
+      double last = now_seconds();
+      const auto rep = optim::geometry_edit(m, source, e.target, go, [&](const optim::GeometryEditProgress& p) {
+        const double now = now_seconds();
+        t.push_back(now - last);
+        last = now;
+        verts = p.vertices;
+      });
+      // The first iteration's time includes the octree build and the Chamfer before: report the rest
+      // (which include the incremental run's periodic full passes).
+      double s = 0;
+      for (std::size_t i = t.size() > 1 ? 1 : 0; i < t.size(); ++i) s += t[i];
+      const double per = s / double(t.size() > 1 ? t.size() - 1 : 1);
+      if (refresh == 1) full_per = per;
+      const double frac = double(rep.nodes_evaluated) / double(std::max<std::int64_t>(rep.nodes_stepped, 1));
+      std::printf("%-6d %-12s %10lld %10.2f %9.1f%% %14lld %8lld %16.4e %14.0f", d, refresh == 1 ? "full" : "incremental",
+                  (long long)rep.nodes_per_depth[0], per, 100 * frac, (long long)verts, (long long)rep.missed_sign_changes,
+                  rep.vertex_chamfer_after, mb(peak_rss_bytes()));
+      if (refresh != 1) std::printf("   %.2fx faster", full_per / per);
+      std::printf("\n");
+      std::fflush(stdout);
+      out.push_back({{"depth", d}, {"refresh_every", refresh}, {"nodes", rep.nodes_per_depth[0]}, {"seconds_per_iter", per},
+                     {"evaluated_fraction", frac}, {"missed_sign_changes", rep.missed_sign_changes},
+                     {"vertices", verts}, {"vertex_chamfer_after", rep.vertex_chamfer_after},
+                     {"peak_rss_mb", mb(peak_rss_bytes())}});
+    }
   }
   return out;
 }
 
 nlohmann::json bench_edits(const Opts& o, const Globals& g) {
   const std::string path = o.model.empty() ? std::string("tests/data/models/scene_small.safetensors") : o.model;
-  if (!std::filesystem::exists(path)) throw Error(path, "", "not found: pass --model (a model of the built-in scene, `mneu train builtin`)");
-  const NeusModel base = load_model(path);
+  std::optional<NeusModel> fitted;
+  if (path == "reference") {
+    // The reference architecture without the background NeRF (the scene's background is constant).
+    ModelConfig cfg = ModelConfig::neus();
+    cfg.nerf.enabled = false;
+    fitted.emplace(cfg, g.seed + 1);
+    optim::FitSceneOptions fo;
+    fo.sdf_iters = o.fit_sdf_iters;
+    fo.color_iters = o.fit_color_iters;
+    fo.seed = g.seed;
+    const double tf = now_seconds();
+    const auto fr = optim::fit_scene(*fitted, ProceduralScene(), fo);
+    std::printf("\nreference network (SDF 8 x 256, colour 4 x 256, no background) fitted to the built-in scene: %ld + %ld "
+                "iterations, %.1f s; SDF error %.4f near the surface, %.4f in the cube; colour error %.4f\n",
+                fo.sdf_iters, fo.color_iters, now_seconds() - tf, fr.sdf_mae_near, fr.sdf_mae_uniform, fr.color_mae);
+    if (!o.save_model.empty()) save_model(*fitted, o.save_model);
+  } else if (!std::filesystem::exists(path)) {
+    throw Error(path, "", "not found: pass --model (a model of the built-in scene, `mneu train builtin`, or `reference`)");
+  }
+  const NeusModel base = fitted ? std::move(*fitted) : load_model(path);
   const double t0 = now_seconds();
+  // Meshes go through PLY files, as a user's would (mneu's writer, the reader Blender's files go through).
+  const std::filesystem::path tmp = std::filesystem::temp_directory_path() / ("mneu-bench-edit-" + std::to_string(::getpid()));
+  std::filesystem::create_directories(tmp);
+  struct Cleanup {
+    std::filesystem::path p;
+    ~Cleanup() {
+      std::error_code ec;
+      std::filesystem::remove_all(p, ec);
+    }
+  } cleanup{tmp};
+  auto through_ply = [&](const Mesh& m, const std::string& name) {
+    const std::string f = (tmp / name).string();
+    write_ply(f, m);
+    return read_ply(f);
+  };
   Mesh src = extract_mesh(base, o.res);
   const auto cams = sphere_cameras(o.views, 2.5, 256, 256, 0.9);
   src.C = colour_extraction(base, src.V, vertex_normals(src), cams).C;
+  src = through_ply(src, "source.ply");
   std::printf("\nscripted edits on %s: source %lld vertices (grid %d, colours from %d views, %.1f s)\n", path.c_str(),
               (long long)src.V.rows(), o.res, o.views, now_seconds() - t0);
   optim::PreservationOptions po;
@@ -107,7 +168,9 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
   po.width = po.height = o.metrics_size;
   nlohmann::json out = nlohmann::json::array();
   for (auto kind : optim::kAllScriptedEdits) {
-    const auto e = optim::make_scripted_edit(src, kind);
+    if (!o.only.empty() && std::find(o.only.begin(), o.only.end(), optim::to_string(kind)) == o.only.end()) continue;
+    auto e = optim::make_scripted_edit(src, kind);
+    e.target = through_ply(e.target, std::string("edit_") + optim::to_string(kind) + ".ply");
     std::printf("%s\n", e.description.c_str());
     NeusModel model = base.clone();
     nlohmann::json j{{"edit", optim::to_string(kind)}, {"description", e.description}};
@@ -116,11 +179,16 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
       optim::GeometryEditOptions go;
       go.depths = o.depths;
       go.iters_per_depth = o.iters;
+      go.lr = o.lr;
       go.seed = g.seed;
       const auto rep = optim::geometry_edit(model, src, e.target, go);
-      std::printf("  surface Chamfer %.4e -> %.4e (%.1fx cut); vertex Chamfer %.4e -> %.4e\n", rep.chamfer_before,
-                  rep.chamfer_after, rep.chamfer_before / std::max(rep.chamfer_after, 1e-30), rep.vertex_chamfer_before,
-                  rep.vertex_chamfer_after);
+      const double frac = double(rep.nodes_evaluated) / double(std::max<std::int64_t>(rep.nodes_stepped, 1));
+      std::printf("  surface Chamfer %.4e -> %.4e (%.1fx cut); vertex Chamfer %.4e -> %.4e; %.1f%% of node evaluations, "
+                  "%lld missed sign changes\n", rep.chamfer_before, rep.chamfer_after,
+                  rep.chamfer_before / std::max(rep.chamfer_after, 1e-30), rep.vertex_chamfer_before,
+                  rep.vertex_chamfer_after, 100 * frac, (long long)rep.missed_sign_changes);
+      j["evaluated_fraction"] = frac;
+      j["missed_sign_changes"] = rep.missed_sign_changes;
       j["vertex_chamfer_before"] = rep.vertex_chamfer_before;
       j["vertex_chamfer_after"] = rep.vertex_chamfer_after;
       j["chamfer_before"] = rep.chamfer_before;
@@ -167,11 +235,18 @@ int bench_edit(const Opts& o, const Globals& g) {
 RegisterBench reg("edit", "editing: time per iteration and peak RSS per octree depth (reference network); the four scripted edits end to end",
                   [](CLI::App& sub, Globals& g) -> Runner {
                     auto o = std::make_shared<Opts>();
-                    sub.add_option("--model", o->model, "a model of the built-in scene (default tests/data/models/scene_small.safetensors)");
+                    sub.add_option("--model", o->model, "a model of the built-in scene (default tests/data/models/scene_small.safetensors), "
+                                   "or `reference`: fit the reference architecture to the scene first");
+                    sub.add_option("--save-model", o->save_model, "with --model reference: save the fitted model here");
+                    sub.add_option("--fit-sdf-iters", o->fit_sdf_iters, "with --model reference: SDF fitting iterations")->capture_default_str();
+                    sub.add_option("--fit-color-iters", o->fit_color_iters, "with --model reference: colour fitting iterations")->capture_default_str();
                     sub.add_option("--depths", o->depths, "octree depths")->delimiter(',')->capture_default_str();
                     sub.add_option("--depth-iters", o->depth_iters, "timed iterations per depth (reference network)")->capture_default_str();
                     sub.add_option("--iters", o->iters, "geometry iterations per depth (scripted edits)")->capture_default_str();
                     sub.add_option("--color-iters", o->color_iters, "colour iterations (paint)")->capture_default_str();
+                    sub.add_option("--lr", o->lr, "geometry edits' Adam learning rate (scripted edits)")->capture_default_str();
+                    sub.add_option("--only", o->only, "scripted edits to run: add, remove, deform, paint (default all)")
+                        ->delimiter(',')->check(CLI::IsMember({"add", "remove", "deform", "paint"}));
                     sub.add_option("--res", o->res, "source mesh grid resolution")->capture_default_str();
                     sub.add_option("--views", o->views, "cameras for colours")->capture_default_str();
                     sub.add_option("--metrics-views", o->metrics_views, "preservation views")->capture_default_str();

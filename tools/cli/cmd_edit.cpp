@@ -38,6 +38,7 @@ struct Opts {
   float eikonal = 1e-4f;
   float preserve = optim::GeometryEditOptions{}.preserve_weight;
   float preserve_clearance = optim::GeometryEditOptions{}.preserve_clearance;
+  int refresh_every = optim::GeometryEditOptions{}.refresh_every;
   std::string up = "file", space = "file";
   bool force = false;
 };
@@ -103,12 +104,13 @@ int run(const Opts& o, const Globals& g) {
     eo.preserve_clearance = o.preserve_clearance;
     eo.octree_k = o.k;
     eo.band = o.band;
+    eo.refresh_every = o.refresh_every;
     eo.seed = g.seed;
     Progress pr("geometry", long(o.depths.size()) * o.iters, g.quiet);
     const auto rep = optim::geometry_edit(model, source, target, eo, [&](const optim::GeometryEditProgress& p) {
       char d[160];
-      std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld", p.depth, p.chamfer,
-                    p.eikonal, p.preserve, (long long)p.nodes);
+      std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld (%lld evaluated)", p.depth,
+                    p.chamfer, p.eikonal, p.preserve, (long long)p.nodes, (long long)p.evaluated);
       pr.update(p.iter, d);
     });
     pr.done();
@@ -121,6 +123,8 @@ int run(const Opts& o, const Globals& g) {
     metrics["vertex_chamfer_before"] = rep.vertex_chamfer_before;
     metrics["vertex_chamfer_after"] = rep.vertex_chamfer_after;
     metrics["octree_nodes_per_depth"] = rep.nodes_per_depth;
+    metrics["node_evaluations_fraction"] = double(rep.nodes_evaluated) / double(std::max<std::int64_t>(rep.nodes_stepped, 1));
+    metrics["missed_sign_changes"] = rep.missed_sign_changes;
     metrics["depths"] = o.depths;
   }
   if (colour) {
@@ -205,6 +209,8 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                               "from every changed vertex (NeuS units)")->capture_default_str();
                sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "
                               "unedited surface to the source model's, so its colours stay (0: the paper's loss)")->capture_default_str();
+               sub.add_option("--refresh-every", o->refresh_every, "evaluate every octree node every N steps, between them "
+                              "only nodes near the surface and the target (1: every node every step)")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--octree-k", o->k, "a cell with at least K vertices splits")->capture_default_str();
                sub.add_option("--octree-band", o->band, "rings of full-depth cells around vertex cells")->capture_default_str();
                sub.add_option("--metrics", o->metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)");
