@@ -119,21 +119,31 @@ int train_with_kills(const std::string& model, long iters, int kills, std::mt199
       REQUIRE(wait_for(pid) == 0);
       break;
     }
-    // Wait for a checkpoint newer than the one resumed from, then kill within the next few writes.
-    struct stat st0 {};
-    const bool had = stat((model + ".adam").c_str(), &st0) == 0;
+    // Wait for two checkpoints newer than the one resumed from, timing the interval between them
+    // (a build under ASan checkpoints far less often than a Release one), then kill at a random moment
+    // in the last quarter of the next interval, where its write happens (the write ends the interval:
+    // model file, then the .adam whose new mtime the wait sees).
     int status = 0;
     bool done = false;
-    for (int i = 0; i < 20000 && !done; ++i) {
-      struct stat st {};
-      if (stat((model + ".adam").c_str(), &st) == 0 &&
-          (!had || st.st_mtim.tv_sec != st0.st_mtim.tv_sec || st.st_mtim.tv_nsec != st0.st_mtim.tv_nsec))
-        break;
-      done = exited(pid, status);
-      std::this_thread::sleep_for(std::chrono::microseconds(500));
-    }
+    auto next_checkpoint = [&]() {
+      struct stat st0 {};
+      const bool had = stat((model + ".adam").c_str(), &st0) == 0;
+      for (int i = 0; i < 200000 && !done; ++i) {
+        struct stat st {};
+        if (stat((model + ".adam").c_str(), &st) == 0 &&
+            (!had || st.st_mtim.tv_sec != st0.st_mtim.tv_sec || st.st_mtim.tv_nsec != st0.st_mtim.tv_nsec))
+          return;
+        done = exited(pid, status);
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+    };
+    next_checkpoint();
+    const auto t1 = std::chrono::steady_clock::now();
+    next_checkpoint();
     REQUIRE_MESSAGE(!done, "training finished before it could be killed; raise --iters");
-    std::this_thread::sleep_for(std::chrono::microseconds(std::uniform_int_distribution<int>(0, 30000)(rng)));
+    const auto interval = std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now() - t1);
+    const long us = std::max<long>(1000, long(interval.count()));
+    std::this_thread::sleep_for(std::chrono::microseconds(std::uniform_int_distribution<long>(us * 3 / 4, us)(rng)));
     kill(pid, SIGKILL);
     const int r = wait_for(pid);
     if (r != -SIGKILL) {  // it finished on its own just before the signal
@@ -153,8 +163,10 @@ TEST_CASE("crash safety: SIGKILL during checkpoint writes leaves the old or the 
   const std::string model = (s.dir / "m.safetensors").string();
   std::mt19937 rng(20240607);
   // A run far too long to finish: only the kills matter here (each checked by check_checkpoint).
-  const int mid_write = train_with_kills(model, 100000, 16, rng, /*finish=*/false);
-  MESSAGE("kills that interrupted a write: " << mid_write << " of 16");
+  int mid_write = train_with_kills(model, 100000, 16, rng, /*finish=*/false), kills = 16;
+  // Where writes are a small share of the time (under ASan), go on until one is hit (at most 48 more).
+  for (; mid_write == 0 && kills < 64; kills += 16) mid_write += train_with_kills(model, 100000, 16, rng, false);
+  MESSAGE("kills that interrupted a write: " << mid_write << " of " << kills);
   CHECK(mid_write >= 1);  // the test must actually hit the write window
 }
 

@@ -213,10 +213,12 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
     }
     const double secs = now_seconds() - t1;
     const auto pr = optim::preservation_psnr(base, model, e.region, po);
-    std::printf("  preservation PSNR %.2f dB (%lld of %lld pixels, %d views %dx%d); %.1f s\n", pr.psnr,
-                (long long)pr.pixels_kept, (long long)pr.pixels_total, pr.views, pr.width, pr.height, secs);
+    std::printf("  preservation PSNR %.2f dB (%lld of %lld pixels, %d views %dx%d), on the object's pixels %.2f dB (%lld); "
+                "%.1f s\n", pr.psnr, (long long)pr.pixels_kept, (long long)pr.pixels_total, pr.views, pr.width, pr.height,
+                pr.object_psnr, (long long)pr.object_pixels_kept, secs);
     std::fflush(stdout);
     j["preservation_psnr"] = pr.psnr;
+    j["preservation_object_psnr"] = pr.object_psnr;
     j["seconds"] = secs;
     out.push_back(j);
   }
