@@ -3,11 +3,13 @@
 # tools/test.sh): a separate clang build in build-san/ (MNEU_SANITIZE and MNEU_FUZZ: -O1, every report
 # fatal, plus libFuzzer's coverage instrumentation so that tools/fuzz.sh reuses the same build), then
 # ctest. LeakSanitizer is on, with one suppression (tools/lsan.supp): TBB's own observer bookkeeping.
-# By default (CI) every suite runs, less the long optimization and render cases listed in
-# tools/san_exclude.txt (their figures are checked by the Release run; the same code paths run here
-# through each suite's shorter cases), passed to the suites as MNEU_TEST_EXCLUDE (tests/main.cpp).
-# `--all` runs every case (over half an hour on 2 cores: mesh alone took 8 minutes and optim over 15;
-# before a release). Other arguments go to ctest.
+# By default (CI) the six library suites run (core, autodiff, field, octree, mesh, optim), less the long
+# optimization and render cases listed in tools/san_exclude.txt (their figures are checked by the
+# Release run; the same code paths run here through each suite's shorter cases), passed to the suites
+# as MNEU_TEST_EXCLUDE (tests/main.cpp). The CLI suite (tests/tools: the instrumented mneu executable as
+# child processes, about 4-7 minutes more plus its build) does not fit CI's 20-minute budget beside
+# them: `--all` runs it too, and every excluded case (over half an hour on 2 cores; before a release).
+# Other arguments go to ctest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/setup.sh
@@ -15,13 +17,17 @@ all=0
 args=()
 for a in "$@"; do if [ "$a" = "--all" ]; then all=1; else args+=("$a"); fi; done
 source tools/san_config.sh
-targets=(test_core test_autodiff test_field test_octree test_mesh test_optim test_tools mneu_cli)
+targets=(test_core test_autodiff test_field test_octree test_mesh test_optim)
+exclude=(-E '^tools$')
 if [ $all = 0 ]; then
   MNEU_TEST_EXCLUDE="$(grep -v '^#' tools/san_exclude.txt | grep -v '^[[:space:]]*$' | paste -sd';')"
   export MNEU_TEST_EXCLUDE
+else
+  targets+=(test_tools mneu_cli)
+  exclude=()
 fi
 cmake --build build-san -j"$(nproc)" --target "${targets[@]}"
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:strict_string_checks=1:check_initialization_order=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 export LSAN_OPTIONS="suppressions=$PWD/tools/lsan.supp:print_suppressions=0"
-ctest --test-dir build-san --output-on-failure -j"$(nproc)" --timeout 900 "${args[@]}"
+ctest --test-dir build-san --output-on-failure -j"$(nproc)" --timeout 900 "${exclude[@]}" "${args[@]}"
