@@ -3,8 +3,8 @@
 //
 // Only the SDF network is optimised (colour network, variance and background frozen). For each octree
 // depth (coarse to fine, 7, 8, 9 by default) an octree is built from the union of the source and target
-// vertices and cut into conforming tets; each iteration evaluates the SDF at its nodes, extracts the
-// mesh by marching tets, and minimises
+// vertices and cut into conforming tets; each iteration evaluates the SDF at its nodes (incrementally:
+// see refresh_every), extracts the mesh by marching tets, and minimises
 //   L = Chamfer_mean(extracted vertices, target samples) + eikonal_weight * mean((|grad f| - 1)^2)
 // (Eikonal at target samples), with Adam (lr 1e-3). dL/dV reaches the network through the node values of
 // crossing edges only (mesh/extract.hpp).
