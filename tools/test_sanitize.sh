@@ -3,13 +3,15 @@
 # tools/test.sh): a separate clang build in build-san/ (MNEU_SANITIZE and MNEU_FUZZ: -O1, every report
 # fatal, plus libFuzzer's coverage instrumentation so that tools/fuzz.sh reuses the same build), then
 # ctest. LeakSanitizer is on, with one suppression (tools/lsan.supp): TBB's own observer bookkeeping.
-# By default (CI) the six library suites run (core, autodiff, field, octree, mesh, optim), less the long
-# optimization and render cases listed in tools/san_exclude.txt (their figures are checked by the
-# Release run; the same code paths run here through each suite's shorter cases), passed to the suites
-# as MNEU_TEST_EXCLUDE (tests/main.cpp). The CLI suite (tests/tools: the instrumented mneu executable as
-# child processes, about 4-7 minutes more plus its build) does not fit CI's 20-minute budget beside
-# them: `--all` runs it too, and every excluded case (over half an hour on 2 cores; before a release).
-# Other arguments go to ctest.
+# By default (CI) four suites run: core (every core reader: npy/npz, zip, pickle, .pth, safetensors, PNG,
+# EXR; threading), autodiff (the tape, the fused network), field (networks, renderer, datasets, model
+# files) and octree, less the long cases listed in tools/san_exclude.txt (passed to the suites as
+# MNEU_TEST_EXCLUDE, tests/main.cpp), in about 2.5 minutes on 2 cores plus their build. The mesh and optim
+# suites (73 s and 117 s here with the exclusions, plus about 5 minutes of build) and the CLI suite
+# (tests/tools, the instrumented mneu as child processes: about 7 minutes more) would take CI past its
+# 20-minute budget (a clean clone ran all six library suites in 25 minutes): `--all` runs every suite
+# and every case (over half an hour on 2 cores; before a release). The mesh and field readers are
+# covered in CI by their fuzz targets (tools/fuzz.sh, same build). Other arguments go to ctest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/setup.sh
@@ -17,13 +19,13 @@ all=0
 args=()
 for a in "$@"; do if [ "$a" = "--all" ]; then all=1; else args+=("$a"); fi; done
 source tools/san_config.sh
-targets=(test_core test_autodiff test_field test_octree test_mesh test_optim)
-exclude=(-E '^tools$')
+targets=(test_core test_autodiff test_field test_octree)
+exclude=(-E '^(mesh|optim|tools)$')
 if [ $all = 0 ]; then
   MNEU_TEST_EXCLUDE="$(grep -v '^#' tools/san_exclude.txt | grep -v '^[[:space:]]*$' | paste -sd';')"
   export MNEU_TEST_EXCLUDE
 else
-  targets+=(test_tools mneu_cli)
+  targets+=(test_mesh test_optim test_tools mneu_cli)
   exclude=()
 fi
 cmake --build build-san -j"$(nproc)" --target "${targets[@]}"
