@@ -17,6 +17,13 @@ option(MNEU_NATIVE "Optimise for this machine's CPU (-march=native); OFF for por
 option(MNEU_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(MNEU_BUILD_TESTS "Build the test suite" ON)
 option(MNEU_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang; tools/fuzz.sh)" OFF)
+# A unity build compiles each target's sources in batches of MNEU_UNITY_BATCH files, so the headers
+# (Eigen, nlohmann-json, CLI11, doctest) and the templates they share are compiled once per batch: the
+# clean build takes about a third less time (CI builds twice). OFF rebuilds one file at a time when
+# editing. So that batches compile, file-local names in a target's sources must not collide (the CLI's
+# commands use named namespaces for that).
+option(MNEU_UNITY_BUILD "Compile each target's sources in batches (unity build)" ON)
+set(MNEU_UNITY_BATCH 8 CACHE STRING "source files per unity batch")
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
@@ -60,6 +67,17 @@ if(MNEU_FUZZ)
   target_compile_options(mneu_options INTERFACE -fsanitize=fuzzer-no-link)
 endif()
 
+# gcc's -Wsubobject-linkage takes a source file included by a unity batch for a header, and warns where a
+# class keeps a member of a type from that file's anonymous namespace (each file is still compiled once).
+if(MNEU_UNITY_BUILD AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  target_compile_options(mneu_options INTERFACE $<BUILD_INTERFACE:-Wno-subobject-linkage>)
+endif()
+function(mneu_unity target)
+  if(MNEU_UNITY_BUILD)
+    set_target_properties(${target} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE ${MNEU_UNITY_BATCH})
+  endif()
+endfunction()
+
 # mneu_layer(NAME DEPS...): a static library of every .cpp in the folder NAME.
 function(mneu_layer name)
   file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${name}/*.cpp)
@@ -77,6 +95,7 @@ function(mneu_layer name)
   target_include_directories(mneu_${name} ${vis}
     $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}> $<INSTALL_INTERFACE:include/mneu>)
   target_link_libraries(mneu_${name} ${vis} mneu_options ${ARGN})
+  mneu_unity(mneu_${name})
 endfunction()
 
 mneu_layer(core Eigen3::Eigen TBB::tbb Threads::Threads nlohmann_json::nlohmann_json PNG::PNG ZLIB::ZLIB OpenEXR::OpenEXR)
@@ -111,6 +130,7 @@ endif()
 file(GLOB tool_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli/*.cpp)
 add_executable(mneu_cli ${tool_srcs})
 set_target_properties(mneu_cli PROPERTIES OUTPUT_NAME mneu)
+mneu_unity(mneu_cli)
 target_link_libraries(mneu_cli PRIVATE mneu CLI11::CLI11)
 # The demo's shipped model (tests/data/models/README.md says how it was made).
 target_compile_definitions(mneu_cli PRIVATE MNEU_DEMO_MODEL="${CMAKE_CURRENT_SOURCE_DIR}/tests/data/models/scene_small.safetensors")
@@ -118,10 +138,15 @@ target_compile_definitions(mneu_cli PRIVATE MNEU_DEMO_MODEL="${CMAKE_CURRENT_SOU
 if(MNEU_BUILD_TESTS)
   enable_testing()
   find_path(DOCTEST_INCLUDE doctest/doctest.h REQUIRED)
+  # The suites' main (doctest's implementation, tests/main.cpp), compiled once for all seven.
+  add_library(mneu_test_main OBJECT ${CMAKE_CURRENT_SOURCE_DIR}/tests/main.cpp)
+  target_include_directories(mneu_test_main PRIVATE ${DOCTEST_INCLUDE})
+  target_link_libraries(mneu_test_main PRIVATE mneu_options)
   foreach(layer core autodiff field mesh octree optim tools)
     file(GLOB tsrcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/${layer}/*.cpp)
     if(tsrcs)
-      add_executable(test_${layer} ${CMAKE_CURRENT_SOURCE_DIR}/tests/main.cpp ${tsrcs})
+      add_executable(test_${layer} ${tsrcs})
+      target_link_libraries(test_${layer} PRIVATE mneu_test_main)
       target_include_directories(test_${layer} PRIVATE ${DOCTEST_INCLUDE} ${CMAKE_CURRENT_SOURCE_DIR}/tests)
       target_compile_definitions(test_${layer} PRIVATE MNEU_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/tests/data")
       if(layer STREQUAL "tools")
@@ -133,9 +158,16 @@ if(MNEU_BUILD_TESTS)
         # A layer's tests link only that layer (and so what lies to its left).
         target_link_libraries(test_${layer} PRIVATE mneu_${layer})
       endif()
+      mneu_unity(test_${layer})
       add_test(NAME ${layer} COMMAND test_${layer})
     endif()
   endforeach()
+  # ctest -j starts the costliest first: the longest suites under the sanitizers (tools/test_sanitize.sh,
+  # in seconds there) would otherwise start last and leave a core idle at the end.
+  set_tests_properties(tools PROPERTIES COST 300)
+  set_tests_properties(optim PROPERTIES COST 110)
+  set_tests_properties(field mesh PROPERTIES COST 60)
+  set_tests_properties(octree PROPERTIES COST 45)
 endif()
 
 # ---- Installation: headers, static libraries, the CLI and a CMake package --------------------------

@@ -6,6 +6,7 @@
 // `mneu: error: <what>` and exits with status 1. Callers embedding the library catch it the same way.
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 namespace mneu {
 
@@ -26,6 +27,15 @@ struct Error : std::runtime_error {
     return s + d;
   }
 };
+
+// Shows a token read from a file in an Error's detail: quoted, at most 32 characters, non-printable
+// bytes as '?' (so a binary file's garbage cannot garble the message). The PLY and OBJ readers use it.
+inline std::string quote_token(std::string_view s) {
+  std::string q = "'";
+  for (std::size_t i = 0; i < s.size() && i < 32; ++i) q += (s[i] >= 32 && s[i] < 127) ? s[i] : '?';
+  if (s.size() > 32) q += "...";
+  return q + "'";
+}
 
 // Usage errors (bad command-line options) exit with status 2 rather than 1.
 struct UsageError : std::runtime_error {

@@ -62,7 +62,7 @@ struct Entry {
 
 // Parses the header text, rejecting duplicate keys at any level (nlohmann would keep the last one
 // silently) and nesting deeper than any valid header (no unbounded work on hostile input).
-json parse_header(std::string_view text, const std::string& file) {
+json parse_json_header(std::string_view text, const std::string& file) {
   std::vector<std::set<std::string>> keys;  // one set per open object
   auto cb = [&](int depth, json::parse_event_t ev, json& parsed) -> bool {
     switch (ev) {
@@ -168,7 +168,7 @@ SafeTensors parse_safetensors(std::string_view bytes, const std::string& file) {
   std::string_view text = bytes.substr(8, n);
   if (text.empty() || text.front() != '{')
     throw Error(file, "header", "expected a JSON object starting with '{'");
-  json h = parse_header(text, file);
+  json h = parse_json_header(text, file);
   if (!h.is_object()) throw Error(file, "header", "expected a JSON object");
 
   std::string_view buffer = bytes.substr(8 + n);

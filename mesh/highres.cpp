@@ -13,7 +13,7 @@
 namespace mneu {
 
 namespace {
-constexpr std::size_t kEvalChunk = 1 << 18;  // points per sdf call (each call is itself parallel)
+constexpr std::size_t kSdfChunk = 1 << 18;  // points per sdf call (each call is itself parallel)
 constexpr std::size_t kCellsPerChunk = 64;   // active cells per task when looking for mixed cubes
 
 inline bool outside(float v, float s) { return v - s > 0.f; }  // marching_tets.hpp's sign rule
@@ -21,8 +21,8 @@ inline bool outside(float v, float s) { return v - s > 0.f; }  // marching_tets.
 // Evaluates the nodes listed in idx (global fine indices) in fixed batches, writing out[t] for idx[t].
 void eval_nodes(const SdfBatchFn& sdf, const RegularGrid& g, const std::vector<std::int64_t>& idx, float* out) {
   Tensorf pts;
-  for (std::size_t b = 0; b < idx.size(); b += kEvalChunk) {
-    const std::size_t e = std::min(idx.size(), b + kEvalChunk);
+  for (std::size_t b = 0; b < idx.size(); b += kSdfChunk) {
+    const std::size_t e = std::min(idx.size(), b + kSdfChunk);
     pts.resize(Eigen::Index(e - b), 3);
     parallel_chunks(e - b, 8192, [&](std::size_t p0, std::size_t p1, std::size_t) {
       for (std::size_t t = p0; t < p1; ++t) {
@@ -60,10 +60,10 @@ MarchingTetsResult extract_highres(const SdfBatchFn& sdf, const RegularGrid& g, 
   std::vector<float> cv(std::size_t(C) * C * C);
   {
     std::vector<std::int64_t> idx;
-    idx.reserve(std::min<std::size_t>(cv.size(), kEvalChunk));
+    idx.reserve(std::min<std::size_t>(cv.size(), kSdfChunk));
     // In batches, so that the index list stays one batch long.
-    for (std::size_t b = 0; b < cv.size(); b += kEvalChunk) {
-      const std::size_t e = std::min(cv.size(), b + kEvalChunk);
+    for (std::size_t b = 0; b < cv.size(); b += kSdfChunk) {
+      const std::size_t e = std::min(cv.size(), b + kSdfChunk);
       idx.clear();
       for (std::size_t t = b; t < e; ++t) {
         const std::size_t a = t / (std::size_t(C) * C), bb = (t / std::size_t(C)) % std::size_t(C), c = t % std::size_t(C);

@@ -18,16 +18,9 @@ namespace mneu {
 namespace {
 
 // tinyobjloader stores a face's corner count in an unsigned char.
-constexpr std::size_t kMaxCorners = 255;
+constexpr std::size_t kTinyObjMaxCorners = 255;
 
 bool blank(char c) { return c == ' ' || c == '\t'; }  // tinyobjloader's IS_SPACE: keep the two in step
-
-std::string quote(std::string_view s) {
-  std::string q = "'";
-  for (std::size_t i = 0; i < s.size() && i < 32; ++i) q += (s[i] >= 32 && s[i] < 127) ? s[i] : '?';
-  if (s.size() > 32) q += "...";
-  return q + "'";
-}
 
 // Whitespace-separated tokens of a statement's arguments, up to a trailing '#' comment when
 // `comments` (tinyobjloader ignores one after a vertex, but fails on one after a face).
@@ -93,19 +86,19 @@ Scan scan(std::string_view text, const std::string& name) {
       float v[6];
       for (std::size_t k = 0; k < a.size(); ++k)
         if (!parse_float(a[k], v[k]) || !std::isfinite(v[k]))
-          throw Error(name, where(), "vertex " + std::to_string(s.pos.size() / 3) + ": expected a finite number, found " + quote(a[k]));
+          throw Error(name, where(), "vertex " + std::to_string(s.pos.size() / 3) + ": expected a finite number, found " + quote_token(a[k]));
       s.pos.insert(s.pos.end(), v, v + 3);
       if (a.size() == 6) s.col.insert(s.col.end(), v + 3, v + 6);
       else s.colored = false;
     } else if (l[0] == 'f') {
       args(l.substr(2), false, a);
-      if (a.size() < 3 || a.size() > kMaxCorners)
-        throw Error(name, where(), "face has " + std::to_string(a.size()) + " corners, expected 3 to " + std::to_string(kMaxCorners));
+      if (a.size() < 3 || a.size() > kTinyObjMaxCorners)
+        throw Error(name, where(), "face has " + std::to_string(a.size()) + " corners, expected 3 to " + std::to_string(kTinyObjMaxCorners));
       for (const auto& t : a) {  // the vertex index, before any '/': tinyobjloader's atoi would accept junk
         int idx = 0;
         const auto r = std::from_chars(t.data(), t.data() + t.size(), idx);
         if (r.ec != std::errc() || (r.ptr != t.data() + t.size() && *r.ptr != '/') || idx == 0)
-          throw Error(name, where(), "expected a non-zero vertex index (1-based, or negative relative), found " + quote(t));
+          throw Error(name, where(), "expected a non-zero vertex index (1-based, or negative relative), found " + quote_token(t));
       }
       s.face_lines.push_back(line);
     }

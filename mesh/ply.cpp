@@ -34,7 +34,7 @@ const char* name_of(Type t) { return kTypeName[static_cast<int>(t)]; }
 bool is_int(Type t) { return t < Type::F32; }
 
 // A polygon with more corners than this is taken for corruption rather than geometry.
-constexpr std::uint64_t kMaxCorners = 1000;
+constexpr std::uint64_t kMaxPolygonCorners = 1000;
 
 std::optional<Type> parse_type(std::string_view s) {
   static constexpr std::pair<std::string_view, Type> names[] = {
@@ -45,14 +45,6 @@ std::optional<Type> parse_type(std::string_view s) {
   for (const auto& [n, t] : names)
     if (n == s) return t;
   return std::nullopt;
-}
-
-// Shows a token from the file in a message: at most 32 characters, non-printable bytes as '?'.
-std::string quote(std::string_view s) {
-  std::string q = "'";
-  for (std::size_t i = 0; i < s.size() && i < 32; ++i) q += (s[i] >= 32 && s[i] < 127) ? s[i] : '?';
-  if (s.size() > 32) q += "...";
-  return q + "'";
 }
 
 struct Prop {
@@ -108,7 +100,7 @@ Header parse_header(std::string_view b, const std::string& name) {
     std::string_view first = b.substr(0, std::min(b.find('\n'), std::size_t(64)));
     while (!first.empty() && (first.back() == '\r' || is_blank(first.back()))) first.remove_suffix(1);
     if (first != "ply" || b.find('\n') == std::string_view::npos)
-      throw Error(name, "byte 0", "not a PLY file: the first line must be 'ply', found " + quote(b.substr(0, 8)));
+      throw Error(name, "byte 0", "not a PLY file: the first line must be 'ply', found " + quote_token(b.substr(0, 8)));
   }
 
   Header h;
@@ -144,8 +136,8 @@ Header parse_header(std::string_view b, const std::string& name) {
       if (tok[1] == "ascii") h.format = Format::Ascii;
       else if (tok[1] == "binary_little_endian") h.format = Format::BinaryLE;
       else if (tok[1] == "binary_big_endian") h.format = Format::BinaryBE;
-      else throw Error(name, where, "unknown format " + quote(tok[1]) + ", expected ascii, binary_little_endian or binary_big_endian");
-      if (tok[2] != "1.0" && tok[2] != "1") throw Error(name, where, "unsupported PLY version " + quote(tok[2]) + ", expected 1.0");
+      else throw Error(name, where, "unknown format " + quote_token(tok[1]) + ", expected ascii, binary_little_endian or binary_big_endian");
+      if (tok[2] != "1.0" && tok[2] != "1") throw Error(name, where, "unsupported PLY version " + quote_token(tok[2]) + ", expected 1.0");
       have_format = true;
     } else if (key == "element") {
       Element e;
@@ -167,8 +159,8 @@ Header parse_header(std::string_view b, const std::string& name) {
       if (tok.size() >= 2 && tok[1] == "list") {
         if (tok.size() != 5) throw Error(name, where, "expected 'property list <count type> <item type> <name>'");
         const auto ct = parse_type(tok[2]), it = parse_type(tok[3]);
-        if (!ct || !is_int(*ct)) throw Error(name, where, "list count type " + quote(tok[2]) + " is not an integer type");
-        if (!it) throw Error(name, where, "unknown list item type " + quote(tok[3]));
+        if (!ct || !is_int(*ct)) throw Error(name, where, "list count type " + quote_token(tok[2]) + " is not an integer type");
+        if (!it) throw Error(name, where, "unknown list item type " + quote_token(tok[3]));
         p.list = true;
         p.count_type = *ct;
         p.type = *it;
@@ -176,7 +168,7 @@ Header parse_header(std::string_view b, const std::string& name) {
       } else {
         if (tok.size() != 3) throw Error(name, where, "expected 'property <type> <name>'");
         const auto t = parse_type(tok[1]);
-        if (!t) throw Error(name, where, "unknown property type " + quote(tok[1]));
+        if (!t) throw Error(name, where, "unknown property type " + quote_token(tok[1]));
         p.type = *t;
         p.name = std::string(tok[2]);
       }
@@ -185,7 +177,7 @@ Header parse_header(std::string_view b, const std::string& name) {
         throw Error(name, where, "property '" + p.name + "' repeated in element '" + e.name + "'");
       e.props.push_back(std::move(p));
     } else {
-      throw Error(name, where, "unknown header keyword " + quote(key));
+      throw Error(name, where, "unknown header keyword " + quote_token(key));
     }
   }
 }
@@ -421,7 +413,7 @@ class AsciiIn {
     return b_.substr(start, pos_ - start);
   }
   Error bad(const Ctx& c, Type t, std::string_view tok) const {
-    return Error(name_, where(last_), "expected " + std::string(name_of(t)) + " for " + describe(c) + ", found " + quote(tok));
+    return Error(name_, where(last_), "expected " + std::string(name_of(t)) + " for " + describe(c) + ", found " + quote_token(tok));
   }
   // from_chars reports both overflow and underflow as out of range; underflow is just a tiny number.
   double underflow(const Ctx& c, Type t, std::string_view tok) const {
@@ -429,7 +421,7 @@ class AsciiIn {
     const std::string s(tok);
     const double d = std::strtod(s.c_str(), &end);
     if (std::isfinite(d) && std::fabs(d) < 1.0) return t == Type::F32 ? double(float(d)) : d;
-    throw Error(name_, where(last_), std::string(name_of(t)) + " out of range for " + describe(c) + ": " + quote(tok));
+    throw Error(name_, where(last_), std::string(name_of(t)) + " out of range for " + describe(c) + ": " + quote_token(tok));
   }
   std::string_view b_;
   std::size_t pos_, line_, last_ = 0;
@@ -499,7 +491,7 @@ template <class In>
 void read_faces(In& in, const Element& e, const Plan& plan, std::int64_t nv, Mesh& m, const std::string& name) {
   std::vector<std::int32_t> tri;
   tri.reserve(std::size_t(e.count) * 3);  // e.count was checked against the file size
-  std::array<std::int32_t, kMaxCorners> poly;
+  std::array<std::int32_t, kMaxPolygonCorners> poly;
   for (std::uint64_t i = 0; i < e.count; ++i) {
     for (std::size_t k = 0; k < e.props.size(); ++k) {
       const Prop& p = e.props[k];
@@ -509,9 +501,9 @@ void read_faces(In& in, const Element& e, const Plan& plan, std::int64_t nv, Mes
         continue;
       }
       const std::uint64_t n = read_count(in, p, c, name);
-      if (n < 3 || n > kMaxCorners)
+      if (n < 3 || n > kMaxPolygonCorners)
         throw Error(name, in.where(in.last()), "face " + std::to_string(i) + " has " + std::to_string(n) +
-                                                   " corners, expected 3 to " + std::to_string(kMaxCorners));
+                                                   " corners, expected 3 to " + std::to_string(kMaxPolygonCorners));
       for (std::uint64_t j = 0; j < n; ++j) {
         const double v = in.value(p.type, c);
         if (v < 0 || v >= double(nv))
@@ -604,7 +596,7 @@ void write_ply(const std::string& path, const Mesh& m) {
   for (std::size_t i = 0; i < m.scalars.size(); ++i) {
     const std::string& n = m.scalars[i].first;
     const bool bad_char = std::any_of(n.begin(), n.end(), [](unsigned char ch) { return ch <= 32 || ch >= 127; });
-    if (n.empty() || bad_char) throw Error(path, "scalar " + quote(n), "name must be non-empty printable ASCII without spaces");
+    if (n.empty() || bad_char) throw Error(path, "scalar " + quote_token(n), "name must be non-empty printable ASCII without spaces");
     if (reserved_name(n)) throw Error(path, "scalar " + n, "name is reserved for positions, normals or colours");
     for (std::size_t j = 0; j < i; ++j)
       if (m.scalars[j].first == n) throw Error(path, "scalar " + n, "name repeated");

@@ -4,5 +4,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/setup.sh
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release "$@" > /dev/null
+source tools/generator.sh
+cmake -S . -B build $(generator_for build) -DCMAKE_BUILD_TYPE=Release "$@" > /dev/null
 cmake --build build -j"$(nproc)"

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs the Debian packages mneu builds with. Idempotent: installs only what is missing.
 set -euo pipefail
-pkgs=(cmake g++ make libeigen3-dev libtbb-dev doctest-dev libnanoflann-dev libtinyobjloader-dev
+pkgs=(cmake ninja-build g++ make libeigen3-dev libtbb-dev doctest-dev libnanoflann-dev libtinyobjloader-dev
       libcli11-dev nlohmann-json3-dev libpng-dev libopenexr-dev
       clang libclang-rt-dev)  # clang + libclang-rt-dev: libFuzzer and sanitizers (tools/fuzz.sh)
 missing=()

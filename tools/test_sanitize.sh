@@ -3,15 +3,13 @@
 # tools/test.sh): a separate clang build in build-san/ (MNEU_SANITIZE and MNEU_FUZZ: -O1, every report
 # fatal, plus libFuzzer's coverage instrumentation so that tools/fuzz.sh reuses the same build), then
 # ctest. LeakSanitizer is on, with one suppression (tools/lsan.supp): TBB's own observer bookkeeping.
-# By default (CI) four suites run: core (every core reader: npy/npz, zip, pickle, .pth, safetensors, PNG,
-# EXR; threading), autodiff (the tape, the fused network), field (networks, renderer, datasets, model
-# files) and octree, less the long cases listed in tools/san_exclude.txt (passed to the suites as
-# MNEU_TEST_EXCLUDE, tests/main.cpp), in about 2.5 minutes on 2 cores plus their build. The mesh and optim
-# suites (73 s and 117 s here with the exclusions, plus about 5 minutes of build) and the CLI suite
-# (tests/tools, the instrumented mneu as child processes: about 7 minutes more) would take CI past its
-# 20-minute budget (a clean clone ran all six library suites in 25 minutes): `--all` runs every suite
-# and every case (over half an hour on 2 cores; before a release). The mesh and field readers are
-# covered in CI by their fuzz targets (tools/fuzz.sh, same build). Other arguments go to ctest.
+# By default (CI) all seven suites run: core (every core reader: npy/npz, zip, pickle, .pth,
+# safetensors, PNG, EXR; threading), autodiff (the tape, the fused network), field (networks, renderer,
+# datasets, model files), mesh, octree, optim and tools (the CLI suite, which runs the instrumented mneu
+# as child processes), less the long cases listed in tools/san_exclude.txt (passed to the suites as
+# MNEU_TEST_EXCLUDE, tests/main.cpp): long optimizations whose point is a figure the Release run checks.
+# `--all` runs every case, those included (over half an hour on 2 cores; before a release). Other
+# arguments go to ctest (e.g. -R mesh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/setup.sh
@@ -19,17 +17,13 @@ all=0
 args=()
 for a in "$@"; do if [ "$a" = "--all" ]; then all=1; else args+=("$a"); fi; done
 source tools/san_config.sh
-targets=(test_core test_autodiff test_field test_octree)
-exclude=(-E '^(mesh|optim|tools)$')
+targets=(test_core test_autodiff test_field test_mesh test_octree test_optim test_tools mneu_cli)
 if [ $all = 0 ]; then
   MNEU_TEST_EXCLUDE="$(grep -v '^#' tools/san_exclude.txt | grep -v '^[[:space:]]*$' | paste -sd';')"
   export MNEU_TEST_EXCLUDE
-else
-  targets+=(test_mesh test_optim test_tools mneu_cli)
-  exclude=()
 fi
 cmake --build build-san -j"$(nproc)" --target "${targets[@]}"
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:strict_string_checks=1:check_initialization_order=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 export LSAN_OPTIONS="suppressions=$PWD/tools/lsan.supp:print_suppressions=0"
-ctest --test-dir build-san --output-on-failure -j"$(nproc)" --timeout 900 "${exclude[@]}" "${args[@]}"
+ctest --test-dir build-san --output-on-failure -j"$(nproc)" --timeout 900 "${args[@]}"

@@ -8,6 +8,8 @@
 #include "autodiff/ops.hpp"
 #include "core/parallel.hpp"
 
+namespace test_fused_mlp {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using namespace mneu::ad;
 
@@ -109,3 +111,5 @@ TEST_CASE("NeuS spec has the reference layer sizes") {
   CHECK(s.dims[8] == 257);
   CHECK(s.in_dim(0) == 39);
 }
+
+}  // namespace test_fused_mlp

@@ -7,6 +7,8 @@
 #include "autodiff/gradcheck.hpp"
 #include "autodiff/ops.hpp"
 
+namespace test_gradcheck {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using namespace mneu::ad;
 
@@ -86,3 +88,5 @@ TEST_CASE("broadcasting rejects incompatible shapes with a message naming both")
   auto b = constant(Tensor<float>(Tensor<float>::Ones(2, 4)));
   CHECK_THROWS_WITH(add(a, b), doctest::Contains("(3 x 4) and (2 x 4)"));
 }
+
+}  // namespace test_gradcheck

@@ -7,6 +7,8 @@
 #include "autodiff/ops.hpp"
 #include "autodiff/params.hpp"
 
+namespace test_numerics {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using namespace mneu::ad;
 
@@ -95,3 +97,5 @@ TEST_CASE("check-numerics: finite graphs pass, forward and backward, and the swi
   }
   CHECK_FALSE(numerics_checked());
 }
+
+}  // namespace test_numerics

@@ -6,6 +6,8 @@
 #include "autodiff/ops.hpp"
 #include "autodiff/trace.hpp"
 
+namespace test_trace {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using namespace mneu::ad;
 
@@ -81,3 +83,5 @@ TEST_CASE("each backward call in a trace scope is its own pass") {
   CHECK(t.entries[2].step == 0);
   CHECK(t.entries[4].adjoint_norm == doctest::Approx(2 * std::sqrt(3.0)));
 }
+
+}  // namespace test_trace

@@ -15,6 +15,8 @@
 #include "core/error.hpp"
 #include "core/image.hpp"
 
+namespace test_image {  // each test file in its own namespace: the suites are unity builds
+
 namespace {
 
 namespace fs = std::filesystem;
@@ -243,3 +245,5 @@ TEST_CASE("truncated or corrupt EXR files throw Error naming the file") {
   CHECK_THROWS_AS(mneu::write_exr((d / "two.exr").string(), two), mneu::Error);
   fs::remove_all(d);
 }
+
+}  // namespace test_image

@@ -12,6 +12,8 @@
 #include "core/error.hpp"
 #include "core/npy.hpp"
 
+namespace test_npy {  // each test file in its own namespace: the suites are unity builds
+
 namespace {
 
 const std::string kDir = std::string(MNEU_TEST_DATA) + "/npy/";
@@ -236,3 +238,5 @@ TEST_CASE("malformed header dicts are refused") {
   v9[6] = 9;  // format version 9.0
   CHECK_THROWS_AS(mneu::parse_npy(v9, "x"), mneu::Error);
 }
+
+}  // namespace test_npy

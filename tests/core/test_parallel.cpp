@@ -2,6 +2,8 @@
 #include <vector>
 #include "core/parallel.hpp"
 
+namespace test_parallel {  // each test file in its own namespace: the suites are unity builds
+
 TEST_CASE("parallel_chunks visits every chunk exactly once with fixed boundaries") {
   mneu::ThreadScope scope(2);
   std::vector<int> hits(10, 0);
@@ -16,3 +18,5 @@ TEST_CASE("parallel_chunks visits every chunk exactly once with fixed boundaries
     CHECK(begins[c] == std::size_t(c) * 100);
   }
 }
+
+}  // namespace test_parallel

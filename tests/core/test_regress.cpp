@@ -15,6 +15,8 @@
 #include "core/torch_checkpoint.hpp"
 #include "regress_util.hpp"
 
+namespace test_regress {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 TEST_CASE("regressions: .npy inputs are accepted or rejected with mneu::Error") {
@@ -36,3 +38,5 @@ TEST_CASE("regressions: safetensors inputs are accepted or rejected with mneu::E
 TEST_CASE("regressions: PNG inputs are accepted or rejected with mneu::Error") {
   regress::each("png", [](const std::string& p) { (void)read_png(p); });
 }
+
+}  // namespace test_regress

@@ -12,6 +12,8 @@
 #include "core/error.hpp"
 #include "core/safetensors.hpp"
 
+namespace test_safetensors {  // each test file in its own namespace: the suites are unity builds
+
 namespace {
 
 namespace fs = std::filesystem;
@@ -265,3 +267,5 @@ TEST_CASE("serialize_safetensors refuses a tensor whose bytes do not match its s
   st.tensors["w"] = {"X9", {1}, std::string(4, '\0')};
   CHECK_THROWS_AS(mneu::serialize_safetensors(st), mneu::Error);
 }
+
+}  // namespace test_safetensors

@@ -13,6 +13,8 @@
 #include "core/torch_checkpoint.hpp"
 #include "core/zip.hpp"
 
+namespace test_torch_checkpoint {  // each test file in its own namespace: the suites are unity builds
+
 namespace {
 
 const std::string kDir = std::string(MNEU_TEST_DATA) + "/torch/";
@@ -219,3 +221,5 @@ TEST_CASE("corrupt bytes anywhere never crash: each load returns or throws mneu:
   }
   CHECK(loaded < int(pkl.size()));
 }
+
+}  // namespace test_torch_checkpoint

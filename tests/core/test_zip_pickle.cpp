@@ -10,6 +10,8 @@
 #include "core/pickle.hpp"
 #include "core/zip.hpp"
 
+namespace test_zip_pickle {  // each test file in its own namespace: the suites are unity builds
+
 namespace {
 
 using namespace std::string_literals;
@@ -240,3 +242,5 @@ TEST_CASE("hostile pickles: cycles, deep nesting, huge lengths, bad memo and sta
   check_error_mentions([] { unpickle("\x80\x09N."); }, "protocol");
   CHECK_THROWS_AS(unpickle(""), mneu::Error);
 }
+
+}  // namespace test_zip_pickle

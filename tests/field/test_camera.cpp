@@ -7,6 +7,8 @@
 #include "core/error.hpp"
 #include "field/camera.hpp"
 
+namespace test_camera {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 constexpr double kPi = std::numbers::pi;
@@ -154,3 +156,5 @@ TEST_CASE("sphere cameras cover the sphere evenly and look at the origin") {
   // Even spread: no two cameras closer than half the spacing of a uniform lattice (sqrt(4 pi / k) r).
   CHECK(min_gap > 0.5 * std::sqrt(4 * kPi / k) * 3.0);
 }
+
+}  // namespace test_camera

@@ -11,6 +11,8 @@
 #include "core/error.hpp"
 #include "field/dataset.hpp"
 
+namespace test_dataset {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -226,3 +228,5 @@ TEST_CASE("write_nerf_synthetic refuses cameras the format cannot express") {
   CHECK(e.where == "view 1");
   CHECK(!fs::exists(dir.path / "transforms_train.json"));
 }
+
+}  // namespace test_dataset

@@ -9,6 +9,8 @@
 #include "field/camera.hpp"
 #include "field/dataset.hpp"
 
+namespace test_dataset_neus {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -72,3 +74,5 @@ TEST_CASE("a folder that is no dataset says what it expected") {
   CHECK_THROWS_WITH(read_dataset(dir.string()), doctest::Contains("cameras_sphere.npz"));
   std::filesystem::remove_all(dir);
 }
+
+}  // namespace test_dataset_neus

@@ -13,6 +13,8 @@
 #include "core/safetensors.hpp"
 #include "field/model.hpp"
 
+namespace test_model_io {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 namespace fs = std::filesystem;
 
@@ -243,3 +245,5 @@ TEST_CASE("clone copies values into new parameter nodes") {
   b.params().at("variance").node->value(0, 0) = 1.f;
   CHECK(a.params().at("variance").value()(0, 0) == 0.3f);
 }
+
+}  // namespace test_model_io

@@ -16,6 +16,8 @@
 #include "core/parallel.hpp"
 #include "field/model.hpp"
 
+namespace test_networks {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -305,3 +307,5 @@ TEST_CASE("parameter names and groups follow the reference's modules") {
   MESSAGE("reference model: " << m.params().count() << " floats; small preset: "
                               << NeusModel(ModelConfig::small(), 0).params().count());
 }
+
+}  // namespace test_networks

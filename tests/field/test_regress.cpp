@@ -13,6 +13,8 @@
 #include "field/model.hpp"
 #include "regress_util.hpp"
 
+namespace test_regress {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 namespace fs = std::filesystem;
 
@@ -41,3 +43,5 @@ TEST_CASE("regressions: transforms files and model configurations are read or re
   });
   fs::remove_all(dir);
 }
+
+}  // namespace test_regress

@@ -19,6 +19,8 @@
 #include "field/model.hpp"
 #include "field/render.hpp"
 
+namespace test_render {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -288,3 +290,5 @@ TEST_CASE("bad rays are refused with mneu::Error") {
   CHECK(e.rgb.rows() == 0);
   CHECK(e.normal.cols() == 3);
 }
+
+}  // namespace test_render

@@ -7,6 +7,8 @@
 #include "core/parallel.hpp"
 #include "field/scene.hpp"
 
+namespace test_scene {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -227,3 +229,5 @@ TEST_CASE("renders are byte-identical with 1 and 2 threads") {
   CHECK(same(fa.depth, fb.depth));
   CHECK(same(fa.normal, fb.normal));
 }
+
+}  // namespace test_scene

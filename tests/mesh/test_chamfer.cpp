@@ -15,6 +15,8 @@
 #include "mesh/chamfer.hpp"
 #include "mesh/kdtree.hpp"
 
+namespace test_chamfer {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using ad::Var;
 
@@ -312,3 +314,5 @@ TEST_CASE("eikonal loss reaches the SDF parameters through fused_mlp's input gra
   const auto gr = ad::grad(std::vector<Var<double>>{f(ps)}, ps);
   CHECK(gr[0].value().cwiseAbs().maxCoeff() > 1e-6);
 }
+
+}  // namespace test_chamfer

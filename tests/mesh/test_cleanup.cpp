@@ -9,6 +9,8 @@
 #include "mesh/marching_tets.hpp"
 #include "mesh/topology.hpp"
 
+namespace test_cleanup {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -123,3 +125,5 @@ TEST_CASE("clean-up rejects an empty or inverted crop box and may leave nothing"
   CHECK(m.F.rows() == 0);
   CHECK(m.V.rows() == 0);
 }
+
+}  // namespace test_cleanup

@@ -5,6 +5,8 @@
 #include "mesh/extract.hpp"
 #include "mesh/mesh.hpp"
 
+namespace test_colour_extraction {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -65,3 +67,5 @@ TEST_CASE("the depth test rejects vertices hidden behind another surface") {
   const ColourExtraction ce = colour_extraction(model, m.V, N, {cam});
   for (float v : ce.views) CHECK(v == 0.f);
 }
+
+}  // namespace test_colour_extraction

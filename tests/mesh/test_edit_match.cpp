@@ -16,6 +16,8 @@
 #include "mesh/mesh.hpp"
 #include "mesh/sample.hpp"
 
+namespace test_edit_match {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -451,3 +453,5 @@ TEST_CASE("classify_edit: summary reports the counts and the thresholds; bad mes
   bad.V(3, 1) = std::nanf("");
   CHECK_THROWS_AS(classify_edit(src, bad), Error);
 }
+
+}  // namespace test_edit_match

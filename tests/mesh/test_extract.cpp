@@ -6,6 +6,8 @@
 #include "mesh/extract.hpp"
 #include "mesh/topology.hpp"
 
+namespace test_extract {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -99,3 +101,5 @@ TEST_CASE("banded grid evaluation gives the same mesh as the full grid while eva
   MESSAGE("banded evaluation: " << evaluated << " of " << st.total_nodes << " nodes");
   CHECK(evaluated < st.total_nodes / 2);
 }
+
+}  // namespace test_extract

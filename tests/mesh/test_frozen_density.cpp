@@ -9,6 +9,8 @@
 #include "mesh/frozen_density.hpp"
 #include "mesh/mesh.hpp"
 
+namespace test_frozen_density {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using Eigen::Index;
 
@@ -176,3 +178,5 @@ TEST_CASE("freeze_rays gives the same bytes with 1 and 2 threads") {
   CHECK((a.features.array() == b.features.array()).all());
   CHECK((a.constant_rgb.array() == b.constant_rgb.array()).all());
 }
+
+}  // namespace test_frozen_density

@@ -9,6 +9,8 @@
 #include "mesh/marching_tets.hpp"
 #include "mesh/topology.hpp"
 
+namespace test_highres {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -115,3 +117,5 @@ TEST_CASE("high-resolution extraction rejects bad options") {
   CHECK(default_coarse_step(512) == 4);
   CHECK(default_coarse_step(2048) == 8);
 }
+
+}  // namespace test_highres

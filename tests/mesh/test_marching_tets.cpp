@@ -17,6 +17,8 @@
 #include "mesh/marching_tets.hpp"
 #include "mesh/topology.hpp"
 
+namespace test_marching_tets {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -413,3 +415,5 @@ TEST_CASE("topology_report on hand-made meshes: closed tetrahedron, flipped face
   CHECK(face_components(two, &count) == std::vector<int32_t>{0, 1});
   CHECK(count == 2);
 }
+
+}  // namespace test_marching_tets

@@ -13,6 +13,8 @@
 #include "core/error.hpp"
 #include "mesh/mesh.hpp"
 
+namespace test_mesh_validate {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using mneu::Mesh;
 
@@ -129,3 +131,5 @@ TEST_CASE("read_mesh and write_mesh dispatch on the extension, case-insensitivel
   CHECK_FALSE(fs::exists(dir / "m.stl"));
   fs::remove_all(dir);
 }
+
+}  // namespace test_mesh_validate

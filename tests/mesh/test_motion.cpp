@@ -20,6 +20,8 @@
 #include "mesh/extract.hpp"
 #include "mesh/motion.hpp"
 
+namespace test_motion {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using Eigen::Matrix3d;
 using Eigen::Vector3d;
@@ -446,3 +448,4 @@ TEST_CASE("bending: a part moved rigidly leaves far pixels unchanged and matches
   }
 }
 
+}  // namespace test_motion

@@ -19,6 +19,8 @@
 #include "mesh/obj.hpp"
 #include "mesh/ply.hpp"
 
+namespace test_obj {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using mneu::Mesh;
 
@@ -265,3 +267,5 @@ TEST_CASE("randomly corrupted OBJ text either reads or throws mneu::Error, never
   }
   CHECK(errors > 100);
 }
+
+}  // namespace test_obj

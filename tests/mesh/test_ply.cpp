@@ -20,6 +20,8 @@
 #include "mesh/mesh.hpp"
 #include "mesh/ply.hpp"
 
+namespace test_ply {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using mneu::Mesh;
 
@@ -500,3 +502,5 @@ TEST_CASE("randomly corrupted PLY files either read or throw mneu::Error with a 
   CHECK(errors > 1000);  // the mutations do bite
   CHECK(read_ok > 0);
 }
+
+}  // namespace test_ply

@@ -6,6 +6,8 @@
 #include "field/camera.hpp"
 #include "mesh/raster.hpp"
 
+namespace test_raster {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -109,3 +111,5 @@ TEST_CASE("raster: bad meshes are rejected, empty meshes give the background") {
   CHECK(im.at(3, 5, 0) == 51);
   CHECK(im.at(3, 5, 2) == 153);
 }
+
+}  // namespace test_raster

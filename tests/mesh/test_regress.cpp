@@ -7,6 +7,8 @@
 #include "mesh/ply.hpp"
 #include "regress_util.hpp"
 
+namespace test_regress {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 TEST_CASE("regressions: PLY inputs are accepted or rejected with mneu::Error") {
@@ -16,3 +18,5 @@ TEST_CASE("regressions: PLY inputs are accepted or rejected with mneu::Error") {
 TEST_CASE("regressions: OBJ inputs are accepted or rejected with mneu::Error") {
   CHECK(regress::each("obj", [](const std::string& p) { (void)parse_obj(read_file(p), p); }) > 0);
 }
+
+}  // namespace test_regress

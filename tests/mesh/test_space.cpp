@@ -8,6 +8,8 @@
 #include "mesh/ply.hpp"
 #include "mesh/space.hpp"
 
+namespace test_space {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 TEST_CASE("a mesh written in world space reads back into NeuS space through its PLY comments") {
@@ -151,3 +153,5 @@ TEST_CASE("an untagged mesh is read as NeuS space unless the caller says world")
   to_neus_space(world, S, "blender.ply", UpAxis::FromFile, MeshSpaceSel::World);
   CHECK((world.V - neus.V).cwiseAbs().maxCoeff() < 1e-5f);
 }
+
+}  // namespace test_space

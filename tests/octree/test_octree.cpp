@@ -20,6 +20,8 @@
 #include "octree/octree.hpp"
 #include "octree/octree_tets.hpp"
 
+namespace test_octree {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -535,3 +537,5 @@ TEST_CASE("benchmark: octree nodes and build time for the sphere at L = 7, 8, 9"
     }
   }
 }
+
+}  // namespace test_octree

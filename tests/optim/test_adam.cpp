@@ -7,6 +7,8 @@
 #include "autodiff/ops.hpp"
 #include "optim/adam.hpp"
 
+namespace test_adam {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using namespace mneu::ad;
 using mneu::optim::Adam;
@@ -111,3 +113,5 @@ TEST_CASE("Adam trains a small MLP to fit sin(3x) to mean squared error below 2e
   }
   CHECK(loss < 2e-3f);
 }
+
+}  // namespace test_adam

@@ -7,6 +7,8 @@
 #include "autodiff/var.hpp"
 #include "field/render.hpp"
 
+namespace test_colour_edit {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 constexpr int kCiColourIters = 400;  // CI size; `mneu bench edit` runs the defaults
@@ -131,3 +133,5 @@ TEST_CASE("unpainted pairs keep the source model's own renders; vertex-colour ta
   CHECK(change[0] > 0.001);  // measured 0.0031: the flattening this test would catch
   CHECK(change[1] < 0.1 * change[0]);  // measured 0.00011
 }
+
+}  // namespace test_colour_edit

@@ -2,6 +2,8 @@
 
 #include "optim/fit_scene.hpp"
 
+namespace test_fit_scene {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 TEST_CASE("fitting a model to the built-in scene's exact SDF and albedo lowers both errors") {
@@ -39,3 +41,5 @@ TEST_CASE("fit_scene rejects bad options") {
   o.inv_s = -1;
   CHECK_THROWS_WITH(optim::fit_scene(m, ProceduralScene(), o), doctest::Contains("inv_s"));
 }
+
+}  // namespace test_fit_scene

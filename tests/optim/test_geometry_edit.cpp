@@ -5,6 +5,8 @@
 #include "mesh/marching_tets.hpp"
 #include "optim/geometry_edit.hpp"
 
+namespace test_geometry_edit {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -160,3 +162,5 @@ TEST_CASE("the preservation term holds the SDF network's output on the unedited 
   CHECK(drift[1] < 0.25 * drift[0]);
   CHECK(ratio[1] > 5);
 }
+
+}  // namespace test_geometry_edit

@@ -4,6 +4,8 @@
 
 #include "optim/metrics.hpp"
 
+namespace test_metrics {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -74,3 +76,5 @@ TEST_CASE("rays_near_points: half-lines within the margin are flagged, far ones 
   CHECK(optim::rays_near_points(R, Tensorf(0, 3), 0.1f) == std::vector<std::uint8_t>(5, 0));
   CHECK_THROWS(optim::rays_near_points(R, P, 0.f));
 }
+
+}  // namespace test_metrics

@@ -14,6 +14,8 @@
 #include "optim/metrics.hpp"
 #include "optim/scripted_edits.hpp"
 
+namespace test_scripted_edits {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 using Eigen::Index;
 using Eigen::Vector3d;
@@ -201,3 +203,5 @@ TEST_CASE("the four scripted edits on a model of the scene meet the issue's figu
     CHECK(pr.pixels_kept > pr.pixels_total / 4);
   }
 }
+
+}  // namespace test_scripted_edits

@@ -7,6 +7,8 @@
 #include "field/scene.hpp"
 #include "optim/train.hpp"
 
+namespace test_train {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -129,3 +131,5 @@ TEST_CASE("a short training run of the small preset raises held-out PSNR well ab
   MESSAGE("held-out masked PSNR " << before << " -> " << after << " dB");
   CHECK(after > before + 1.0);  // measured: 11.91 -> 13.56
 }
+
+}  // namespace test_train

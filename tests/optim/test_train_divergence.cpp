@@ -11,6 +11,8 @@
 #include "field/scene.hpp"
 #include "optim/train.hpp"
 
+namespace test_train_divergence {  // each test file in its own namespace: the suites are unity builds
+
 using namespace mneu;
 
 namespace {
@@ -96,3 +98,5 @@ TEST_CASE("a loss blow-up stops training and keeps the last good checkpoint") {
   CHECK(read_file(ck) == at20);
   std::filesystem::remove_all(dir);
 }
+
+}  // namespace test_train_divergence

@@ -2,6 +2,8 @@
 
 #include "cli_util.hpp"
 
+namespace test_cli_basics {  // each test file in its own namespace: the suites are unity builds
+
 TEST_CASE("mneu --help lists the subcommands and global options with defaults") {
   auto r = run_cli("--help");
   CHECK(r.status == 0);
@@ -42,3 +44,5 @@ TEST_CASE("mneu gradcheck --op runs one op family") {
   CHECK(r.out.find("matmul/NT") != std::string::npos);
   CHECK(r.out.find("softplus") == std::string::npos);
 }
+
+}  // namespace test_cli_basics

@@ -10,6 +10,8 @@
 #include "core/atomic_file.hpp"
 #include "core/npy.hpp"
 
+namespace test_cli_batch {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 
@@ -142,3 +144,5 @@ TEST_CASE("mneu batch: a malformed manifest line is an error naming the line, an
   CHECK(run_cli(cmd).status == 1);
   CHECK(!fs::exists(d / "out" / "a"));
 }
+
+}  // namespace test_cli_batch

@@ -10,6 +10,8 @@
 #include "core/npy.hpp"
 #include "mesh/ply.hpp"
 
+namespace test_cli_config {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 
@@ -98,3 +100,5 @@ TEST_CASE("--run-dir records the resolved options and the log, and relative outp
   // A recorded config is for its own command only.
   CHECK(run_cli("--config " + (rd / "config.json").string() + " gradcheck --op matmul").status == 1);
 }
+
+}  // namespace test_cli_config

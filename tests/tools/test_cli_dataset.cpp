@@ -15,6 +15,8 @@
 #include "field/camera.hpp"
 #include "field/model.hpp"
 
+namespace test_cli_dataset {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using namespace mneu;
 
@@ -117,3 +119,5 @@ TEST_CASE("a NeRF-synthetic frame naming a missing image is rejected, naming the
   fs::copy(d / "transforms_train.json", d / "transforms_test.json");
   expect_rejected(d, "r_0");
 }
+
+}  // namespace test_cli_dataset

@@ -10,6 +10,8 @@
 #include "mesh/extract.hpp"
 #include "mesh/mesh.hpp"
 
+namespace test_cli_edit {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using namespace mneu;
 
@@ -127,3 +129,5 @@ TEST_CASE("mneu edit --metrics writes Chamfer before/after, colour errors and th
   CHECK(j["painted_error_before"].get<double>() > 0.1);  // the cap was painted far from its extracted grey
   CHECK(r.out.find("preservation: PSNR") != std::string::npos);
 }
+
+}  // namespace test_cli_edit

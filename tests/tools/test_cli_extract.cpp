@@ -8,6 +8,8 @@
 #include "mesh/ply.hpp"
 #include "mesh/topology.hpp"
 
+namespace test_cli_extract {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -91,3 +93,5 @@ TEST_CASE("mneu edit --mode geometry moves the model's surface onto the edited m
   CHECK(num("chamfer_after") * 5 < num("chamfer_before"));
   CHECK(run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out + " --mode colour").status == 2);
 }
+
+}  // namespace test_cli_extract

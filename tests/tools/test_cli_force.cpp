@@ -12,6 +12,8 @@
 #include "core/atomic_file.hpp"
 #include "core/npy.hpp"
 
+namespace test_cli_force {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using namespace mneu;
 
@@ -107,3 +109,5 @@ TEST_CASE("--force: every writing subcommand refuses an existing output, and ove
   std::error_code ec;
   fs::remove_all(dir, ec);
 }
+
+}  // namespace test_cli_force

@@ -12,6 +12,8 @@
 #include "core/atomic_file.hpp"
 #include "mesh/ply.hpp"
 
+namespace test_cli_grad {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 
@@ -186,3 +188,5 @@ TEST_CASE("mneu grad --mode color: dL/dcolour on seen vertices only, colour-netw
   CHECK(r.out.find("no vertex colours") != std::string::npos);
   CHECK(!fs::exists(d / "x.ply"));
 }
+
+}  // namespace test_cli_grad

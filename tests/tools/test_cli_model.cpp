@@ -19,6 +19,8 @@
 #include "field/camera.hpp"
 #include "field/dataset.hpp"
 
+namespace test_cli_model {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using namespace mneu;
 
@@ -325,3 +327,5 @@ TEST_CASE("render, query, import and info --help list their options and defaults
   CHECK(run_cli("import --help").out.find("--scale-mat") != std::string::npos);
   CHECK(run_cli("info --help").out.find("--json") != std::string::npos);
 }
+
+}  // namespace test_cli_model

@@ -12,6 +12,8 @@
 #include "mesh/mesh.hpp"
 #include "mesh/ply.hpp"
 
+namespace test_cli_motion {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -116,3 +118,5 @@ TEST_CASE("mneu motion refuses meshes of another topology, NaN vertices and empt
   CHECK(run_cli("motion " + kModel + " --source " + src + " -o " + (tmpdir() / "u").string() + kRender).status == 2);
   CHECK(run_cli("motion " + kModel + " --source " + src + " --target " + src + " -o " + (tmpdir() / "u").string()).status == 2);
 }
+
+}  // namespace test_cli_motion

@@ -8,6 +8,8 @@
 
 #include "tests/tools/cli_util.hpp"
 
+namespace test_cli_train {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -44,3 +46,5 @@ TEST_CASE("mneu bench train -o writes the same model bytes as mneu train builtin
   CHECK(slurp(d / "c.safetensors") != ma);
   fs::remove_all(d);
 }
+
+}  // namespace test_cli_train

@@ -15,6 +15,8 @@
 #include "mesh/ply.hpp"
 #include "mesh/topology.hpp"
 
+namespace test_cli_world {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using namespace mneu;
 
@@ -268,3 +270,5 @@ TEST_CASE("edit, motion and grad reject an unknown --up or --space as bad usage 
   CHECK_FALSE(fs::exists(out + ".ply"));
   CHECK_FALSE(fs::exists(out));
 }
+
+}  // namespace test_cli_world

@@ -19,6 +19,8 @@
 #include "core/safetensors.hpp"
 #include "field/model.hpp"
 
+namespace test_crash_safety {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using namespace mneu;
 
@@ -196,3 +198,5 @@ TEST_CASE("crash safety: killed and resumed training ends byte-identical to an u
     CHECK(read_file(model + ".adam") == read_file(ref + ".adam"));
   }
 }
+
+}  // namespace test_crash_safety

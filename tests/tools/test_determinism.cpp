@@ -11,6 +11,8 @@
 #include "core/atomic_file.hpp"
 #include "mesh/mesh.hpp"
 
+namespace test_determinism {  // each test file in its own namespace: the suites are unity builds
+
 namespace fs = std::filesystem;
 using namespace mneu;
 
@@ -101,3 +103,5 @@ TEST_CASE("determinism: a short geometry edit is byte-identical for 1 and 2 thre
                   " --metrics-views 1 --metrics-size 16");
   CHECK(compare_folders(s) == 2);
 }
+
+}  // namespace test_determinism

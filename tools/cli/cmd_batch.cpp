@@ -36,7 +36,7 @@
 #include "tools/cli/common.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace batch_cmd {  // named: the CLI is a unity build
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -275,5 +275,5 @@ Register reg("batch", "run the jobs of a JSON-lines manifest, one child process 
                return [o, &g] { return run(*o, g); };
              });
 
-}  // namespace
+}  // namespace batch_cmd
 }  // namespace mneu::cli

@@ -19,7 +19,7 @@
 #include "tools/cli/common.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace bench_cmd {  // named: the CLI is a unity build
 
 using namespace mneu::ad;
 
@@ -234,5 +234,5 @@ Register reg("bench", "benchmarks: figures printed, not tests", [](CLI::App& sub
   };
 });
 
-}  // namespace
+}  // namespace bench_cmd
 }  // namespace mneu::cli

@@ -36,7 +36,7 @@
 #include "tools/cli/common.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace bench_edit_cmd {  // named: the CLI is a unity build
 
 struct Opts {
   std::string model, save_model;
@@ -259,5 +259,5 @@ RegisterBench reg("edit", "editing: time per iteration and peak RSS per octree d
                     return [o, &g] { return bench_edit(*o, g); };
                   });
 
-}  // namespace
+}  // namespace bench_edit_cmd
 }  // namespace mneu::cli

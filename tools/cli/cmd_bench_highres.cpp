@@ -14,7 +14,7 @@
 #include "tools/cli/common.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace bench_highres_cmd {  // named: the CLI is a unity build
 
 struct HighresBenchOpts {
   std::vector<int> res{512, 1024};
@@ -82,5 +82,5 @@ RegisterBench reg_highres("highres", "high-resolution extraction in bounded memo
                             return [o, &g]() { return bench_highres(*o, g); };
                           });
 
-}  // namespace
+}  // namespace bench_highres_cmd
 }  // namespace mneu::cli

@@ -22,7 +22,7 @@
 #include "tools/cli/train_util.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace bench_train_cmd {  // named: the CLI is a unity build
 
 struct Opts : TrainSettings {
   std::string preset = "small", out;
@@ -105,5 +105,5 @@ RegisterBench reg("train", "train the small preset on the built-in scene: held-o
                     return [o, &g]() { return run(*o, g); };
                   });
 
-}  // namespace
+}  // namespace bench_train_cmd
 }  // namespace mneu::cli

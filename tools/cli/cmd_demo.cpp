@@ -50,7 +50,7 @@
 #endif
 
 namespace mneu::cli {
-namespace {
+namespace demo_cmd {  // named: the CLI is a unity build
 
 namespace fs = std::filesystem;
 
@@ -294,5 +294,5 @@ Register reg("demo", "the whole method on the built-in scene: model, coloured me
                return [o, &g]() { return run(*o, g); };
              });
 
-}  // namespace
+}  // namespace demo_cmd
 }  // namespace mneu::cli

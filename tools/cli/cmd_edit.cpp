@@ -23,7 +23,7 @@
 #include "tools/cli/progress.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace edit_cmd {  // named: the CLI is a unity build
 
 struct Opts {
   std::string model, target, source, out, mode = "geometry", metrics;
@@ -221,5 +221,5 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                return [o, &g] { return run(*o, g); };
              });
 
-}  // namespace
+}  // namespace edit_cmd
 }  // namespace mneu::cli

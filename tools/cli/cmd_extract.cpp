@@ -24,7 +24,7 @@
 #include "tools/cli/progress.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace extract_cmd {  // named: the CLI is a unity build
 
 struct Opts {
   std::string model, grid, out, bounds = "-1,-1,-1,1,1,1";
@@ -198,7 +198,9 @@ int run(const Opts& o, const Globals& g) {
     if (!o.dataset.empty()) cams = read_nerf_synthetic(o.dataset, "train").cameras;
     else cams = sphere_cameras(o.views, 2.5, 400, 400, 0.9);
     Progress pr("colours", 1, g.quiet);
-    const ColourExtraction ce = colour_extraction(*model, m.V, vertex_normals(m), cams, {.eps = o.eps});
+    ColourExtractionOptions copt;
+    copt.eps = o.eps;
+    const ColourExtraction ce = colour_extraction(*model, m.V, vertex_normals(m), cams, copt);
     m.C = ce.C;
     m.scalars.push_back({"views", ce.views});
     long unseen = 0;
@@ -250,5 +252,5 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                return [o, &g] { return run(*o, g); };
              });
 
-}  // namespace
+}  // namespace extract_cmd
 }  // namespace mneu::cli

@@ -50,7 +50,7 @@
 #include "tools/cli/io_util.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace grad_cmd {  // named: the CLI is a unity build
 
 using Eigen::Index;
 using nlohmann::json;
@@ -362,5 +362,5 @@ Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/
                return [o, &g] { return run(*o, g); };
              });
 
-}  // namespace
+}  // namespace grad_cmd
 }  // namespace mneu::cli

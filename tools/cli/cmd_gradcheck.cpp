@@ -6,7 +6,7 @@
 #include "tools/cli/common.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace gradcheck_cmd {  // named: the CLI is a unity build
 
 struct Opts {
   std::string op;
@@ -48,5 +48,5 @@ Register reg("gradcheck", "check every op's gradient (and gradient of gradient) 
                return [o, &g] { return run(*o, g); };
              });
 
-}  // namespace
+}  // namespace gradcheck_cmd
 }  // namespace mneu::cli

@@ -45,7 +45,7 @@ void add_scale_option(CLI::App& sub, std::optional<float>& scale) {
       ->check(CLI::PositiveNumber);
 }
 
-namespace {
+namespace model_cmd {  // named: the CLI is a unity build
 
 // ---- import ----
 
@@ -200,5 +200,5 @@ Register reg_info("info", "print a model's architecture, parameter counts and co
                     return [o] { return run_info(*o); };
                   });
 
-}  // namespace
+}  // namespace model_cmd
 }  // namespace mneu::cli

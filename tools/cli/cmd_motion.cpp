@@ -29,7 +29,7 @@
 #include "tools/cli/render_util.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace motion_cmd {  // named: the CLI is a unity build
 
 namespace fs = std::filesystem;
 
@@ -182,5 +182,5 @@ Register reg("motion", "render the model in the pose of a posed copy of its mesh
                return [o, &g] { return run(*o, g); };
              });
 
-}  // namespace
+}  // namespace motion_cmd
 }  // namespace mneu::cli

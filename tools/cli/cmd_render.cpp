@@ -28,7 +28,7 @@
 
 namespace mneu::cli {
 
-namespace {
+namespace render_cmd {  // named: the CLI is a unity build
 
 namespace fs = std::filesystem;
 
@@ -231,5 +231,5 @@ Register reg_query("query", "evaluate the SDF network at points: sdf, its gradie
                      return [o, &g] { return run_query(*o, g); };
                    });
 
-}  // namespace
+}  // namespace render_cmd
 }  // namespace mneu::cli

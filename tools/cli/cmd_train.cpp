@@ -12,7 +12,7 @@
 #include "tools/cli/train_util.hpp"
 
 namespace mneu::cli {
-namespace {
+namespace train_cmd {  // named: the CLI is a unity build
 
 struct Opts : TrainSettings {
   std::string dataset, out, preset = "small";
@@ -74,5 +74,5 @@ Register reg("train", "train a NeuS model from posed images", [](CLI::App& sub, 
   return [o, &g] { return run(*o, g); };
 });
 
-}  // namespace
+}  // namespace train_cmd
 }  // namespace mneu::cli
