@@ -46,6 +46,9 @@ struct Opts {
   int iters = 100;         // geometry iterations per depth for the scripted edits
   int color_iters = 1000;  // colour iterations for the paint edit
   double lr = optim::GeometryEditOptions{}.lr;
+  // The per-depth timing edits the reference network at its geometric initialisation, where the paper's
+  // lr 1e-3 diverges (the edit's divergence stop ends it by the fifth step; README, bench): 1e-4 there.
+  double timing_lr = 1e-4;
   std::vector<std::string> only;  // scripted edits to run (empty: all four)
   int res = 96, views = 32;
   int metrics_views = 6, metrics_size = 64;
@@ -86,6 +89,7 @@ nlohmann::json bench_reference(const Opts& o, const Globals& g) {
       optim::GeometryEditOptions go;
       go.depths = {d};
       go.iters_per_depth = o.depth_iters;
+      go.lr = o.timing_lr;
       go.refresh_every = refresh;
       go.seed = g.seed;
       std::vector<double> t;
@@ -247,6 +251,8 @@ RegisterBench reg("edit", "editing: time per iteration and peak RSS per octree d
                     sub.add_option("--iters", o->iters, "geometry iterations per depth (scripted edits)")->capture_default_str();
                     sub.add_option("--color-iters", o->color_iters, "colour iterations (paint)")->capture_default_str();
                     sub.add_option("--lr", o->lr, "geometry edits' Adam learning rate (scripted edits)")->capture_default_str();
+                    sub.add_option("--timing-lr", o->timing_lr, "Adam learning rate of the per-depth timing (reference network at "
+                                   "its initialisation, where 1e-3 diverges)")->capture_default_str();
                     sub.add_option("--only", o->only, "scripted edits to run: add, remove, deform, paint (default all)")
                         ->delimiter(',')->check(CLI::IsMember({"add", "remove", "deform", "paint"}));
                     sub.add_option("--res", o->res, "source mesh grid resolution")->capture_default_str();
