@@ -21,8 +21,8 @@ option(MNEU_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang; tools/
 # (Eigen, nlohmann-json, CLI11, doctest) and the templates they share are compiled once per batch. On 2
 # cores, compile CPU time of a clean build: gcc Release 1200 s one file at a time, 529 s in batches;
 # clang with the sanitizers (six suites and the fuzz targets) 904 s, 568 s. CI builds both. OFF
-# rebuilds only the file touched, when editing. So that batches compile, file-local names in a target's sources must not collide (the CLI's
-# commands use named namespaces for that).
+# rebuilds only the file touched, when editing. So that batches compile, file-local names in a target's
+# sources must not collide (the CLI's commands and each test file use named namespaces for that).
 option(MNEU_UNITY_BUILD "Compile each target's sources in batches (unity build)" ON)
 set(MNEU_UNITY_BATCH 8 CACHE STRING "source files per unity batch")
 

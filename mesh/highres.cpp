@@ -13,7 +13,7 @@
 namespace mneu {
 
 namespace {
-constexpr std::size_t kSdfChunk = 1 << 18;  // points per sdf call (each call is itself parallel)
+constexpr std::size_t kSdfChunk = 1 << 18;   // points per sdf call (each call is itself parallel)
 constexpr std::size_t kCellsPerChunk = 64;   // active cells per task when looking for mixed cubes
 
 inline bool outside(float v, float s) { return v - s > 0.f; }  // marching_tets.hpp's sign rule
