@@ -2,8 +2,11 @@ cmake_minimum_required(VERSION 3.22)
 project(mneu VERSION 0.1.0 LANGUAGES CXX)
 
 # mneu: mesh-guided neural implicit field editing on the CPU.
-# One static library per layer; a layer links only the layers to its left (DESIGN.md):
-#   core -> autodiff -> field -> mesh -> octree -> optim -> tools
+# One static library per layer; a layer links only the layers to its left (README "Layout"):
+#   core -> autodiff -> mesh -> octree -> field -> extract -> optim -> tools
+# mesh and octree are geometry that never touches a field; extract is the mesh work that needs one.
+# Every header is included as <mneu/LAYER/NAME.hpp>, inside the tree as by a user of the installed
+# package: the build tree's include/mneu/LAYER are links to the layer folders.
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -79,6 +82,15 @@ function(mneu_unity target)
   endif()
 endfunction()
 
+set(mneu_layers core autodiff mesh octree field extract optim)
+set(MNEU_INCLUDE_ROOT ${CMAKE_BINARY_DIR}/include)
+file(MAKE_DIRECTORY ${MNEU_INCLUDE_ROOT}/mneu)
+foreach(layer ${mneu_layers})
+  if(NOT EXISTS ${MNEU_INCLUDE_ROOT}/mneu/${layer})
+    file(CREATE_LINK ${CMAKE_CURRENT_SOURCE_DIR}/${layer} ${MNEU_INCLUDE_ROOT}/mneu/${layer} SYMBOLIC)
+  endif()
+endforeach()
+
 # mneu_layer(NAME DEPS...): a static library of every .cpp in the folder NAME.
 function(mneu_layer name)
   file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${name}/*.cpp)
@@ -94,17 +106,18 @@ function(mneu_layer name)
     set(vis PUBLIC)
   endif()
   target_include_directories(mneu_${name} ${vis}
-    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}> $<INSTALL_INTERFACE:include/mneu>)
+    $<BUILD_INTERFACE:${MNEU_INCLUDE_ROOT}> $<INSTALL_INTERFACE:include>)
   target_link_libraries(mneu_${name} ${vis} mneu_options ${ARGN})
   mneu_unity(mneu_${name})
 endfunction()
 
 mneu_layer(core Eigen3::Eigen TBB::tbb Threads::Threads nlohmann_json::nlohmann_json PNG::PNG ZLIB::ZLIB OpenEXR::OpenEXR)
 mneu_layer(autodiff mneu_core)
-mneu_layer(field mneu_autodiff)
-mneu_layer(mesh mneu_field tinyobjloader::tinyobjloader nanoflann::nanoflann)
+mneu_layer(mesh mneu_autodiff tinyobjloader::tinyobjloader nanoflann::nanoflann)
 mneu_layer(octree mneu_mesh)
-mneu_layer(optim mneu_octree)
+mneu_layer(field mneu_octree)
+mneu_layer(extract mneu_field)
+mneu_layer(optim mneu_extract)
 
 add_library(mneu INTERFACE)
 target_link_libraries(mneu INTERFACE mneu_optim)
@@ -127,8 +140,8 @@ if(MNEU_FUZZ)
   endforeach()
 endif()
 
-# The CLI.
-file(GLOB tool_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli/*.cpp)
+# The CLI; the benchmarks (`mneu bench ...`) are compiled into it from their own folder.
+file(GLOB tool_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli/*.cpp ${CMAKE_CURRENT_SOURCE_DIR}/tools/bench/*.cpp)
 add_executable(mneu_cli ${tool_srcs})
 set_target_properties(mneu_cli PROPERTIES OUTPUT_NAME mneu)
 mneu_unity(mneu_cli)
@@ -139,11 +152,11 @@ target_compile_definitions(mneu_cli PRIVATE MNEU_DEMO_MODEL="${CMAKE_CURRENT_SOU
 if(MNEU_BUILD_TESTS)
   enable_testing()
   find_path(DOCTEST_INCLUDE doctest/doctest.h REQUIRED)
-  # The suites' main (doctest's implementation, tests/main.cpp), compiled once for all seven.
+  # The suites' main (doctest's implementation, tests/main.cpp), compiled once for all eight.
   add_library(mneu_test_main OBJECT ${CMAKE_CURRENT_SOURCE_DIR}/tests/main.cpp)
   target_include_directories(mneu_test_main PRIVATE ${DOCTEST_INCLUDE})
   target_link_libraries(mneu_test_main PRIVATE mneu_options)
-  foreach(layer core autodiff field mesh octree optim tools)
+  foreach(layer ${mneu_layers} tools)
     file(GLOB tsrcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/${layer}/*.cpp)
     if(tsrcs)
       add_executable(test_${layer} ${tsrcs})
@@ -167,7 +180,7 @@ if(MNEU_BUILD_TESTS)
   # in seconds there) would otherwise start last and leave a core idle at the end.
   set_tests_properties(tools PROPERTIES COST 300)
   set_tests_properties(optim PROPERTIES COST 110)
-  set_tests_properties(field mesh PROPERTIES COST 60)
+  set_tests_properties(field extract mesh PROPERTIES COST 60)
   set_tests_properties(octree PROPERTIES COST 45)
 endif()
 
@@ -175,13 +188,12 @@ endif()
 # `cmake --install build --prefix P` gives P/include/mneu/<layer>/*.hpp, P/lib/libmneu_<layer>.a,
 # P/bin/mneu and P/lib/cmake/mneu/ (mneuConfig.cmake, mneuTargets.cmake), so another project can
 #   find_package(mneu REQUIRED)  target_link_libraries(app PRIVATE mneu::mneu)
-# (tools/example, tools/test_install.sh). The headers of the six layers are installed as they are
-# included inside the tree ("field/model.hpp"); none of them includes the CLI (tools/ is not installed).
+# (tools/example, tools/test_install.sh). The headers of the seven layers are installed as they are
+# included inside the tree (<mneu/field/model.hpp>); none of them includes the CLI (tools/ is not installed).
 # mneu::mneu carries the compile definitions and flags the libraries were built with (EIGEN_DONT_PARALLELIZE,
 # -march=native when MNEU_NATIVE): Eigen's alignment must agree between mneu and its user.
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-set(mneu_layers core autodiff field mesh octree optim)
 foreach(layer ${mneu_layers})
   install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mneu/${layer}
           FILES_MATCHING PATTERN "*.hpp")
@@ -189,7 +201,7 @@ foreach(layer ${mneu_layers})
 endforeach()
 install(TARGETS mneu mneu_options ${mneu_layer_targets} EXPORT mneuTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
-        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mneu)
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(TARGETS mneu_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(EXPORT mneuTargets NAMESPACE mneu:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mneu)
 configure_package_config_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/mneuConfig.cmake.in

@@ -1,11 +1,11 @@
-#include "autodiff/backward.hpp"
+#include <mneu/autodiff/backward.hpp>
 
 #include <unordered_map>
 #include <unordered_set>
 
-#include "autodiff/ops.hpp"
-#include "autodiff/trace.hpp"
-#include "core/error.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/autodiff/trace.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu::ad {
 

@@ -9,7 +9,7 @@
 // gives an adjoint (op, shape, value and adjoint norms) in the order it visits them.
 #include <vector>
 
-#include "autodiff/var.hpp"
+#include <mneu/autodiff/var.hpp>
 
 namespace mneu::ad {
 

@@ -19,16 +19,16 @@
 //   zbar_last = ybar (column 0 / scale); Wbar_l += zbar_l^T p_l; bbar_l += colsum(zbar_l)
 //   abar_{l-1} = (zbar_l W_l)[:, :n] (/ sqrt2 at a skip layer); zbar_{l-1} = abar_{l-1} * s1_{l-1} + zbb_{l-1}
 //  (c) xbar = scale * J_e^T ebar + scale^2 * sum_k v_e,k e''_k gbar_j(k)
-#include "autodiff/fused_mlp.hpp"
+#include <mneu/autodiff/fused_mlp.hpp>
 
 #include <cmath>
 #include <memory>
 #include <optional>
 
-#include "autodiff/ops.hpp"
-#include "autodiff/backward.hpp"
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu::ad {
 

@@ -16,7 +16,7 @@
 // divided by scale. Output of the op: [y, grad_x y_0] (N x (d_out + d_in)) or just y.
 #include <vector>
 
-#include "autodiff/var.hpp"
+#include <mneu/autodiff/var.hpp>
 
 namespace mneu::ad {
 

@@ -1,9 +1,9 @@
-#include "autodiff/gemm.hpp"
+#include <mneu/autodiff/gemm.hpp>
 
 #include <vector>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu::ad {
 

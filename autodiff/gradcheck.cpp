@@ -1,11 +1,11 @@
-#include "autodiff/gradcheck.hpp"
+#include <mneu/autodiff/gradcheck.hpp>
 
 #include <cmath>
 #include <random>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/fused_mlp.hpp"
-#include "autodiff/ops.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/ops.hpp>
 
 namespace mneu::ad {
 

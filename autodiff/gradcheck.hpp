@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "autodiff/var.hpp"
+#include <mneu/autodiff/var.hpp>
 
 namespace mneu::ad {
 

@@ -1,5 +1,5 @@
 // autodiff/numerics.cpp: the reports of the checked-numerics mode (numerics.hpp).
-#include "autodiff/numerics.hpp"
+#include <mneu/autodiff/numerics.hpp>
 
 #include <algorithm>
 #include <cmath>

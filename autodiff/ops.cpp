@@ -2,13 +2,13 @@
 //
 // Each op is one block: compute the value, then the rule mapping the output adjoint g to input adjoints,
 // written with ops of this file so that backward with create_graph records itself (second order).
-#include "autodiff/ops.hpp"
+#include <mneu/autodiff/ops.hpp>
 
 #include <cmath>
 #include <string>
 
-#include "autodiff/gemm.hpp"
-#include "core/error.hpp"
+#include <mneu/autodiff/gemm.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu::ad {
 

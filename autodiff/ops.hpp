@@ -4,7 +4,7 @@
 // to its forward in ops.cpp (one file, so a reader finds every gradient rule in one place).
 #include <vector>
 
-#include "autodiff/var.hpp"
+#include <mneu/autodiff/var.hpp>
 
 namespace mneu::ad {
 

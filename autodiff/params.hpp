@@ -6,8 +6,8 @@
 #include <string>
 #include <vector>
 
-#include "autodiff/var.hpp"
-#include "core/error.hpp"
+#include <mneu/autodiff/var.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu::ad {
 

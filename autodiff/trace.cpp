@@ -1,4 +1,4 @@
-#include "autodiff/trace.hpp"
+#include <mneu/autodiff/trace.hpp>
 
 #include <cmath>
 #include <cstdio>

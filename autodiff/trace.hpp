@@ -2,7 +2,7 @@
 // autodiff/trace.hpp: a record of what backward did, for debugging NaNs and exploding gradients.
 //
 // While a TraceScope is alive, every backward pass run on this thread (ad::grad, ad::backward, and the
-// passes inside mesh/extract.hpp's backprop_nodes) appends one entry per node that received an adjoint,
+// passes inside extract/extract.hpp's backprop_nodes) appends one entry per node that received an adjoint,
 // in the order the pass visits them: the output first, each node after every node that uses it (the
 // reverse of the recording order, i.e. a topological order of the adjoint flow), so a node's adjoint is
 // complete when it is listed. Leaves (parameters, inputs) are listed too, with their parameter names.
@@ -14,7 +14,7 @@
 #include <string>
 #include <vector>
 
-#include "autodiff/var.hpp"
+#include <mneu/autodiff/var.hpp>
 
 namespace mneu::ad {
 

@@ -16,7 +16,7 @@
 #include <string>
 #include <vector>
 
-#include "core/tensor.hpp"
+#include <mneu/core/tensor.hpp>
 
 namespace mneu::ad {
 

@@ -1,4 +1,4 @@
-#include "core/atomic_file.hpp"
+#include <mneu/core/atomic_file.hpp>
 
 #include <atomic>
 #include <cerrno>
@@ -9,7 +9,7 @@
 #include <sstream>
 #include <unistd.h>
 
-#include "core/error.hpp"
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

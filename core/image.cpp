@@ -1,4 +1,4 @@
-#include "core/image.hpp"
+#include <mneu/core/image.hpp>
 
 #include <algorithm>
 #include <csetjmp>
@@ -16,8 +16,8 @@
 #include <ImfInputFile.h>
 #include <ImfOutputFile.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -1,13 +1,13 @@
-#include "core/npy.hpp"
+#include <mneu/core/npy.hpp>
 
 #include <algorithm>
 #include <bit>
 #include <cstring>
 #include <limits>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/zip.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/zip.hpp>
 
 namespace mneu {
 

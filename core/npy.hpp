@@ -12,7 +12,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/tensor.hpp"
+#include <mneu/core/tensor.hpp>
 
 namespace mneu {
 

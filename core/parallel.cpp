@@ -1,4 +1,4 @@
-#include "core/parallel.hpp"
+#include <mneu/core/parallel.hpp>
 
 #include <tbb/blocked_range.h>
 #include <tbb/global_control.h>

@@ -1,11 +1,11 @@
-#include "core/pickle.hpp"
+#include <mneu/core/pickle.hpp>
 
 #include <algorithm>
 #include <bit>
 #include <unordered_map>
 #include <unordered_set>
 
-#include "core/error.hpp"
+#include <mneu/core/error.hpp>
 
 namespace mneu::pickle {
 

@@ -1,4 +1,4 @@
-#include "core/safetensors.hpp"
+#include <mneu/core/safetensors.hpp>
 
 #include <algorithm>
 #include <bit>
@@ -7,8 +7,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -1,4 +1,4 @@
-#include "core/sysinfo.hpp"
+#include <mneu/core/sysinfo.hpp>
 
 #include <chrono>
 #include <cstdio>

@@ -1,12 +1,12 @@
-#include "core/torch_checkpoint.hpp"
+#include <mneu/core/torch_checkpoint.hpp>
 
 #include <bit>
 #include <cstring>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/pickle.hpp"
-#include "core/zip.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/pickle.hpp>
+#include <mneu/core/zip.hpp>
 
 namespace mneu {
 

@@ -1,12 +1,12 @@
-#include "core/zip.hpp"
+#include <mneu/core/zip.hpp>
 
 #include <algorithm>
 #include <cstring>
 #include <limits>
 #include <zlib.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -1,12 +1,12 @@
-#include "field/camera.hpp"
+#include <mneu/field/camera.hpp>
 
 #include <Eigen/Geometry>
 #include <cmath>
 #include <numbers>
 #include <string>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

@@ -1,11 +1,11 @@
 // field/color_network.cpp: NeuS's colour network, mode idr (see color_network.hpp).
-#include "field/color_network.hpp"
+#include <mneu/field/color_network.hpp>
 
-#include "autodiff/fused_mlp.hpp"
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "field/networks.hpp"
+#include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/networks.hpp>
 
 namespace mneu {
 

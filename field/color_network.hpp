@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "autodiff/params.hpp"
+#include <mneu/autodiff/params.hpp>
 
 namespace mneu {
 

@@ -1,4 +1,4 @@
-#include "field/dataset.hpp"
+#include <mneu/field/dataset.hpp>
 
 #include <Eigen/Dense>
 #include <cmath>
@@ -6,8 +6,8 @@
 #include <nlohmann/json.hpp>
 #include <numbers>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

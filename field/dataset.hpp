@@ -14,9 +14,9 @@
 #include <string>
 #include <vector>
 
-#include "core/image.hpp"
-#include "field/camera.hpp"
-#include "field/scene.hpp"
+#include <mneu/core/image.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/scene.hpp>
 
 namespace mneu {
 

@@ -5,9 +5,9 @@
 #include <Eigen/LU>
 #include <Eigen/QR>
 
-#include "core/error.hpp"
-#include "core/npy.hpp"
-#include "field/dataset.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/field/dataset.hpp>
 
 namespace mneu {
 

@@ -1,13 +1,13 @@
 // field/model.cpp: ModelConfig (presets, JSON) and NeusModel (see model.hpp).
-#include "field/model.hpp"
+#include <mneu/field/model.hpp>
 
 #include <nlohmann/json.hpp>
 
 #include <cmath>
 #include <set>
 
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

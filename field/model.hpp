@@ -26,10 +26,10 @@
 
 #include <Eigen/Core>
 
-#include "autodiff/params.hpp"
-#include "field/color_network.hpp"
-#include "field/nerf_background.hpp"
-#include "field/sdf_network.hpp"
+#include <mneu/autodiff/params.hpp>
+#include <mneu/field/color_network.hpp>
+#include <mneu/field/nerf_background.hpp>
+#include <mneu/field/sdf_network.hpp>
 
 namespace mneu {
 

@@ -4,11 +4,11 @@
 #include <map>
 #include <sstream>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/safetensors.hpp"
-#include "core/torch_checkpoint.hpp"
-#include "field/model.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/safetensors.hpp>
+#include <mneu/core/torch_checkpoint.hpp>
+#include <mneu/field/model.hpp>
 
 namespace mneu {
 

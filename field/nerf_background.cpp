@@ -1,14 +1,14 @@
 // field/nerf_background.cpp: NeuS's background NeRF (see nerf_background.hpp).
-#include "field/nerf_background.hpp"
+#include <mneu/field/nerf_background.hpp>
 
 #include <algorithm>
 #include <cmath>
 
-#include "autodiff/fused_mlp.hpp"
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "field/networks.hpp"
+#include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/networks.hpp>
 
 namespace mneu {
 

@@ -14,7 +14,7 @@
 #include <string>
 #include <vector>
 
-#include "autodiff/params.hpp"
+#include <mneu/autodiff/params.hpp>
 
 namespace mneu {
 

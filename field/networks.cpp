@@ -6,12 +6,12 @@
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wuninitialized"
 #endif
-#include "field/networks.hpp"
+#include <mneu/field/networks.hpp>
 
 #include <cmath>
 
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -7,8 +7,8 @@
 #include <string>
 #include <vector>
 
-#include "autodiff/var.hpp"
-#include "core/tensor.hpp"
+#include <mneu/autodiff/var.hpp>
+#include <mneu/core/tensor.hpp>
 
 namespace mneu {
 

@@ -1,8 +1,8 @@
 #pragma once
 // field/ray_samples.hpp: the renderer's sample geometry along rays (render.cpp), shared with the
-// frozen-density cache (mesh/frozen_density.cpp) so that both place and weight samples identically.
+// frozen-density cache (field/frozen_density.cpp) so that both place and weight samples identically.
 // rays: R x 6 (origin, direction); z: R x S distances along each ray (units of |d|).
-#include "core/tensor.hpp"
+#include <mneu/core/tensor.hpp>
 
 namespace mneu::ray {
 

@@ -1,15 +1,15 @@
 // field/render.cpp: NeuS's renderer (renderer.py), inference (plain tensors, parallel over ray chunks)
 // and training (tape). Equations and constants follow the reference; see render.hpp.
-#include "field/render.hpp"
+#include <mneu/field/render.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <numeric>
 
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "field/ray_samples.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/ray_samples.hpp>
 
 namespace mneu {
 

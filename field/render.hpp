@@ -11,10 +11,10 @@
 // accumulated weight, normal = sum(weights * grad sdf) over samples inside the unit sphere.
 #include <cstdint>
 
-#include "autodiff/var.hpp"
-#include "core/tensor.hpp"
-#include "field/model.hpp"
-#include "field/warp.hpp"
+#include <mneu/autodiff/var.hpp>
+#include <mneu/core/tensor.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/warp.hpp>
 
 namespace mneu {
 

@@ -1,4 +1,4 @@
-#include "field/scene.hpp"
+#include <mneu/field/scene.hpp>
 
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -7,8 +7,8 @@
 #include <limits>
 #include <numbers>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

@@ -17,8 +17,8 @@
 #include <string>
 #include <vector>
 
-#include "core/image.hpp"
-#include "field/camera.hpp"
+#include <mneu/core/image.hpp>
+#include <mneu/field/camera.hpp>
 
 namespace mneu {
 

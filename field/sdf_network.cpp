@@ -1,13 +1,13 @@
 // field/sdf_network.cpp: NeuS's SDF network (see sdf_network.hpp).
-#include "field/sdf_network.hpp"
+#include <mneu/field/sdf_network.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <numbers>
 
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "field/networks.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/field/networks.hpp>
 
 namespace mneu {
 

@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
-#include "autodiff/fused_mlp.hpp"
-#include "autodiff/params.hpp"
+#include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/params.hpp>
 
 namespace mneu {
 

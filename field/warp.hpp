@@ -2,19 +2,19 @@
 // field/warp.hpp: a map from the space the renderer samples in (the "posed" space) to the space the
 // networks were trained in (the "source" space), for rendering a field by bending (object motion).
 //
-// field/ knows only this interface; mesh/motion.hpp implements it from a source and a posed mesh. The
+// field/ knows only this interface; extract/motion.hpp implements it from a source and a posed mesh. The
 // renderer (field/render.hpp, RenderOptions::warp) maps every sample point x by the warp before the
 // networks see it and uses the Jacobian J = dW/dx to bring the SDF gradient back into posed space
 // (grad_posed = J^T grad_src) and to carry view directions into source space (J d, renormalised).
 //
 // A point can also be marked empty: no part of the source object maps there (the object moved away).
 // For such a point the renderer does not query the networks; it uses the sdf and gradient the warp
-// gives (a positive distance, the posed surface's own signed distance for mesh/motion.hpp, so that the
+// gives (a positive distance, the posed surface's own signed distance for extract/motion.hpp, so that the
 // rendered field stays close to continuous across the border of the empty region) and no colour.
 #include <cstdint>
 #include <vector>
 
-#include "core/tensor.hpp"
+#include <mneu/core/tensor.hpp>
 
 namespace mneu {
 

@@ -1,11 +1,11 @@
-#include "mesh/chamfer.hpp"
+#include <mneu/mesh/chamfer.hpp>
 
 #include <memory>
 #include <string>
 
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

@@ -16,8 +16,8 @@
 // fixed), though editing only needs first order. Ties in the argmin are broken by the tree's order.
 #include <vector>
 
-#include "autodiff/var.hpp"
-#include "mesh/kdtree.hpp"
+#include <mneu/autodiff/var.hpp>
+#include <mneu/mesh/kdtree.hpp>
 
 namespace mneu {
 

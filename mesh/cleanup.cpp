@@ -1,11 +1,11 @@
-#include "mesh/cleanup.hpp"
+#include <mneu/mesh/cleanup.hpp>
 
 #include <cmath>
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "mesh/topology.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/mesh/topology.hpp>
 
 namespace mneu {
 

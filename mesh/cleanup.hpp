@@ -20,7 +20,7 @@
 
 #include <Eigen/Core>
 
-#include "mesh/mesh.hpp"
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 

@@ -1,4 +1,4 @@
-#include "mesh/edit_match.hpp"
+#include <mneu/mesh/edit_match.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -6,15 +6,15 @@
 #include <limits>
 #include <numeric>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 
 namespace {
 
 using V3 = Eigen::Vector3d;
-constexpr std::size_t kQueryChunk = 1024;
+constexpr std::size_t kMatchChunk = 1024;
 constexpr int kLeafFaces = 4;
 
 V3 row3(const Tensor<float>& V, Eigen::Index i) { return V3(V(i, 0), V(i, 1), V(i, 2)); }
@@ -291,7 +291,7 @@ std::vector<SurfacePoint> closest_surface_points(const Mesh& m, const Tensor<flo
   const TriangleTree tree(m);
   const Boundary bnd(m);
   std::vector<SurfacePoint> out(std::size_t(P.rows()));
-  parallel_chunks(out.size(), kQueryChunk, [&](std::size_t b, std::size_t e, std::size_t) {
+  parallel_chunks(out.size(), kMatchChunk, [&](std::size_t b, std::size_t e, std::size_t) {
     for (std::size_t i = b; i < e; ++i) {
       double w[3] = {0, 0, 0}, d2 = 0;
       std::int32_t f = -1;

@@ -1,5 +1,5 @@
 #pragma once
-// mesh/edit_match.hpp: reading an edit (issue 5): what changed between the source mesh mneu extracted and
+// mesh/edit_match.hpp: reading an edit: what changed between the source mesh mneu extracted and
 // the target mesh the user saved.
 //
 // Meshes are matched by position, never by index (Blender reorders vertices on export), and against the
@@ -31,8 +31,8 @@
 
 #include <Eigen/Geometry>
 
-#include "core/tensor.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/core/tensor.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 

@@ -1,10 +1,10 @@
-#include "mesh/grid.hpp"
+#include <mneu/mesh/grid.hpp>
 
 #include <cmath>
 #include <limits>
 #include <string>
 
-#include "core/error.hpp"
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -20,7 +20,7 @@
 
 #include <Eigen/Core>
 
-#include "core/tensor.hpp"
+#include <mneu/core/tensor.hpp>
 
 namespace mneu {
 

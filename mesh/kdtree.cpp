@@ -1,12 +1,12 @@
-#include "mesh/kdtree.hpp"
+#include <mneu/mesh/kdtree.hpp>
 
 #include <cmath>
 #include <string>
 
 #include <nanoflann.hpp>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

@@ -11,7 +11,7 @@
 #include <utility>
 #include <vector>
 
-#include "core/tensor.hpp"
+#include <mneu/core/tensor.hpp>
 
 namespace mneu {
 

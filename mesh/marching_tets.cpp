@@ -7,7 +7,7 @@
 //  3. geometry, in fixed chunks: each vertex from its edge (eq. vertex_position); each triangle corner
 //     through its chunk's short sorted key list (compress) to the global vertex index.
 // Every chunk writes to its own slot; slots are joined in chunk order. Nothing depends on the thread count.
-#include "mesh/marching_tets.hpp"
+#include <mneu/mesh/marching_tets.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -18,8 +18,8 @@
 #include <Eigen/Geometry>
 #include <tbb/parallel_sort.h>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 namespace {

@@ -29,8 +29,8 @@
 
 #include <Eigen/Core>
 
-#include "core/tensor.hpp"
-#include "mesh/grid.hpp"
+#include <mneu/core/tensor.hpp>
+#include <mneu/mesh/grid.hpp>
 
 namespace mneu {
 

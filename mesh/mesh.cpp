@@ -1,13 +1,13 @@
-#include "mesh/mesh.hpp"
+#include <mneu/mesh/mesh.hpp>
 
 #include <algorithm>
 #include <array>
 #include <cctype>
 #include <cmath>
 
-#include "core/error.hpp"
-#include "mesh/obj.hpp"
-#include "mesh/ply.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/mesh/obj.hpp>
+#include <mneu/mesh/ply.hpp>
 
 namespace mneu {
 

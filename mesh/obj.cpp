@@ -1,4 +1,4 @@
-#include "mesh/obj.hpp"
+#include <mneu/mesh/obj.hpp>
 
 #include <cctype>
 #include <charconv>
@@ -10,8 +10,8 @@
 // tinyobjloader::tinyobjloader), so TINYOBJLOADER_IMPLEMENTATION must not be defined anywhere.
 #include <tiny_obj_loader.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -25,7 +25,7 @@
 #include <string>
 #include <string_view>
 
-#include "mesh/mesh.hpp"
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 

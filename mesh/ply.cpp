@@ -1,4 +1,4 @@
-#include "mesh/ply.hpp"
+#include <mneu/mesh/ply.hpp>
 
 #include <algorithm>
 #include <array>
@@ -13,8 +13,8 @@
 #include <unordered_set>
 #include <vector>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -23,7 +23,7 @@
 #include <string>
 #include <string_view>
 
-#include "mesh/mesh.hpp"
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 

@@ -1,4 +1,4 @@
-#include "mesh/sample.hpp"
+#include <mneu/mesh/sample.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -7,8 +7,8 @@
 
 #include <Eigen/Geometry>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

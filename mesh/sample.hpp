@@ -10,8 +10,8 @@
 
 #include <Eigen/Core>
 
-#include "core/tensor.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/core/tensor.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 

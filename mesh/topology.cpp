@@ -1,4 +1,4 @@
-#include "mesh/topology.hpp"
+#include <mneu/mesh/topology.hpp>
 
 #include <algorithm>
 #include <array>
@@ -9,7 +9,7 @@
 #include <Eigen/Geometry>
 #include <tbb/parallel_sort.h>
 
-#include "core/error.hpp"
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -1,5 +1,5 @@
 // octree/octree.cpp: octree build (K rule, surface band) and 2:1 face+edge balance (paper Sec. 3.4).
-#include "octree/octree.hpp"
+#include <mneu/octree/octree.hpp>
 
 #include <algorithm>
 #include <bit>
@@ -9,8 +9,8 @@
 
 #include <tbb/parallel_sort.h>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

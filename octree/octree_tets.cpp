@@ -25,14 +25,14 @@
 //     from its centre; no triangle contains the centre in its plane, so no tet is degenerate).
 // Hence every interior triangle is shared by exactly the two tets on its sides (the tests check this
 // with a face map, and that the volumes tile the root cube).
-#include "octree/octree_tets.hpp"
+#include <mneu/octree/octree_tets.hpp>
 
 #include <bit>
 #include <limits>
 #include <string>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

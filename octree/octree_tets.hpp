@@ -19,8 +19,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "mesh/grid.hpp"
-#include "octree/octree.hpp"
+#include <mneu/mesh/grid.hpp>
+#include <mneu/octree/octree.hpp>
 
 namespace mneu {
 

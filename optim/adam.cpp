@@ -1,9 +1,9 @@
-#include "optim/adam.hpp"
+#include <mneu/optim/adam.hpp>
 
 #include <cmath>
 #include <cstring>
 
-#include "core/error.hpp"
+#include <mneu/core/error.hpp>
 
 namespace mneu::optim {
 

@@ -9,8 +9,8 @@
 #include <string>
 #include <vector>
 
-#include "autodiff/var.hpp"
-#include "core/safetensors.hpp"
+#include <mneu/autodiff/var.hpp>
+#include <mneu/core/safetensors.hpp>
 
 namespace mneu::optim {
 

@@ -1,17 +1,17 @@
-#include "optim/colour_edit.hpp"
+#include <mneu/optim/colour_edit.hpp>
 
 #include <algorithm>
 
 #include <cmath>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "core/sysinfo.hpp"
-#include "mesh/colour_extraction.hpp"
-#include "mesh/frozen_density.hpp"
-#include "optim/adam.hpp"
-#include "optim/train_only.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/sysinfo.hpp>
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/field/frozen_density.hpp>
+#include <mneu/optim/adam.hpp>
+#include <mneu/optim/train_only.hpp>
 
 namespace mneu::optim {
 

@@ -11,17 +11,17 @@
 //   loss_weight * mean((rendered colour - target colour)^2)      (paper: weight 0.2, L2, Adam 1e-3)
 // with target colour = the painted vertex colour on painted pairs, and on the others the source model's
 // own render of that pair (keep_unpainted_renders; the paper uses the vertex colour there too).
-// on the frozen-density fast path (mesh/frozen_density.hpp): the rays of all pairs are cached once
+// on the frozen-density fast path (field/frozen_density.hpp): the rays of all pairs are cached once
 // (samples with weight < min_weight dropped) and only the colour network runs per step.
 // The errors of the report are measured with the full renderer (render_rays), not the cache.
 #include <cstdint>
 #include <functional>
 #include <vector>
 
-#include "field/camera.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/field/camera.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu::optim {
 

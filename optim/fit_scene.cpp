@@ -1,12 +1,12 @@
-#include "optim/fit_scene.hpp"
+#include <mneu/optim/fit_scene.hpp>
 
 #include <cmath>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "optim/adam.hpp"
-#include "optim/train_only.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/optim/adam.hpp>
+#include <mneu/optim/train_only.hpp>
 
 namespace mneu::optim {
 

@@ -21,8 +21,8 @@
 #include <cstdint>
 #include <functional>
 
-#include "field/model.hpp"
-#include "field/scene.hpp"
+#include <mneu/field/model.hpp>
+#include <mneu/field/scene.hpp>
 
 namespace mneu::optim {
 

@@ -1,24 +1,24 @@
-#include "optim/geometry_edit.hpp"
+#include <mneu/optim/geometry_edit.hpp>
 
 #include <cmath>
 #include <cstdio>
 #include <optional>
 #include <tuple>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "mesh/chamfer.hpp"
-#include "mesh/edit_match.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/kdtree.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/sample.hpp"
-#include "octree/octree.hpp"
-#include "octree/octree_tets.hpp"
-#include "optim/adam.hpp"
-#include "optim/metrics.hpp"
-#include "optim/train_only.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/mesh/chamfer.hpp>
+#include <mneu/mesh/edit_match.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/kdtree.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/sample.hpp>
+#include <mneu/octree/octree.hpp>
+#include <mneu/octree/octree_tets.hpp>
+#include <mneu/optim/adam.hpp>
+#include <mneu/optim/metrics.hpp>
+#include <mneu/optim/train_only.hpp>
 
 namespace mneu::optim {
 

@@ -1,13 +1,13 @@
-#include "optim/metrics.hpp"
+#include <mneu/optim/metrics.hpp>
 
 #include <cmath>
 #include <map>
 #include <tuple>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "field/camera.hpp"
-#include "mesh/sample.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/mesh/sample.hpp>
 
 namespace mneu::optim {
 

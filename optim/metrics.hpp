@@ -1,5 +1,5 @@
 #pragma once
-// optim/metrics.hpp: how well an edit did (issue 5 "Metrics").
+// optim/metrics.hpp: how well an edit did.
 //
 // Preservation: the edited model should render like the source model wherever the edit is not.
 // preservation_psnr renders both models from `views` cameras on a sphere (sphere_cameras: a Fibonacci
@@ -11,11 +11,11 @@
 #include <cstdint>
 #include <vector>
 
-#include "core/tensor.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
-#include "mesh/edit_match.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/core/tensor.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include <mneu/mesh/edit_match.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu::optim {
 

@@ -1,4 +1,4 @@
-#include "optim/scripted_edits.hpp"
+#include <mneu/optim/scripted_edits.hpp>
 
 #include <algorithm>
 #include <array>
@@ -6,8 +6,8 @@
 #include <map>
 #include <sstream>
 
-#include "core/error.hpp"
-#include "mesh/edit_match.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/mesh/edit_match.hpp>
 
 namespace mneu::optim {
 

@@ -1,6 +1,6 @@
 #pragma once
-// optim/scripted_edits.hpp: the four edits of issue 5 made by script on a mesh of the built-in scene
-// (field/scene.hpp), standing in for a user in Blender: what the demo, the tests and `mneu bench edit`
+// optim/scripted_edits.hpp: the four demonstration edits (add, remove, deform, paint) made by script
+// on a mesh of the built-in scene (field/scene.hpp), standing in for a user in Blender: what the demo, the tests and `mneu bench edit`
 // run. Input: a source mesh extracted from a model of the scene (NeuS space). Output: the edited target
 // mesh and what changed.
 //
@@ -29,8 +29,8 @@
 
 #include <Eigen/Core>
 
-#include "core/tensor.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/core/tensor.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu::optim {
 

@@ -1,17 +1,17 @@
-#include "optim/train.hpp"
+#include <mneu/optim/train.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <numeric>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/numerics.hpp"
-#include "autodiff/ops.hpp"
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/safetensors.hpp"
-#include "core/sysinfo.hpp"
-#include "optim/adam.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/numerics.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/safetensors.hpp>
+#include <mneu/core/sysinfo.hpp>
+#include <mneu/optim/adam.hpp>
 
 namespace mneu::optim {
 

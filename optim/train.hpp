@@ -11,9 +11,9 @@
 #include <functional>
 #include <string>
 
-#include "field/dataset.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
 
 namespace mneu::optim {
 

@@ -6,7 +6,7 @@
 // parameter requires gradients again (the state a model starts in).
 #include <string>
 
-#include "field/model.hpp"
+#include <mneu/field/model.hpp>
 
 namespace mneu::optim {
 

@@ -17,7 +17,7 @@ all=0
 args=()
 for a in "$@"; do if [ "$a" = "--all" ]; then all=1; else args+=("$a"); fi; done
 source tools/san_config.sh
-targets=(test_core test_autodiff test_field test_mesh test_octree test_optim test_tools mneu_cli)
+targets=(test_core test_autodiff test_mesh test_octree test_field test_extract test_optim test_tools mneu_cli)
 if [ $all = 0 ]; then
   MNEU_TEST_EXCLUDE="$(grep -v '^#' tools/san_exclude.txt | grep -v '^[[:space:]]*$' | paste -sd';')"
   export MNEU_TEST_EXCLUDE

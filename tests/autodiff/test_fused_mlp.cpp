@@ -3,10 +3,10 @@
 #include <cstring>
 #include <random>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/fused_mlp.hpp"
-#include "autodiff/ops.hpp"
-#include "core/parallel.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace test_fused_mlp {  // each test file in its own namespace: the suites are unity builds
 

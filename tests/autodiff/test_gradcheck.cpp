@@ -3,9 +3,9 @@
 #include <cmath>
 #include <cstring>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/gradcheck.hpp"
-#include "autodiff/ops.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/gradcheck.hpp>
+#include <mneu/autodiff/ops.hpp>
 
 namespace test_gradcheck {  // each test file in its own namespace: the suites are unity builds
 

@@ -1,11 +1,11 @@
 // Checked numerics (autodiff/numerics.hpp): the first op producing NaN/Inf is named with its inputs.
 #include <doctest/doctest.h>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/fused_mlp.hpp"
-#include "autodiff/numerics.hpp"
-#include "autodiff/ops.hpp"
-#include "autodiff/params.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/numerics.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/autodiff/params.hpp>
 
 namespace test_numerics {  // each test file in its own namespace: the suites are unity builds
 

@@ -2,9 +2,9 @@
 
 #include <cmath>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "autodiff/trace.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/autodiff/trace.hpp>
 
 namespace test_trace {  // each test file in its own namespace: the suites are unity builds
 

@@ -11,9 +11,9 @@
 #include <ImfRgbaFile.h>
 #include <zlib.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/image.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/image.hpp>
 
 namespace test_image {  // each test file in its own namespace: the suites are unity builds
 

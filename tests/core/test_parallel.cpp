@@ -1,6 +1,6 @@
 #include <doctest/doctest.h>
 #include <vector>
-#include "core/parallel.hpp"
+#include <mneu/core/parallel.hpp>
 
 namespace test_parallel {  // each test file in its own namespace: the suites are unity builds
 

@@ -6,13 +6,13 @@
 
 #include <filesystem>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/image.hpp"
-#include "core/npy.hpp"
-#include "core/pickle.hpp"
-#include "core/safetensors.hpp"
-#include "core/torch_checkpoint.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/image.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/core/pickle.hpp>
+#include <mneu/core/safetensors.hpp>
+#include <mneu/core/torch_checkpoint.hpp>
 #include "regress_util.hpp"
 
 namespace test_regress {  // each test file in its own namespace: the suites are unity builds

@@ -8,9 +8,9 @@
 #include <unistd.h>
 #include <vector>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/safetensors.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/safetensors.hpp>
 
 namespace test_safetensors {  // each test file in its own namespace: the suites are unity builds
 

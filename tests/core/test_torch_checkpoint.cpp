@@ -7,11 +7,11 @@
 #include <functional>
 #include <nlohmann/json.hpp>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/pickle.hpp"
-#include "core/torch_checkpoint.hpp"
-#include "core/zip.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/pickle.hpp>
+#include <mneu/core/torch_checkpoint.hpp>
+#include <mneu/core/zip.hpp>
 
 namespace test_torch_checkpoint {  // each test file in its own namespace: the suites are unity builds
 

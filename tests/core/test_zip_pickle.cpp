@@ -5,10 +5,10 @@
 #include <functional>
 #include <zlib.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/pickle.hpp"
-#include "core/zip.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/pickle.hpp>
+#include <mneu/core/zip.hpp>
 
 namespace test_zip_pickle {  // each test file in its own namespace: the suites are unity builds
 

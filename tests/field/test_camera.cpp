@@ -4,8 +4,8 @@
 #include <cmath>
 #include <numbers>
 
-#include "core/error.hpp"
-#include "field/camera.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/field/camera.hpp>
 
 namespace test_camera {  // each test file in its own namespace: the suites are unity builds
 

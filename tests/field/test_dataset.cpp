@@ -7,9 +7,9 @@
 #include <nlohmann/json.hpp>
 #include <unistd.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "field/dataset.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/field/dataset.hpp>
 
 namespace test_dataset {  // each test file in its own namespace: the suites are unity builds
 

@@ -4,10 +4,10 @@
 
 #include <Eigen/LU>
 
-#include "core/image.hpp"
-#include "core/npy.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
+#include <mneu/core/image.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
 
 namespace test_dataset_neus {  // each test file in its own namespace: the suites are unity builds
 

@@ -8,10 +8,10 @@
 #include <fstream>
 #include <unistd.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "core/safetensors.hpp"
-#include "field/model.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/safetensors.hpp>
+#include <mneu/field/model.hpp>
 
 namespace test_model_io {  // each test file in its own namespace: the suites are unity builds
 

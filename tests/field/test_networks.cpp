@@ -10,11 +10,11 @@
 #include <map>
 #include <numbers>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "core/npy.hpp"
-#include "core/parallel.hpp"
-#include "field/model.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/model.hpp>
 
 namespace test_networks {  // each test file in its own namespace: the suites are unity builds
 

@@ -8,9 +8,9 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
-#include "core/atomic_file.hpp"
-#include "field/dataset.hpp"
-#include "field/model.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
 #include "regress_util.hpp"
 
 namespace test_regress {  // each test file in its own namespace: the suites are unity builds

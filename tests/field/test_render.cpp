@@ -11,13 +11,13 @@
 #include <limits>
 #include <map>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "core/npy.hpp"
-#include "core/parallel.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
 
 namespace test_render {  // each test file in its own namespace: the suites are unity builds
 

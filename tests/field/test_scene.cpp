@@ -4,8 +4,8 @@
 #include <cstring>
 #include <random>
 
-#include "core/parallel.hpp"
-#include "field/scene.hpp"
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/scene.hpp>
 
 namespace test_scene {  // each test file in its own namespace: the suites are unity builds
 

@@ -3,9 +3,9 @@
 // configuration of mneu model files.
 #include <nlohmann/json.hpp>
 
-#include "field/dataset.hpp"
-#include "field/model.hpp"
-#include "tests/fuzz/fuzz_util.hpp"
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include "fuzz_util.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const auto text = mneu::fuzz::as_view(data, size);

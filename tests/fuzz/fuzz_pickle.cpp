@@ -1,7 +1,7 @@
 // libFuzzer target: the restricted unpickler alone (opcodes, memo, globals, nesting limits), which a
 // checkpoint reaches only behind a valid zip.
-#include "core/pickle.hpp"
-#include "tests/fuzz/fuzz_util.hpp"
+#include <mneu/core/pickle.hpp>
+#include "fuzz_util.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   return mneu::fuzz::fuzz_guard([&] {

@@ -1,7 +1,7 @@
 // libFuzzer target: an official NeuS checkpoint (zip archive + restricted pickle + tensor storages)
 // imported as a model, as `mneu import` and every model argument do.
-#include "field/model.hpp"
-#include "tests/fuzz/fuzz_util.hpp"
+#include <mneu/field/model.hpp>
+#include "fuzz_util.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   return mneu::fuzz::fuzz_guard([&] {

@@ -1,8 +1,8 @@
 // libFuzzer target: safetensors files, parsed and then loaded as an mneu model (its config JSON in the
 // metadata, tensor names, shapes and dtypes checked against it).
-#include "core/safetensors.hpp"
-#include "field/model.hpp"
-#include "tests/fuzz/fuzz_util.hpp"
+#include <mneu/core/safetensors.hpp>
+#include <mneu/field/model.hpp>
+#include "fuzz_util.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const auto bytes = mneu::fuzz::as_view(data, size);

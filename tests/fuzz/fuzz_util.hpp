@@ -15,7 +15,7 @@
 #include <string>
 #include <string_view>
 
-#include "core/error.hpp"
+#include <mneu/core/error.hpp>
 
 namespace mneu::fuzz {
 

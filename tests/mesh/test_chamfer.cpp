@@ -6,14 +6,14 @@
 #include <random>
 #include <vector>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/fused_mlp.hpp"
-#include "autodiff/gradcheck.hpp"
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "mesh/chamfer.hpp"
-#include "mesh/kdtree.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/gradcheck.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/mesh/chamfer.hpp>
+#include <mneu/mesh/kdtree.hpp>
 
 namespace test_chamfer {  // each test file in its own namespace: the suites are unity builds
 

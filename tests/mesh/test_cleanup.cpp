@@ -4,10 +4,10 @@
 #include <set>
 #include <tuple>
 
-#include "mesh/cleanup.hpp"
-#include "mesh/grid.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/topology.hpp"
+#include <mneu/mesh/cleanup.hpp>
+#include <mneu/mesh/grid.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/topology.hpp>
 
 namespace test_cleanup {  // each test file in its own namespace: the suites are unity builds
 

@@ -10,11 +10,11 @@
 #include <set>
 #include <vector>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "mesh/edit_match.hpp"
-#include "mesh/mesh.hpp"
-#include "mesh/sample.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/mesh/edit_match.hpp>
+#include <mneu/mesh/mesh.hpp>
+#include <mneu/mesh/sample.hpp>
 
 namespace test_edit_match {  // each test file in its own namespace: the suites are unity builds
 

@@ -11,11 +11,11 @@
 
 #include <Eigen/Dense>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "mesh/grid.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/topology.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/mesh/grid.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/topology.hpp>
 
 namespace test_marching_tets {  // each test file in its own namespace: the suites are unity builds
 

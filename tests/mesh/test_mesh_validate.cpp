@@ -9,9 +9,9 @@
 
 #include <unistd.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace test_mesh_validate {  // each test file in its own namespace: the suites are unity builds
 

@@ -15,10 +15,10 @@
 
 #include <unistd.h>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "mesh/mesh.hpp"
-#include "mesh/ply.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/mesh/mesh.hpp>
+#include <mneu/mesh/ply.hpp>
 
 namespace test_ply {  // each test file in its own namespace: the suites are unity builds
 

@@ -2,9 +2,9 @@
 // limits: huge counts, out-of-range indices, truncated bodies) under tests/data/regress/{ply,obj}/.
 #include <doctest/doctest.h>
 
-#include "core/atomic_file.hpp"
-#include "mesh/obj.hpp"
-#include "mesh/ply.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/mesh/obj.hpp>
+#include <mneu/mesh/ply.hpp>
 #include "regress_util.hpp"
 
 namespace test_regress {  // each test file in its own namespace: the suites are unity builds

@@ -13,12 +13,12 @@
 
 #include <Eigen/Dense>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/topology.hpp"
-#include "octree/octree.hpp"
-#include "octree/octree_tets.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/topology.hpp>
+#include <mneu/octree/octree.hpp>
+#include <mneu/octree/octree_tets.hpp>
 
 namespace test_octree {  // each test file in its own namespace: the suites are unity builds
 

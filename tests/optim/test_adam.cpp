@@ -3,9 +3,9 @@
 #include <cmath>
 #include <random>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "optim/adam.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/optim/adam.hpp>
 
 namespace test_adam {  // each test file in its own namespace: the suites are unity builds
 

@@ -1,11 +1,11 @@
 #include <doctest/doctest.h>
 
-#include "field/camera.hpp"
-#include "mesh/colour_extraction.hpp"
-#include "mesh/extract.hpp"
-#include "optim/colour_edit.hpp"
-#include "autodiff/var.hpp"
-#include "field/render.hpp"
+#include <mneu/field/camera.hpp>
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/optim/colour_edit.hpp>
+#include <mneu/autodiff/var.hpp>
+#include <mneu/field/render.hpp>
 
 namespace test_colour_edit {  // each test file in its own namespace: the suites are unity builds
 

@@ -1,6 +1,6 @@
 #include <doctest/doctest.h>
 
-#include "optim/fit_scene.hpp"
+#include <mneu/optim/fit_scene.hpp>
 
 namespace test_fit_scene {  // each test file in its own namespace: the suites are unity builds
 

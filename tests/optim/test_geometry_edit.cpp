@@ -1,9 +1,9 @@
 #include <doctest/doctest.h>
 
-#include "mesh/edit_match.hpp"
-#include "mesh/grid.hpp"
-#include "mesh/marching_tets.hpp"
-#include "optim/geometry_edit.hpp"
+#include <mneu/mesh/edit_match.hpp>
+#include <mneu/mesh/grid.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/optim/geometry_edit.hpp>
 
 namespace test_geometry_edit {  // each test file in its own namespace: the suites are unity builds
 

@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "optim/metrics.hpp"
+#include <mneu/optim/metrics.hpp>
 
 namespace test_metrics {  // each test file in its own namespace: the suites are unity builds
 

@@ -2,17 +2,17 @@
 
 #include <filesystem>
 
-#include "field/camera.hpp"
-#include "field/scene.hpp"
-#include "mesh/colour_extraction.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/grid.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/topology.hpp"
-#include "optim/colour_edit.hpp"
-#include "optim/geometry_edit.hpp"
-#include "optim/metrics.hpp"
-#include "optim/scripted_edits.hpp"
+#include <mneu/field/camera.hpp>
+#include <mneu/field/scene.hpp>
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/grid.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/topology.hpp>
+#include <mneu/optim/colour_edit.hpp>
+#include <mneu/optim/geometry_edit.hpp>
+#include <mneu/optim/metrics.hpp>
+#include <mneu/optim/scripted_edits.hpp>
 
 namespace test_scripted_edits {  // each test file in its own namespace: the suites are unity builds
 

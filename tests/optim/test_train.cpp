@@ -3,9 +3,9 @@
 #include <cstring>
 #include <filesystem>
 
-#include "core/parallel.hpp"
-#include "field/scene.hpp"
-#include "optim/train.hpp"
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/scene.hpp>
+#include <mneu/optim/train.hpp>
 
 namespace test_train {  // each test file in its own namespace: the suites are unity builds
 

@@ -5,11 +5,11 @@
 #include <filesystem>
 #include <limits>
 
-#include "autodiff/numerics.hpp"
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "field/scene.hpp"
-#include "optim/train.hpp"
+#include <mneu/autodiff/numerics.hpp>
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/field/scene.hpp>
+#include <mneu/optim/train.hpp>
 
 namespace test_train_divergence {  // each test file in its own namespace: the suites are unity builds
 

@@ -7,8 +7,8 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
-#include "core/atomic_file.hpp"
-#include "core/npy.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/npy.hpp>
 
 namespace test_cli_batch {  // each test file in its own namespace: the suites are unity builds
 

@@ -6,9 +6,9 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
-#include "core/atomic_file.hpp"
-#include "core/npy.hpp"
-#include "mesh/ply.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/mesh/ply.hpp>
 
 namespace test_cli_config {  // each test file in its own namespace: the suites are unity builds
 

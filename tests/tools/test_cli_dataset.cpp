@@ -9,11 +9,11 @@
 #include <map>
 
 #include "cli_util.hpp"
-#include "core/image.hpp"
-#include "core/npy.hpp"
-#include "core/atomic_file.hpp"
-#include "field/camera.hpp"
-#include "field/model.hpp"
+#include <mneu/core/image.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/model.hpp>
 
 namespace test_cli_dataset {  // each test file in its own namespace: the suites are unity builds
 

@@ -6,9 +6,9 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
-#include "field/model.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/field/model.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace test_cli_edit {  // each test file in its own namespace: the suites are unity builds
 

@@ -4,9 +4,9 @@
 #include <fstream>
 
 #include "cli_util.hpp"
-#include "core/npy.hpp"
-#include "mesh/ply.hpp"
-#include "mesh/topology.hpp"
+#include <mneu/core/npy.hpp>
+#include <mneu/mesh/ply.hpp>
+#include <mneu/mesh/topology.hpp>
 
 namespace test_cli_extract {  // each test file in its own namespace: the suites are unity builds
 

@@ -9,8 +9,8 @@
 #include <fstream>
 
 #include "cli_util.hpp"
-#include "core/atomic_file.hpp"
-#include "core/npy.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/npy.hpp>
 
 namespace test_cli_force {  // each test file in its own namespace: the suites are unity builds
 

@@ -9,8 +9,8 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
-#include "core/atomic_file.hpp"
-#include "mesh/ply.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/mesh/ply.hpp>
 
 namespace test_cli_grad {  // each test file in its own namespace: the suites are unity builds
 

@@ -13,11 +13,11 @@
 #include <unistd.h>
 
 #include "cli_util.hpp"
-#include "core/atomic_file.hpp"
-#include "core/image.hpp"
-#include "core/npy.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/image.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
 
 namespace test_cli_model {  // each test file in its own namespace: the suites are unity builds
 

@@ -8,9 +8,9 @@
 #include <Eigen/Geometry>
 
 #include "cli_util.hpp"
-#include "core/image.hpp"
-#include "mesh/mesh.hpp"
-#include "mesh/ply.hpp"
+#include <mneu/core/image.hpp>
+#include <mneu/mesh/mesh.hpp>
+#include <mneu/mesh/ply.hpp>
 
 namespace test_cli_motion {  // each test file in its own namespace: the suites are unity builds
 

@@ -6,7 +6,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "tests/tools/cli_util.hpp"
+#include "cli_util.hpp"
 
 namespace test_cli_train {  // each test file in its own namespace: the suites are unity builds
 

@@ -1,4 +1,4 @@
-// CLI checks of meshes in the user's world (issue 8): world coordinates from a NeuS-format dataset's
+// CLI checks of meshes in the user's world: world coordinates from a NeuS-format dataset's
 // scale_mat through an edit round trip, --up axis conventions, clean-up options and bad input.
 #include <doctest/doctest.h>
 
@@ -7,13 +7,13 @@
 #include <map>
 
 #include "cli_util.hpp"
-#include "core/image.hpp"
-#include "core/npy.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
-#include "field/model.hpp"
-#include "mesh/ply.hpp"
-#include "mesh/topology.hpp"
+#include <mneu/core/image.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/mesh/ply.hpp>
+#include <mneu/mesh/topology.hpp>
 
 namespace test_cli_world {  // each test file in its own namespace: the suites are unity builds
 

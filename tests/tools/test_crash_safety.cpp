@@ -15,9 +15,9 @@
 #include <thread>
 
 #include "cli_util.hpp"
-#include "core/atomic_file.hpp"
-#include "core/safetensors.hpp"
-#include "field/model.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/safetensors.hpp>
+#include <mneu/field/model.hpp>
 
 namespace test_crash_safety {  // each test file in its own namespace: the suites are unity builds
 

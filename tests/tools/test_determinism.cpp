@@ -8,8 +8,8 @@
 #include <filesystem>
 
 #include "cli_util.hpp"
-#include "core/atomic_file.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace test_determinism {  // each test file in its own namespace: the suites are unity builds
 

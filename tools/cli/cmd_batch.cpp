@@ -31,9 +31,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "tools/cli/common.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/core/error.hpp>
+#include "common.hpp"
 
 namespace mneu::cli {
 namespace batch_cmd {  // named: the CLI is a unity build

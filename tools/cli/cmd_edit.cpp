@@ -8,19 +8,19 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/atomic_file.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
-#include "field/model.hpp"
-#include "mesh/edit_match.hpp"
-#include "mesh/ply.hpp"
-#include "mesh/space.hpp"
-#include "optim/colour_edit.hpp"
-#include "optim/geometry_edit.hpp"
-#include "optim/metrics.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/io_util.hpp"
-#include "tools/cli/progress.hpp"
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/mesh/edit_match.hpp>
+#include <mneu/mesh/ply.hpp>
+#include <mneu/extract/space.hpp>
+#include <mneu/optim/colour_edit.hpp>
+#include <mneu/optim/geometry_edit.hpp>
+#include <mneu/optim/metrics.hpp>
+#include "common.hpp"
+#include "io_util.hpp"
+#include "progress.hpp"
 
 namespace mneu::cli {
 namespace edit_cmd {  // named: the CLI is a unity build

@@ -4,24 +4,24 @@
 #include <optional>
 #include <sstream>
 
-#include "core/npy.hpp"
-#include "field/model.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
-#include "mesh/cleanup.hpp"
-#include "mesh/colour_extraction.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/highres.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/mesh.hpp"
-#include "mesh/ply.hpp"
-#include "mesh/space.hpp"
-#include "mesh/topology.hpp"
-#include "octree/octree.hpp"
-#include "octree/octree_tets.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/io_util.hpp"
-#include "tools/cli/progress.hpp"
+#include <mneu/core/npy.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
+#include <mneu/mesh/cleanup.hpp>
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/extract/highres.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/mesh.hpp>
+#include <mneu/mesh/ply.hpp>
+#include <mneu/extract/space.hpp>
+#include <mneu/mesh/topology.hpp>
+#include <mneu/octree/octree.hpp>
+#include <mneu/octree/octree_tets.hpp>
+#include "common.hpp"
+#include "io_util.hpp"
+#include "progress.hpp"
 
 namespace mneu::cli {
 namespace extract_cmd {  // named: the CLI is a unity build
@@ -156,7 +156,7 @@ int run(const Opts& o, const Globals& g) {
                 o.octree_depth, o.octree_k, o.octree_band, (long long)st.leaves, (long long)st.nodes, (long long)st.tets,
                 (long long)std::pow((1LL << o.octree_depth) + 1, 3));
   } else if (model && !o.full) {
-    // Without --full: mesh/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
+    // Without --full: extract/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
     // coarse step 4 (the default up to res 1024) the same mesh as the banded evaluation gave.
     Progress pr("evaluate + marching tets", 1, g.quiet);
     HighresOptions ho;
@@ -207,7 +207,7 @@ int run(const Opts& o, const Globals& g) {
     for (float v : ce.views) unseen += v == 0;
     pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
   }
-  // The comments record space, scale_mat and up (mesh/space.hpp), so edit/motion/grad map it back.
+  // The comments record space, scale_mat and up (extract/space.hpp), so edit/motion/grad map it back.
   to_file_frame(m, o.space, S, up);
   write_mesh(o.out, m);
   const TopologyReport t = topology_report(m.V, m.F);
@@ -238,7 +238,7 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_option("--space", o->space, "coordinates of the written mesh: world (the model's scale_mat) or neus")
                    ->capture_default_str()->check(CLI::IsMember({"world", "neus"}));
                sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface (default: "
-                            "mesh/highres.hpp, slab by slab in bounded memory)");
+                            "extract/highres.hpp, slab by slab in bounded memory)");
                sub.add_option("--coarse-step", o->coarse_step, "without --full: fine cells per coarse cell (0: 4 up to res 1024, 8 above)")
                    ->capture_default_str()->check(CLI::Range(0, 64));
                sub.add_option("--up", o->up, "axis convention of the written mesh: z (Blender PLY, the scene's world) or y "

@@ -28,26 +28,26 @@
 #include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "autodiff/trace.hpp"
-#include "core/atomic_file.hpp"
-#include "field/camera.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
-#include "mesh/chamfer.hpp"
-#include "mesh/colour_extraction.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/kdtree.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/ply.hpp"
-#include "mesh/sample.hpp"
-#include "mesh/space.hpp"
-#include "optim/train_only.hpp"
-#include "octree/octree.hpp"
-#include "octree/octree_tets.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/io_util.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/autodiff/trace.hpp>
+#include <mneu/core/atomic_file.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include <mneu/mesh/chamfer.hpp>
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/kdtree.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/ply.hpp>
+#include <mneu/mesh/sample.hpp>
+#include <mneu/extract/space.hpp>
+#include <mneu/optim/train_only.hpp>
+#include <mneu/octree/octree.hpp>
+#include <mneu/octree/octree_tets.hpp>
+#include "common.hpp"
+#include "io_util.hpp"
 
 namespace mneu::cli {
 namespace grad_cmd {  // named: the CLI is a unity build

@@ -1,9 +1,9 @@
 // mneu gradcheck: finite-difference checks of every op, first and second order.
 #include <cstdio>
 
-#include "autodiff/gradcheck.hpp"
-#include "core/error.hpp"
-#include "tools/cli/common.hpp"
+#include <mneu/autodiff/gradcheck.hpp>
+#include <mneu/core/error.hpp>
+#include "common.hpp"
 
 namespace mneu::cli {
 namespace gradcheck_cmd {  // named: the CLI is a unity build

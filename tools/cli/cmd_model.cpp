@@ -11,11 +11,11 @@
 #include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
-#include "core/error.hpp"
-#include "core/npy.hpp"
-#include "field/model.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/io_util.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/field/model.hpp>
+#include "common.hpp"
+#include "io_util.hpp"
 
 namespace mneu::cli {
 

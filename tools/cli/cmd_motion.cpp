@@ -1,11 +1,11 @@
-// mneu motion: render a model in a new pose given by a posed copy of its mesh (issue 6), by bending rays
-// through the warp of mesh/motion.hpp; no retraining.
+// mneu motion: render a model in a new pose given by a posed copy of its mesh, by bending rays
+// through the warp of extract/motion.hpp; no retraining.
 //
 //   mneu motion MODEL --source source.ply --target posed.ply (--orbit K | --dataset DIR) -o DIR
 //       -> DIR/view_NNN.png
 //   mneu motion MODEL --source source.ply --sequence 'posed_*.ply' (--orbit K | --dataset DIR) -o DIR
 //       -> DIR/frame_NNNN/view_NNN.png, one frame per posed mesh in sorted name order
-// Meshes are read in the space their PLY comments name (mesh/space.hpp), so the world-space mesh of
+// Meshes are read in the space their PLY comments name (extract/space.hpp), so the world-space mesh of
 // `mneu extract` posed in Blender works; a posed mesh whose file lost mneu's comments (Blender's
 // exporter drops them) is taken to be in the source mesh's space. Every input is read and checked,
 // and every output name checked, before the first image is written.
@@ -15,18 +15,18 @@
 #include <cstdio>
 #include <filesystem>
 
-#include "core/error.hpp"
-#include "core/image.hpp"
-#include "core/sysinfo.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
-#include "mesh/motion.hpp"
-#include "mesh/space.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/io_util.hpp"
-#include "tools/cli/render_util.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/image.hpp>
+#include <mneu/core/sysinfo.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include <mneu/extract/motion.hpp>
+#include <mneu/extract/space.hpp>
+#include "common.hpp"
+#include "io_util.hpp"
+#include "render_util.hpp"
 
 namespace mneu::cli {
 namespace motion_cmd {  // named: the CLI is a unity build

@@ -14,17 +14,17 @@
 #include <filesystem>
 #include <optional>
 
-#include "core/error.hpp"
-#include "core/image.hpp"
-#include "core/npy.hpp"
-#include "core/sysinfo.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/io_util.hpp"
-#include "tools/cli/render_util.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/image.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/core/sysinfo.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include "common.hpp"
+#include "io_util.hpp"
+#include "render_util.hpp"
 
 namespace mneu::cli {
 

@@ -2,14 +2,14 @@
 #include <cstdio>
 #include <filesystem>
 
-#include "field/dataset.hpp"
-#include "field/model.hpp"
-#include "field/scene.hpp"
-#include "optim/train.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/io_util.hpp"
-#include "tools/cli/progress.hpp"
-#include "tools/cli/train_util.hpp"
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/scene.hpp>
+#include <mneu/optim/train.hpp>
+#include "common.hpp"
+#include "io_util.hpp"
+#include "progress.hpp"
+#include "train_util.hpp"
 
 namespace mneu::cli {
 namespace train_cmd {  // named: the CLI is a unity build

@@ -1,4 +1,4 @@
-#include "tools/cli/config.hpp"
+#include "config.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -14,7 +14,7 @@
 #include <sstream>
 #include <thread>
 
-#include "core/error.hpp"
+#include <mneu/core/error.hpp>
 
 namespace mneu::cli {
 

@@ -7,8 +7,8 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "field/model.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/field/model.hpp>
 
 namespace mneu::cli {
 

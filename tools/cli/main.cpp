@@ -8,13 +8,13 @@
 #include <map>
 #include <memory>
 
-#include "autodiff/numerics.hpp"
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "core/atomic_file.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/config.hpp"
-#include "tools/cli/progress.hpp"
+#include <mneu/autodiff/numerics.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/core/atomic_file.hpp>
+#include "common.hpp"
+#include "config.hpp"
+#include "progress.hpp"
 
 namespace mneu::cli {
 std::vector<Command>& registry() {

@@ -5,7 +5,7 @@
 #include <string>
 #include <unistd.h>
 
-#include "core/sysinfo.hpp"
+#include <mneu/core/sysinfo.hpp>
 
 namespace mneu::cli {
 

@@ -7,10 +7,10 @@
 #include <string>
 #include <vector>
 
-#include "core/image.hpp"
-#include "core/tensor.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
+#include <mneu/core/image.hpp>
+#include <mneu/core/tensor.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
 
 namespace mneu::cli {
 

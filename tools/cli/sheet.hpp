@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "core/image.hpp"
+#include <mneu/core/image.hpp>
 
 namespace mneu::cli {
 

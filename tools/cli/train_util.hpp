@@ -3,9 +3,9 @@
 // the three train the same model from the same settings (tests/tools/test_cli_train.cpp compares bytes).
 #include <cstdint>
 
-#include "field/dataset.hpp"
-#include "field/scene.hpp"
-#include "optim/train.hpp"
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/scene.hpp>
+#include <mneu/optim/train.hpp>
 
 namespace mneu::cli {
 

@@ -6,13 +6,13 @@
 #include <exception>
 #include <string>
 
-#include "core/error.hpp"
-#include "field/model.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/mesh.hpp"
-#include "mesh/ply.hpp"
-#include "optim/geometry_edit.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/mesh.hpp>
+#include <mneu/mesh/ply.hpp>
+#include <mneu/optim/geometry_edit.hpp>
 
 int main(int argc, char** argv) {
   if (argc < 2) {

@@ -1,5 +1,5 @@
 #pragma once
-// mesh/colour_extraction.hpp: vertex colours by volume rendering (paper Sec. 3.3, "Differentiable Color
+// extract/colour_extraction.hpp: vertex colours by volume rendering (paper Sec. 3.3, "Differentiable Color
 // Extraction").
 //
 // For vertex p and camera centre o, with d = (p - o) / |p - o|:
@@ -10,10 +10,10 @@
 // that pass all tests. Vertices no camera sees get the fallback colour (neutral grey 0.5) and views = 0.
 #include <vector>
 
-#include "field/camera.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
-#include "mesh/frozen_density.hpp"
+#include <mneu/field/camera.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include <mneu/field/frozen_density.hpp>
 
 namespace mneu {
 
@@ -45,7 +45,7 @@ ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, con
 // The colours of the visible pairs averaged per vertex, as a taped #V x 3 function (vertices no pair
 // sees get the constant fallback). Two paths:
 //  - vertex_colours_frozen: through the frozen-density cache fr = freeze_rays(model, vp.rays, ...)
-//    (mesh/frozen_density.hpp). A function of the COLOUR NETWORK ONLY; cheap per step (only the colour
+//    (field/frozen_density.hpp). A function of the COLOUR NETWORK ONLY; cheap per step (only the colour
 //    network runs, on the kept samples). Equals the full path within fr.dropped per pair. Colour
 //    editing uses this one.
 //  - vertex_colours_taped: through render_rays_train on vp.rays. A function of EVERY network: the colour

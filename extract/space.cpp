@@ -1,9 +1,9 @@
-#include "mesh/space.hpp"
+#include <mneu/extract/space.hpp>
 
 #include <Eigen/LU>
 #include <sstream>
 
-#include "core/error.hpp"
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -5,8 +5,8 @@
 
 #include <Eigen/Geometry>
 
-#include "mesh/ply.hpp"
-#include "mesh/space.hpp"
+#include <mneu/mesh/ply.hpp>
+#include <mneu/extract/space.hpp>
 
 namespace test_space {  // each test file in its own namespace: the suites are unity builds
 

@@ -1,5 +1,5 @@
 #pragma once
-// mesh/raster.hpp: a small z-buffer rasterizer for looking at meshes (the demo's contact sheet, tests).
+// extract/raster.hpp: a small z-buffer rasterizer for looking at meshes (the demo's contact sheet, tests).
 //
 // Pixel convention as field/camera.hpp: pixel (px, py) samples the ray through (px, py) itself, so a
 // rasterized mesh lines up with a volume render from the same camera. Triangles are drawn from both sides;
@@ -9,9 +9,9 @@
 // owned by one task).
 #include <array>
 
-#include "core/image.hpp"
-#include "field/camera.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/core/image.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 

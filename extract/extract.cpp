@@ -1,8 +1,8 @@
-#include "mesh/extract.hpp"
+#include <mneu/extract/extract.hpp>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

@@ -1,5 +1,5 @@
 #pragma once
-// mesh/space.hpp: meshes in the scene's world or in NeuS space, and in z-up or y-up axes.
+// extract/space.hpp: meshes in the scene's world or in NeuS space, and in z-up or y-up axes.
 //
 // A model's scale_mat maps NeuS space (the object inside the unit sphere) to world:
 // x_world = scale_mat * [x_neus; 1]. The scene's world is taken to be z-up (Blender's convention; Blender's
@@ -17,8 +17,8 @@
 
 #include <Eigen/Core>
 
-#include "field/model.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/field/model.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 

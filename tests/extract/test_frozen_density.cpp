@@ -1,13 +1,13 @@
 #include <doctest/doctest.h>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/ops.hpp"
-#include "core/parallel.hpp"
-#include "field/camera.hpp"
-#include "mesh/colour_extraction.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/frozen_density.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/field/frozen_density.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace test_frozen_density {  // each test file in its own namespace: the suites are unity builds
 

@@ -1,5 +1,5 @@
 #pragma once
-// mesh/motion.hpp: mesh-guided object motion (issue 6). From a source mesh (what `mneu extract` wrote)
+// extract/motion.hpp: mesh-guided object motion. From a source mesh (what `mneu extract` wrote)
 // and a posed copy of it with the same vertices and faces (moved in Blender by an armature, a lattice,
 // sculpting), a warp W: posed space -> source space with its Jacobian, for rendering the NeuS field in
 // the new pose by bending rays (field/warp.hpp, RenderOptions::warp).
@@ -43,8 +43,8 @@
 #include <Eigen/Core>
 #include <memory>
 
-#include "field/warp.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/field/warp.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 

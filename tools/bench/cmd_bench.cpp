@@ -8,15 +8,15 @@
 
 #include <nlohmann/json.hpp>
 
-#include "autodiff/backward.hpp"
-#include "autodiff/fused_mlp.hpp"
-#include "autodiff/ops.hpp"
-#include "core/parallel.hpp"
-#include "core/sysinfo.hpp"
-#include "field/model.hpp"
-#include "mesh/chamfer.hpp"
-#include "mesh/extract.hpp"
-#include "tools/cli/common.hpp"
+#include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/core/sysinfo.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/mesh/chamfer.hpp>
+#include <mneu/extract/extract.hpp>
+#include "../cli/common.hpp"
 
 namespace mneu::cli {
 namespace bench_cmd {  // named: the CLI is a unity build
@@ -215,7 +215,7 @@ RegisterBench reg_extract("extract", "reference network: grid evaluation, marchi
                             auto eo = std::make_shared<ExtractOpts>();
                             ex.add_option("--res", eo->res, "grid resolutions")->capture_default_str();
                             ex.add_flag("--json", eo->json, "print JSON");
-                            ex.add_flag("--full", eo->full, "evaluate every grid node (default: the narrow band, mesh/extract.hpp)");
+                            ex.add_flag("--full", eo->full, "evaluate every grid node (default: the narrow band, extract/extract.hpp)");
                             return [eo, &g]() { return bench_extract(*eo, g); };
                           });
 

@@ -1,7 +1,7 @@
-#include "mesh/colour_extraction.hpp"
+#include <mneu/extract/colour_extraction.hpp>
 
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
 
 namespace mneu {
 

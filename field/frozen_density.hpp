@@ -1,5 +1,5 @@
 #pragma once
-// mesh/frozen_density.hpp: the frozen-density fast path of colour editing (DESIGN.md "Frozen density
+// field/frozen_density.hpp: the frozen-density fast path of colour editing (DESIGN.md "Frozen density
 // means cached rays").
 //
 // While only the colour network trains, everything a NeuS render computes from the SDF network, the
@@ -21,10 +21,10 @@
 #include <cstdint>
 #include <vector>
 
-#include "autodiff/var.hpp"
-#include "core/tensor.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
+#include <mneu/autodiff/var.hpp>
+#include <mneu/core/tensor.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
 
 namespace mneu {
 

@@ -1,6 +1,6 @@
-// mesh/raster.cpp: see raster.hpp. Triangles are projected with Camera::project, binned per fixed row
+// extract/raster.cpp: see raster.hpp. Triangles are projected with Camera::project, binned per fixed row
 // chunk, and each chunk keeps its own z-buffer rows, so the image does not depend on the thread count.
-#include "mesh/raster.hpp"
+#include <mneu/extract/raster.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -8,7 +8,7 @@
 
 #include <Eigen/Geometry>  // cross() (added by "motion": test_mesh did not link without it)
 
-#include "core/parallel.hpp"
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

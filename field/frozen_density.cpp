@@ -1,16 +1,16 @@
-// mesh/frozen_density.cpp: cached rays for colour editing. The per-sample equations repeat those of
+// field/frozen_density.cpp: cached rays for colour editing. The per-sample equations repeat those of
 // field/render.cpp (render_rays) line for line, so that with min_weight = 0 the cached colour equals the
 // renderer's to rounding; tests/mesh/test_frozen_density.cpp holds the two together.
-#include "mesh/frozen_density.hpp"
+#include <mneu/field/frozen_density.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <numeric>
 
-#include "autodiff/ops.hpp"
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "field/ray_samples.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/ray_samples.hpp>
 
 namespace mneu {
 

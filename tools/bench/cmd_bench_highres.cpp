@@ -1,4 +1,4 @@
-// mneu bench highres: high-resolution extraction in bounded memory (mesh/highres.hpp) on the reference
+// mneu bench highres: high-resolution extraction in bounded memory (extract/highres.hpp) on the reference
 // network (NeuS 8 x 256, geometric init) or a given model: time, nodes evaluated, peak RSS, and a
 // watertightness check of the result, per resolution.
 #include <algorithm>
@@ -7,11 +7,11 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/sysinfo.hpp"
-#include "field/model.hpp"
-#include "mesh/highres.hpp"
-#include "mesh/topology.hpp"
-#include "tools/cli/common.hpp"
+#include <mneu/core/sysinfo.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/extract/highres.hpp>
+#include <mneu/mesh/topology.hpp>
+#include "../cli/common.hpp"
 
 namespace mneu::cli {
 namespace bench_highres_cmd {  // named: the CLI is a unity build

@@ -1,5 +1,5 @@
-// mesh/highres.cpp: slab-by-slab marching tetrahedra on the active coarse cells (see highres.hpp).
-#include "mesh/highres.hpp"
+// extract/highres.cpp: slab-by-slab marching tetrahedra on the active coarse cells (see highres.hpp).
+#include <mneu/extract/highres.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -7,8 +7,8 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
 
 namespace mneu {
 

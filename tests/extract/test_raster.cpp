@@ -1,10 +1,10 @@
-// mesh/raster: coverage, depth order and colour interpolation against hand-computed projections.
+// extract/raster: coverage, depth order and colour interpolation against hand-computed projections.
 #include <doctest/doctest.h>
 
 #include <cmath>
 
-#include "field/camera.hpp"
-#include "mesh/raster.hpp"
+#include <mneu/field/camera.hpp>
+#include <mneu/extract/raster.hpp>
 
 namespace test_raster {  // each test file in its own namespace: the suites are unity builds
 

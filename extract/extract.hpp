@@ -1,5 +1,5 @@
 #pragma once
-// mesh/extract.hpp: the SDF network on a tetrahedral grid, and the way back (paper Sec. 3.2; DESIGN.md
+// extract/extract.hpp: the SDF network on a tetrahedral grid, and the way back (paper Sec. 3.2; DESIGN.md
 // "the grid pipeline is sparse by construction").
 //   1. evaluate_grid / evaluate_nodes: the SDF at every node, inference mode, fixed chunks, no tape.
 //   2. marching_tets (marching_tets.hpp): topology and vertices, outside autodiff.
@@ -10,9 +10,9 @@
 #include <functional>
 #include <vector>
 
-#include "field/model.hpp"
-#include "mesh/grid.hpp"
-#include "mesh/marching_tets.hpp"
+#include <mneu/field/model.hpp>
+#include <mneu/mesh/grid.hpp>
+#include <mneu/mesh/marching_tets.hpp>
 
 namespace mneu {
 

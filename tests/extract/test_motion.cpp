@@ -1,5 +1,5 @@
-// Tests of mesh/motion.hpp (the posed -> source warp) and of rendering by bending (field/render.hpp with
-// RenderOptions::warp): the two checks of issue 6 at low resolution.
+// Tests of extract/motion.hpp (the posed -> source warp) and of rendering by bending (field/render.hpp with
+// RenderOptions::warp): a rigid move of a part and of the whole mesh, at low resolution.
 #include <doctest/doctest.h>
 
 #include <cmath>
@@ -9,16 +9,16 @@
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "field/camera.hpp"
-#include "field/model.hpp"
-#include "field/render.hpp"
-#include "field/scene.hpp"
-#include "mesh/grid.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/motion.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include <mneu/field/scene.hpp>
+#include <mneu/mesh/grid.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/extract/motion.hpp>
 
 namespace test_motion {  // each test file in its own namespace: the suites are unity builds
 
@@ -307,7 +307,7 @@ TEST_CASE("motion warp: meshes of different topology, NaN vertices and empty mes
   CHECK_FALSE(message(src, src).size() > 0);
 }
 
-// ---- rendering by bending: the two checks of issue 6 at 32 x 32 and 48 x 48 ----
+// ---- rendering by bending: a part moved and the whole mesh moved, at 32 x 32 and 48 x 48 ----
 
 namespace {
 

@@ -11,15 +11,15 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/sysinfo.hpp"
-#include "field/camera.hpp"
-#include "field/dataset.hpp"
-#include "field/model.hpp"
-#include "field/scene.hpp"
-#include "optim/train.hpp"
-#include "tools/cli/common.hpp"
-#include "tools/cli/io_util.hpp"
-#include "tools/cli/train_util.hpp"
+#include <mneu/core/sysinfo.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/scene.hpp>
+#include <mneu/optim/train.hpp>
+#include "../cli/common.hpp"
+#include "../cli/io_util.hpp"
+#include "../cli/train_util.hpp"
 
 namespace mneu::cli {
 namespace bench_train_cmd {  // named: the CLI is a unity build

@@ -2,9 +2,9 @@
 
 #include <cmath>
 
-#include "autodiff/ops.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/topology.hpp"
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/topology.hpp>
 
 namespace test_extract {  // each test file in its own namespace: the suites are unity builds
 

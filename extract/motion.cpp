@@ -1,6 +1,6 @@
-// mesh/motion.cpp: the motion warp of mesh/motion.hpp (MLS affine fit, shell blend, ghost test) and the
+// extract/motion.cpp: the motion warp of extract/motion.hpp (MLS affine fit, shell blend, ghost test) and the
 // signed distance to a triangle mesh it relies on.
-#include "mesh/motion.hpp"
+#include <mneu/extract/motion.hpp>
 
 #include <algorithm>
 #include <array>
@@ -11,9 +11,9 @@
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 
-#include "core/error.hpp"
-#include "core/parallel.hpp"
-#include "mesh/kdtree.hpp"
+#include <mneu/core/error.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/mesh/kdtree.hpp>
 
 namespace mneu {
 

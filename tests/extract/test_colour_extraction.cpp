@@ -1,9 +1,9 @@
 #include <doctest/doctest.h>
 
-#include "field/camera.hpp"
-#include "mesh/colour_extraction.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/mesh.hpp"
+#include <mneu/field/camera.hpp>
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace test_colour_extraction {  // each test file in its own namespace: the suites are unity builds
 

@@ -1,11 +1,11 @@
 #pragma once
-// mesh/highres.hpp: marching tetrahedra at high resolution (1024^3, 2048^3) in bounded memory, for the
+// extract/highres.hpp: marching tetrahedra at high resolution (1024^3, 2048^3) in bounded memory, for the
 // non-differentiable export.
 //
 // The fine grid g (n nodes per axis) is never stored. The algorithm:
 //  1. a coarse grid, every `coarse_step`-th fine node per axis (and the last one), is evaluated: C^3 values;
 //  2. a coarse cell is active when its corners' signs differ or some corner has |sdf - s| below
-//     band * (the cell's diagonal): the rule of mesh/extract.hpp's evaluate_grid_banded (same stride, same
+//     band * (the cell's diagonal): the rule of extract/extract.hpp's evaluate_grid_banded (same stride, same
 //     band: same active cells). For an SDF with Lipschitz constant L <= 2 band, no surface passes through
 //     an inactive cell (any point of a cell lies within half a diagonal of a corner), so skipping them
 //     loses nothing; where the field is steeper than that, thin pieces no coarse node sees can be missed
@@ -24,10 +24,10 @@
 #include <cstdint>
 #include <functional>
 
-#include "core/tensor.hpp"
-#include "field/model.hpp"
-#include "mesh/grid.hpp"
-#include "mesh/marching_tets.hpp"
+#include <mneu/core/tensor.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/mesh/grid.hpp>
+#include <mneu/mesh/marching_tets.hpp>
 
 namespace mneu {
 

@@ -1,4 +1,4 @@
-// mneu bench edit: the editing pipeline's figures (issue 5), never run as a test.
+// mneu bench edit: the editing pipeline's figures, never run as a test.
 //  1. Per octree depth (7, 8, 9 by default) on the reference 8 x 256 network (geometric init): time per
 //     geometry-edit iteration (octree nodes evaluated, marching tets, Chamfer, backward, Eikonal, Adam)
 //     and the peak RSS after that depth (peak of the process so far: depths run coarse to fine); and the
@@ -19,21 +19,21 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/sysinfo.hpp"
-#include "field/camera.hpp"
-#include "field/model.hpp"
-#include "field/scene.hpp"
-#include "mesh/colour_extraction.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/grid.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/ply.hpp"
-#include "optim/colour_edit.hpp"
-#include "optim/fit_scene.hpp"
-#include "optim/geometry_edit.hpp"
-#include "optim/metrics.hpp"
-#include "optim/scripted_edits.hpp"
-#include "tools/cli/common.hpp"
+#include <mneu/core/sysinfo.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/scene.hpp>
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/grid.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/ply.hpp>
+#include <mneu/optim/colour_edit.hpp>
+#include <mneu/optim/fit_scene.hpp>
+#include <mneu/optim/geometry_edit.hpp>
+#include <mneu/optim/metrics.hpp>
+#include <mneu/optim/scripted_edits.hpp>
+#include "../cli/common.hpp"
 
 namespace mneu::cli {
 namespace bench_edit_cmd {  // named: the CLI is a unity build

@@ -2,12 +2,12 @@
 
 #include <cmath>
 
-#include "core/parallel.hpp"
-#include "field/model.hpp"
-#include "mesh/extract.hpp"
-#include "mesh/highres.hpp"
-#include "mesh/marching_tets.hpp"
-#include "mesh/topology.hpp"
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/extract/highres.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/topology.hpp>
 
 namespace test_highres {  // each test file in its own namespace: the suites are unity builds
 
