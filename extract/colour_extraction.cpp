@@ -49,7 +49,9 @@ VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tenso
     vp.rays.row(Index(j)) = R.row(keep[j]);
     vp.rgb.row(Index(j)) = rr.rgb.row(keep[j]);
     vp.vertex.push_back(pair[std::size_t(keep[j])].first);
+    vp.candidate.push_back(std::int64_t(keep[j]));
   }
+  vp.candidates = std::int64_t(pair.size());
   return vp;
 }
 

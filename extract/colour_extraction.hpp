@@ -33,6 +33,10 @@ struct VisiblePairs {
   Tensorf rays;                     // #pairs x 6 (origin, unit direction)
   std::vector<Eigen::Index> vertex; // #pairs
   Tensorf rgb;                      // #pairs x 3: the rendered colour of each ray
+  // The pairs that passed the normal and frustum tests (the depth test's candidates, camera-major), and
+  // each kept pair's index among them.
+  std::int64_t candidates = 0;
+  std::vector<std::int64_t> candidate;
 };
 VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tensorf& N,
                            const std::vector<Camera>& cameras, const ColourExtractionOptions& opt = {});

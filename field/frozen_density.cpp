@@ -5,12 +5,16 @@
 
 #include <algorithm>
 #include <cmath>
+#include <mutex>
 #include <numeric>
 
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
 #include <mneu/field/ray_samples.hpp>
+#include <mneu/field/render_core.hpp>
+#include <mneu/field/shading.hpp>
+#include <mneu/field/surface_bound.hpp>
 
 namespace mneu {
 
@@ -18,16 +22,65 @@ using Eigen::Index;
 
 namespace {
 
-float sigmoidf(float x) { return 1.f / (1.f + std::exp(-x)); }
-
 struct ChunkOut {
-  std::vector<Index> sample;  // row in the chunk's sample arrays
+  std::vector<Index> sample;  // inner sample row (r * S + k) of each kept sample
   std::vector<Index> count;   // kept per ray
   std::vector<float> w;
-  Tensorf pts, nrm, dirs, feat;  // the chunk's samples (all), rows picked by `sample`
+  Tensorf pts, nrm, dirs, feat;  // the kept samples' rows
   Tensorf constant_rgb, dropped, depth, weight_sum;
   std::int64_t total = 0;
 };
+
+// Splits one shaded chunk into kept colour-network samples and everything frozen (see the header).
+void keep_samples(const ShadedChunk& c, bool white, float min_weight, ChunkOut& co) {
+  co.constant_rgb = Tensorf::Zero(c.R, 3);
+  co.dropped = Tensorf::Zero(c.R, 1);
+  co.depth.resize(c.R, 1);
+  co.weight_sum.resize(c.R, 1);
+  co.count.assign(std::size_t(c.R), 0);
+  for (Index r = 0; r < c.R; ++r) {
+    float ws = 0.f, depth = 0.f, drop = 0.f;
+    Eigen::Vector3f rgb = Eigen::Vector3f::Zero();
+    const Index end = c.end[std::size_t(r)];
+    for (Index k = 0; k < c.St; ++k) {
+      const std::size_t q = std::size_t(r * c.St + k);
+      if (c.network[q]) ++co.total;
+      if (k >= end) continue;
+      const float w = c.weight(r, k);
+      ws += w;
+      depth += w * c.zmid(r, k);
+      // Without a background NeRF the renderer colours every inner sample by the colour network, inside
+      // the unit sphere or not; with one, samples outside it take the background's colour.
+      if (!c.network[q]) {
+        for (int ch = 0; ch < 3; ++ch) rgb[ch] += w * c.colour(Index(q), ch);
+      } else if (c.state[q] == 1 && w >= min_weight && w > 0.f) {
+        co.sample.push_back(r * c.S + k);
+        co.w.push_back(w);
+        ++co.count[std::size_t(r)];
+      } else {
+        drop += w;
+      }
+    }
+    if (end < c.St) drop += c.transmittance(r, 0);
+    if (white) rgb.array() += 1.f - ws;
+    for (int ch = 0; ch < 3; ++ch) co.constant_rgb(r, ch) = rgb[ch];
+    co.dropped(r, 0) = drop;
+    co.depth(r, 0) = depth;
+    co.weight_sum(r, 0) = ws;
+  }
+  const Index K = Index(co.sample.size());
+  co.pts.resize(K, 3);
+  co.nrm.resize(K, 3);
+  co.dirs.resize(K, 3);
+  co.feat.resize(K, c.feature.cols());
+  for (Index j = 0; j < K; ++j) {
+    const Index i = co.sample[std::size_t(j)];
+    co.pts.row(j) = c.points.row(i);
+    co.nrm.row(j) = c.gradient.row(i);
+    co.dirs.row(j) = c.dirs.row(i);
+    co.feat.row(j) = c.feature.row(i);
+  }
+}
 
 }  // namespace
 
@@ -41,104 +94,32 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   RenderOptions opt = opt_in;
   opt.perturb = false;
   const Index N = rays.rows();
-  const float sample_dist = 2.f / float(opt.n_samples);
-  const float inv_s = std::clamp(model.inv_s(), 1e-6f, 1e6f), a = opt.cos_anneal_ratio;
+  const int n_out = resolved_outside(model, opt);
+  // The fast sampler drops only samples the cache would drop too: a provably empty one weighs at most
+  // the empty alpha (1e-5) times a transmittance <= 1.0001, and past the termination every remaining one
+  // is lighter than min_weight. So it prunes only when min_weight is above that.
+  std::shared_ptr<const SurfaceBound> bound;
+  ShadingOptions so;
+  so.colours = false;
+  if (opt.sampler == Sampler::fast && min_weight > 1.001f * neus::empty_alpha()) {
+    bound = cached_bound(model, opt.bound);
+    so.prune = true;
+    so.bound = bound.get();
+    so.termination = std::min(opt.termination, min_weight);
+  }
   const std::size_t chunk = std::size_t(std::max(opt.chunk_rays, 1));
   std::vector<ChunkOut> outs(num_chunks(std::size_t(N), chunk));
+  std::mutex progress_mutex;
+  std::int64_t done = 0;
   parallel_chunks(std::size_t(N), chunk, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
-    ChunkOut& co = outs[ci];
     const Tensorf rc = rays.middleRows(Index(b0), Index(e0 - b0));
-    const Index R = rc.rows();
-    const RaySamples rs = place_samples(model, rc, opt, 0, ci);
-    const Index S = rs.z.cols(), n_out = rs.z_out.cols(), St = S + n_out;
-    Tensorf dist, mid;
-    ray::dists_and_mids(rs.z, sample_dist, dist, mid);
-    co.pts = ray::points_at(rc, mid);
-    co.dirs = ray::repeat_dirs(rc, S);
-    SdfValues sv = model.sdf_infer(co.pts, true, true);
-    Tensorf alpha(R, St), zmid(R, St), bg = Tensorf::Zero(R * St, 3);
-    std::vector<float> inside(std::size_t(R * S));
-    for (Index r = 0; r < R; ++r)
-      for (Index k = 0; k < S; ++k) {
-        const Index i = r * S + k;
-        const float tc = co.dirs.row(i).dot(sv.gradient.row(i));
-        const float ic = -(std::max(-tc * 0.5f + 0.5f, 0.f) * (1.f - a) + std::max(-tc, 0.f) * a);
-        const float nxt = sv.sdf(i, 0) + ic * dist(r, k) * 0.5f, prv = sv.sdf(i, 0) - ic * dist(r, k) * 0.5f;
-        const float pc = sigmoidf(prv * inv_s), nc = sigmoidf(nxt * inv_s);
-        alpha(r, k) = std::clamp((pc - nc + 1e-5f) / (pc + 1e-5f), 0.f, 1.f);
-        zmid(r, k) = mid(r, k);
-        inside[std::size_t(i)] = co.pts.row(i).norm() < 1.f ? 1.f : 0.f;
-      }
-    if (n_out > 0) {
-      const Tensorf zf = ray::background_feed(rs.z, rs.z_out);
-      Tensorf dist_b, mid_b;
-      ray::dists_and_mids(zf, sample_dist, dist_b, mid_b);
-      const BackgroundValues bv = model.background_infer(ray::points_at(rc, mid_b), ray::repeat_dirs(rc, St));
-      for (Index r = 0; r < R; ++r)
-        for (Index k = 0; k < St; ++k) {
-          const float raw = bv.alpha(r * St + k, 0);
-          const float dens = raw > 20.f ? raw : std::log1p(std::exp(raw));
-          const float ab = 1.f - std::exp(-dens * dist_b(r, k));
-          if (k < S) {
-            const float in = inside[std::size_t(r * S + k)];
-            alpha(r, k) = alpha(r, k) * in + ab * (1.f - in);
-            bg.row(r * St + k) = bv.rgb.row(r * St + k) * (1.f - in);
-          } else {
-            alpha(r, k) = ab;
-            bg.row(r * St + k) = bv.rgb.row(r * St + k);
-            zmid(r, k) = mid_b(r, k);
-          }
-        }
+    const RaySamples rs = sampling::place(model, rc, opt, n_out, so.bound, 0, ci);
+    keep_samples(shade(model, rc, rs, opt, so), opt.white_background, min_weight, outs[ci]);
+    if (opt.progress) {
+      std::lock_guard<std::mutex> lock(progress_mutex);
+      done += std::int64_t(e0 - b0);
+      opt.progress(done, std::int64_t(N));
     }
-    co.constant_rgb = Tensorf::Zero(R, 3);
-    co.dropped = Tensorf::Zero(R, 1);
-    co.depth.resize(R, 1);
-    co.weight_sum.resize(R, 1);
-    co.count.assign(std::size_t(R), 0);
-    for (Index r = 0; r < R; ++r) {
-      float T = 1.f, ws = 0.f, depth = 0.f, drop = 0.f;
-      Eigen::Vector3f c = Eigen::Vector3f::Zero();
-      for (Index k = 0; k < St; ++k) {
-        const float w = alpha(r, k) * T;
-        T *= 1.f - alpha(r, k) + 1e-7f;
-        ws += w;
-        depth += w * zmid(r, k);
-        // Without a background NeRF the renderer colours every inner sample by the colour network, inside
-        // the unit sphere or not; with one, samples outside it take the background's colour.
-        const bool net = k < S && (n_out == 0 || inside[std::size_t(r * S + k)] > 0.f);
-        if (!net) {
-          for (int ch = 0; ch < 3; ++ch) c[ch] += w * bg(r * St + k, ch);
-          continue;
-        }
-        ++co.total;
-        if (w >= min_weight && w > 0.f) {
-          co.sample.push_back(r * S + k);
-          co.w.push_back(w);
-          ++co.count[std::size_t(r)];
-        } else {
-          drop += w;
-        }
-      }
-      if (opt.white_background) c.array() += 1.f - ws;
-      for (int ch = 0; ch < 3; ++ch) co.constant_rgb(r, ch) = c[ch];
-      co.dropped(r, 0) = drop;
-      co.depth(r, 0) = depth;
-      co.weight_sum(r, 0) = ws;
-    }
-    // Keep only the kept samples' rows.
-    const Index K = Index(co.sample.size());
-    Tensorf p(K, 3), n(K, 3), d(K, 3), f(K, sv.feature.cols());
-    for (Index j = 0; j < K; ++j) {
-      const Index i = co.sample[std::size_t(j)];
-      p.row(j) = co.pts.row(i);
-      n.row(j) = sv.gradient.row(i);
-      d.row(j) = co.dirs.row(i);
-      f.row(j) = sv.feature.row(i);
-    }
-    co.pts = std::move(p);
-    co.nrm = std::move(n);
-    co.dirs = std::move(d);
-    co.feat = std::move(f);
   });
   FrozenRays fr;
   fr.n_rays = N;
@@ -164,7 +145,7 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
       fr.points.middleRows(k, n) = co.pts;
       fr.normals.middleRows(k, n) = co.nrm;
       fr.dirs.middleRows(k, n) = co.dirs;
-      fr.features.middleRows(k, n) = co.feat;
+      if (co.feat.cols() == F) fr.features.middleRows(k, n) = co.feat;
       for (Index j = 0; j < n; ++j) fr.weights(k + j, 0) = co.w[std::size_t(j)];
     }
     fr.constant_rgb.middleRows(r0, R) = co.constant_rgb;

@@ -8,6 +8,7 @@
 
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
+#include <mneu/field/surface_bound.hpp>
 
 namespace mneu {
 
@@ -241,7 +242,8 @@ NeusModel::NeusModel(ModelConfig cfg, NoInit)
     : cfg_(checked(std::move(cfg))),
       sdf_(cfg_.sdf, params_, kSdf),
       variance_(params_.add(kVariance, Tensorf::Zero(1, 1))),
-      color_(cfg_.color, params_, kColor) {
+      color_(cfg_.color, params_, kColor),
+      bound_cache_(std::make_shared<SurfaceBoundCache>()) {
   if (cfg_.nerf.enabled) nerf_.emplace(cfg_.nerf, params_, kNerf);
 }
 

@@ -21,6 +21,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include <cstdint>
+#include <memory>
 #include <optional>
 #include <string>
 
@@ -32,6 +33,8 @@
 #include <mneu/field/sdf_network.hpp>
 
 namespace mneu {
+
+struct SurfaceBoundCache;  // field/surface_bound.hpp
 
 struct ModelConfig {
   SdfConfig sdf;
@@ -118,6 +121,10 @@ class NeusModel {
   ad::Var<float> inv_s_forward() const;  // 1 x 1, exp(10 variance)
   const ad::Var<float>& variance() const { return variance_; }
 
+  // Data derived from the parameters and reused across calls (the accelerated sampler's surface
+  // bound, field/surface_bound.hpp: cached_bound). It never changes a result, only when it is computed.
+  SurfaceBoundCache& bound_cache() const { return *bound_cache_; }
+
  private:
   // The one place where channel order is decided: a "bgr" network's outputs are reversed to R, G, B.
   Tensorf to_rgb(Tensorf c) const;
@@ -129,6 +136,7 @@ class NeusModel {
   ad::Var<float> variance_;
   ColorNetwork color_;
   std::optional<NerfBackground> nerf_;
+  std::shared_ptr<SurfaceBoundCache> bound_cache_;  // carried by moves; a clone gets its own
 };
 
 // ---- model files (model_io.cpp) ----

@@ -1,5 +1,6 @@
 #pragma once
 // field/render.hpp: NeuS's volume renderer (renderer.py of the reference), for inference and training.
+// The equations are in render_core.hpp, the placement in sampling.hpp, the per-chunk walk in shading.hpp.
 //
 // Per ray (origin o, direction d, NeuS space): near/far from the unit sphere (mid = -(o.d)/(d.d), +-1),
 // n_samples uniform samples (stratified jitter in training), then up_sample_steps rounds of
@@ -10,13 +11,27 @@
 // Outputs per ray: colour (R, G, B display values), depth = sum(weights * mid-sample distance),
 // accumulated weight, normal = sum(weights * grad sdf) over samples inside the unit sphere.
 #include <cstdint>
+#include <functional>
 
 #include <mneu/autodiff/var.hpp>
 #include <mneu/core/tensor.hpp>
 #include <mneu/field/model.hpp>
+#include <mneu/field/sampling.hpp>
+#include <mneu/field/surface_bound.hpp>
 #include <mneu/field/warp.hpp>
 
 namespace mneu {
+
+// The sampler: where the networks are evaluated along a ray (field/sampling.hpp, field/shading.hpp).
+//  - exact: NeuS's own, bit for bit (the PyTorch fixtures and comparisons use it);
+//  - fast: the same sample distances, bit for bit, with the SDF evaluations a surface bound
+//    (field/surface_bound.hpp, built once per model and cached) proves unnecessary skipped; then in
+//    render_core, inner samples whose alpha is provably the empty-space constant are not evaluated, a
+//    ray stops once its transmittance is below `termination`, and the colour network runs only at
+//    samples of weight >= colour_min_weight. Weights, depth and weight sum are exact up to the
+//    termination; RenderResult::dropped bounds each ray's colour error. With a warp the bound is not
+//    used (it is of the unwarped field); the other two savings are.
+enum class Sampler { exact, fast };
 
 struct RenderOptions {
   int n_samples = 64;
@@ -27,6 +42,13 @@ struct RenderOptions {
   bool white_background = false;  // colour += 1 - weight_sum
   float cos_anneal_ratio = 1.f;   // 1 for every render of a trained model
   int chunk_rays = 256;           // rays per task (fixed: results do not depend on threads)
+  Sampler sampler = Sampler::fast;
+  float termination = 1e-4f;        // fast: transmittance at which a ray stops
+  float colour_min_weight = 1e-4f;  // fast: lightest sample the colour network is run for
+  SurfaceBoundOptions bound;        // fast: the bound's grid
+  // Called after each chunk of rays with (rays done, total), from whichever thread finished it (one
+  // call at a time); for progress lines. Empty: none.
+  std::function<void(std::int64_t done, std::int64_t total)> progress;
   // Rendering by bending (inference only: render_rays and place_samples; the training path ignores it).
   // With a warp, every sample x (posed space) is mapped to W(x) before the networks see it; the SDF
   // gradient used for the alpha's cos term and the normal output is J^T grad_src (posed space), the
@@ -36,11 +58,25 @@ struct RenderOptions {
   const PointWarp* warp = nullptr;
 };
 
+// What a render evaluated, summed over its rays (for benchmarks and reports).
+struct RenderStats {
+  std::int64_t rays = 0;
+  std::int64_t placement_sdf = 0;  // SDF evaluations to place samples
+  std::int64_t shading_sdf = 0;    // SDF + gradient + feature evaluations in render_core
+  std::int64_t colour = 0;         // colour-network evaluations
+  std::int64_t background = 0;     // background-NeRF evaluations
+  std::int64_t terminated = 0;     // rays stopped early
+  double max_dropped = 0;          // largest dropped weight of a ray
+  double sum_dropped = 0;
+};
+
 struct RenderResult {
   Tensorf rgb;         // N x 3
   Tensorf depth;       // N x 1
   Tensorf weight_sum;  // N x 1
   Tensorf normal;      // N x 3
+  Tensorf dropped;     // N x 1: weight whose colour was not computed (fast sampler), >= |rgb error| per channel
+  RenderStats stats;
 };
 
 // rays: N x 6 (origin, direction; directions need not be unit: distances are in units of |d|, as NeuS).
@@ -49,11 +85,8 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
                          std::uint64_t seed = 0);
 
 // Sample distances per ray after up-sampling (R x (n_samples + n_importance)) and the background
-// distances (R x n_outside), computed without the tape. Exposed for colour extraction and tests.
-struct RaySamples {
-  Tensorf z;      // sorted
-  Tensorf z_out;  // empty when n_outside == 0
-};
+// distances (R x n_outside), computed without the tape (field/sampling.hpp; with opt.sampler fast the
+// model's surface bound skips evaluations, the distances are the same).
 RaySamples place_samples(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt,
                          std::uint64_t seed, std::uint64_t chunk_index);
 

@@ -16,8 +16,11 @@ using Eigen::Index;
 
 namespace {
 
+// The exact sampler: these tests hold the cache to the full renderer and to the taped path, which
+// evaluate every sample (tests/field/test_sampler.cpp covers the fast sampler's cache).
 RenderOptions small_render() {
   RenderOptions ro;
+  ro.sampler = Sampler::exact;
   ro.n_samples = 32;
   ro.n_importance = 32;
   ro.up_sample_steps = 2;

@@ -105,6 +105,7 @@ TEST_CASE("render_rays matches PyTorch's NeuS renderer on the fixture checkpoint
     CAPTURE(k);
     if (!std::isnan(c.variance)) set_variance(m, c.variance);
     RenderOptions opt;
+    opt.sampler = Sampler::exact;  // PyTorch's sampler, bit for bit
     opt.n_outside = c.n_outside;
     opt.white_background = c.white;
     const RenderResult r = render_rays(m, rays, opt);
@@ -202,6 +203,7 @@ TEST_CASE("render_rays_train gives render_rays's colour and weight sum, and its 
     const std::string k = c.name;
     CAPTURE(k);
     RenderOptions opt;
+    opt.sampler = Sampler::exact;  // the training render evaluates every sample
     opt.n_outside = c.n_outside;
     opt.white_background = c.white;
     const RenderResult ref = render_rays(m, rays, opt);
@@ -249,6 +251,7 @@ TEST_CASE("the variance gradient of the training render agrees with finite diffe
   NeusModel m = load_fixture(f);
   const Tensorf rays = f.rays();
   RenderOptions opt;
+  opt.sampler = Sampler::exact;  // the central difference differentiates render_rays: no pruning
   opt.n_outside = 0;
   Tensorf wts(rays.rows(), 3);
   for (Eigen::Index i = 0; i < wts.rows(); ++i) wts.row(i) << 1.f, -0.5f, 0.25f;

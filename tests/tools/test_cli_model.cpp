@@ -141,7 +141,9 @@ TEST_CASE("mneu render --rays matches PyTorch's renderer on the fixture rays") {
     CAPTURE(run.key);
     for (const char* file : {"rays.npy", "rays64.npy"}) {
       const std::string out = s / ("out_" + run.key + ".npy");
-      const CliResult r = run_cli("render " + q(model) + " --rays " + q(s / file) + " -o " + q(out) + run.args + " --force");
+      // --sampler exact: NeuS's sampler, as PyTorch ran it (the fast one drops up to 1e-3 of weight).
+      const CliResult r = run_cli("render " + q(model) + " --rays " + q(s / file) + " -o " + q(out) + run.args +
+                                  " --sampler exact --force");
       INFO(r.out);
       REQUIRE(r.status == 0);
       const NpyArray a = read_npy(out);
@@ -160,7 +162,8 @@ TEST_CASE("mneu render --rays matches PyTorch's renderer on the fixture rays") {
     }
   }
   // The official checkpoint renders the same without an import.
-  const CliResult r = run_cli("render " + q(kCkpt) + " --scale 1.5 --rays " + q(s / "rays.npy") + " -o " + q(s / "pth.npy"));
+  const CliResult r = run_cli("render " + q(kCkpt) + " --scale 1.5 --rays " + q(s / "rays.npy") + " -o " + q(s / "pth.npy") +
+                              " --sampler exact");
   REQUIRE(r.status == 0);
   CHECK(read_file(s / "pth.npy") == read_file(s / "out_black.npy"));
 }

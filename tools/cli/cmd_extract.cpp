@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include <mneu/core/npy.hpp>
+#include <mneu/core/sysinfo.hpp>
 #include <mneu/field/model.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/dataset.hpp>
@@ -22,6 +23,7 @@
 #include "common.hpp"
 #include "io_util.hpp"
 #include "progress.hpp"
+#include "render_util.hpp"
 
 namespace mneu::cli {
 namespace extract_cmd {  // named: the CLI is a unity build
@@ -40,6 +42,7 @@ struct Opts {
   std::string keep, crop;
   std::int64_t min_component = 0;
   int coarse_step = 0;  // 0: default_coarse_step(res)
+  std::string sampler = "fast";
 };
 
 std::vector<double> parse_six(const std::string& s, const std::string& opt) {
@@ -197,15 +200,20 @@ int run(const Opts& o, const Globals& g) {
     std::vector<Camera> cams;
     if (!o.dataset.empty()) cams = read_nerf_synthetic(o.dataset, "train").cameras;
     else cams = sphere_cameras(o.views, 2.5, 400, 400, 0.9);
-    Progress pr("colours", 1, g.quiet);
+    CountProgress pr("colours", "vertex-camera rays", g.quiet);
     ColourExtractionOptions copt;
     copt.eps = o.eps;
+    copt.render.sampler = sampler_of(o.sampler);
+    copt.render.progress = pr.callback();
+    const double t0 = now_seconds();
     const ColourExtraction ce = colour_extraction(*model, m.V, vertex_normals(m), cams, copt);
     m.C = ce.C;
     m.scalars.push_back({"views", ce.views});
     long unseen = 0;
     for (float v : ce.views) unseen += v == 0;
-    pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
+    pr.finish("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
+    if (!g.quiet)
+      std::printf("colours: %zu cameras, %lld vertices, %.1f s\n", cams.size(), (long long)m.V.rows(), now_seconds() - t0);
   }
   // The comments record space, scale_mat and up (extract/space.hpp), so edit/motion/grad map it back.
   to_file_frame(m, o.space, S, up);
@@ -231,6 +239,7 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_option("--views", o->views, "--colors: cameras on a sphere of radius 2.5")->capture_default_str();
                sub.add_option("--dataset", o->dataset, "--colors: use this NeRF-synthetic dataset's cameras");
                sub.add_option("--eps", o->eps, "--colors: depth-test tolerance (NeuS units)")->capture_default_str();
+               add_sampler_option(sub, o->sampler);
                sub.add_option("--octree-depth", o->octree_depth, "extract on an octree of this depth L instead of a grid (0: grid)")->capture_default_str()->check(CLI::Range(0, 12));
                sub.add_option("--octree-k", o->octree_k, "octree: a cell with at least K vertices splits")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--octree-band", o->octree_band, "octree: rings of full-depth cells around those holding vertices")->capture_default_str()->check(CLI::NonNegativeNumber);

@@ -26,6 +26,7 @@
 #include <mneu/extract/space.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
+#include "progress.hpp"
 #include "render_util.hpp"
 
 namespace mneu::cli {
@@ -38,6 +39,7 @@ struct Opts {
   int orbit = 0, samples = 64, importance = 64, neighbours = 16;
   double radius = kOrbitRadius, fov = kOrbitFov, elevation = kOrbitElevation, shell = 0;
   bool white = false, force = false;
+  std::string sampler = "fast";
 };
 
 // The files matching a glob in its directory part's folder (the pattern applies to the file name),
@@ -134,6 +136,7 @@ int run(const Opts& o, const Globals& g) {
   ro.n_samples = o.samples;
   ro.n_importance = o.importance;
   ro.white_background = o.white;
+  ro.sampler = sampler_of(o.sampler);
   const double t_all = now_seconds();
   for (std::size_t f = 0; f < targets.size(); ++f) {
     fs::create_directories(frame_dir(f), ec);
@@ -142,7 +145,10 @@ int run(const Opts& o, const Globals& g) {
     for (std::size_t i = 0; i < cams.size(); ++i) {
       const Camera& c = cams[i];
       const double t0 = now_seconds();
-      const RenderResult r = render_rays(model, camera_rays(c), ro, g.seed + i);
+      CountProgress pr("frame " + std::to_string(f + 1) + " view " + std::to_string(i + 1), "rays", g.quiet);
+      RenderOptions rv = ro;
+      rv.progress = pr.callback();
+      const RenderResult r = render_rays(model, camera_rays(c), rv, g.seed + i);
       write_png(name(f, i), to_png(r.rgb, c.width, c.height));
       if (!g.quiet) {
         std::printf("frame %zu/%zu (%s) view %zu/%zu (%s): %dx%d in %.1f s -> %s\n", f + 1, targets.size(),
@@ -176,6 +182,7 @@ Register reg("motion", "render the model in the pose of a posed copy of its mesh
                sub.add_option("--shell", o->shell, "warp shell width r, NeuS units (0: 6 mean edge lengths)")->capture_default_str();
                sub.add_option("--neighbours", o->neighbours, "vertices per moving-least-squares fit")->capture_default_str();
                sub.add_flag("--white", o->white, "white background (colour += 1 - weight sum)");
+               add_sampler_option(sub, o->sampler);
                sub.add_option("--samples", o->samples, "uniform samples per ray")->capture_default_str();
                sub.add_option("--importance", o->importance, "up-sampled samples per ray (4 steps)")->capture_default_str();
                sub.add_flag("--force", o->force, "overwrite existing output files");

@@ -24,6 +24,7 @@
 #include <mneu/field/render.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
+#include "progress.hpp"
 #include "render_util.hpp"
 
 namespace mneu::cli {
@@ -39,6 +40,7 @@ struct RenderOpts {
   double radius = kOrbitRadius, fov = kOrbitFov, elevation = kOrbitElevation;
   bool white = false, exr = false, force = false;
   int samples = 64, importance = 64, outside = -1;
+  std::string sampler = "fast";
 };
 
 // An N x cols float array from a .npy file, every value finite; Error naming the file otherwise.
@@ -70,6 +72,7 @@ RenderOptions render_options(const RenderOpts& o) {
   ro.n_importance = o.importance;
   ro.n_outside = o.outside;
   ro.white_background = o.white;
+  ro.sampler = sampler_of(o.sampler);
   return ro;
 }
 
@@ -138,7 +141,10 @@ int render_views(const RenderOpts& o, const NeusModel& m, const RenderOptions& r
     const Camera& c = cams[i];
     const double t0 = now_seconds();
     const Tensorf rays = camera_rays(c);
-    const RenderResult r = render_rays(m, rays, ro, g.seed + i);
+    CountProgress pr("view " + std::to_string(i + 1) + "/" + std::to_string(cams.size()), "rays", g.quiet);
+    RenderOptions rv = ro;
+    rv.progress = pr.callback();
+    const RenderResult r = render_rays(m, rays, rv, g.seed + i);
     write_png(name(i, ".png"), to_png(r.rgb, c.width, c.height));
     if (o.exr) {
       write_exr(name(i, "_depth.exr"), to_exr(r.depth, c.width, c.height));
@@ -187,6 +193,7 @@ Register reg_render(
       sub.add_option("--fov", o->fov, "orbit horizontal field of view, radians")->capture_default_str();
       sub.add_flag("--exr", o->exr, "also write view_NNN_depth.exr (1 channel) and view_NNN_normal.exr (3 channels)");
       sub.add_flag("--white", o->white, "white background (colour += 1 - weight sum)");
+      add_sampler_option(sub, o->sampler);
       sub.add_option("--samples", o->samples, "uniform samples per ray")->capture_default_str();
       sub.add_option("--importance", o->importance, "up-sampled samples per ray (4 steps)")->capture_default_str();
       sub.add_option("--outside", o->outside, "background NeRF samples (-1: 32 if the model has one, else 0)")

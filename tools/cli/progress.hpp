@@ -1,7 +1,10 @@
 #pragma once
 // tools/cli/progress.hpp: one updating line per stage on a terminal; plain periodic lines otherwise;
 // nothing with --quiet.
+#include <cstdint>
 #include <cstdio>
+#include <functional>
+#include <memory>
 #include <string>
 #include <unistd.h>
 
@@ -58,6 +61,28 @@ class Progress {
   long total_;
   bool quiet_, tty_;
   double t0_, last_ = -1e9;
+};
+
+// A progress line for a library call that reports (done, total) as it goes (RenderOptions::progress):
+// the line starts at the first report, when the total is known. Keep the returned function's owner
+// alive for the call; call finish() after it for the final line.
+class CountProgress {
+ public:
+  CountProgress(std::string stage, std::string unit, bool quiet) : stage_(std::move(stage)), unit_(std::move(unit)), quiet_(quiet) {}
+  std::function<void(std::int64_t, std::int64_t)> callback() {
+    return [this](std::int64_t done, std::int64_t total) {
+      if (!line_) line_ = std::make_unique<Progress>(stage_, long(total), quiet_);
+      line_->update(long(done), unit_);
+    };
+  }
+  void finish(const std::string& detail = "") {
+    if (line_) line_->done(detail);
+  }
+
+ private:
+  std::string stage_, unit_;
+  bool quiet_;
+  std::unique_ptr<Progress> line_;
 };
 
 }  // namespace mneu::cli

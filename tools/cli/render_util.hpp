@@ -11,8 +11,21 @@
 #include <mneu/core/tensor.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/dataset.hpp>
+#include <mneu/field/render.hpp>
+
+#include <CLI/CLI.hpp>
 
 namespace mneu::cli {
+
+// --sampler exact|fast on every command that renders (field/render.hpp: Sampler).
+inline void add_sampler_option(CLI::App& sub, std::string& value) {
+  sub.add_option("--sampler", value,
+                 "fast (default: NeuS's sample distances bit for bit, networks evaluated only where a sample can "
+                 "matter) or exact (NeuS's renderer bit for bit)")
+      ->check(CLI::IsMember({"fast", "exact"}))
+      ->capture_default_str();
+}
+inline Sampler sampler_of(const std::string& value) { return value == "exact" ? Sampler::exact : Sampler::fast; }
 
 // Orbit defaults: the distance and field of view of the procedural scene's cameras
 // (SceneDatasetOptions: the object, r <= 0.68, fills about half the width), 30 degrees above the

@@ -1,0 +1,259 @@
+// tests/field/test_sampler.cpp: the fast sampler against the exact one (field/render.hpp Sampler), its
+// surface bound (field/surface_bound.hpp), and the render core's taped forms against the plain ones
+// (field/render_core.hpp).
+//
+// Models: the fixture checkpoint (tests/data/neus: a perturbed NeuS with a background NeRF; its own
+// variance gives a soft field, inv_s 22, and raised to inv_s 2000 a sharp one), the demo's trained small
+// model (no background), and the reference architecture at its geometric initialisation.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+
+#include <mneu/autodiff/ops.hpp>
+#include <mneu/core/npy.hpp>
+#include <mneu/core/parallel.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/frozen_density.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include <mneu/field/render_core.hpp>
+#include <mneu/field/surface_bound.hpp>
+
+namespace test_sampler {  // each test file in its own namespace: the suites are unity builds
+
+using namespace mneu;
+using Eigen::Index;
+
+namespace {
+
+const std::string kData = std::string(MNEU_TEST_DATA);
+
+NeusModel fixture(double inv_s = 0) {
+  LoadOptions lo;
+  lo.scale = read_npz(kData + "/neus/expected.npz").at("scale").values_f32().at(0);
+  NeusModel m = load_model(kData + "/neus/ckpt_001000.pth", lo);
+  if (inv_s > 0) {
+    ad::Var<float> v = m.variance();
+    v.mutable_value()(0, 0) = float(std::log(inv_s) / 10.0);
+  }
+  return m;
+}
+
+NeusModel scene_small() { return load_model(kData + "/models/scene_small.safetensors"); }
+
+// Camera rays of a small view (many miss the object, some graze it) plus rays through the centre.
+Tensorf test_rays(int size) {
+  const RayBatch a = camera_rays(look_at({1.9, -1.2, 1.1}, {0, 0, 0}, {0, 0, 1}, size, size, 0.9));
+  const RayBatch b = camera_rays(look_at({-0.6, 2.2, -0.9}, {0.05, 0, 0.05}, {0, 0, 1}, size, size, 0.5));
+  Tensorf r(a.rows() + b.rows(), 6);
+  r.topRows(a.rows()) = a;
+  r.bottomRows(b.rows()) = b;
+  return r;
+}
+
+RenderOptions small_opts(Sampler s) {
+  RenderOptions ro;
+  ro.sampler = s;
+  ro.bound.resolution = 32;  // a coarse bound: fast to build, and a looser one tests the walk harder
+  return ro;
+}
+
+struct Pair {
+  RenderResult exact, fast;
+};
+
+Pair render_both(const NeusModel& m, const Tensorf& rays, RenderOptions ro = small_opts(Sampler::exact)) {
+  Pair p;
+  ro.sampler = Sampler::exact;
+  p.exact = render_rays(m, rays, ro);
+  ro.sampler = Sampler::fast;
+  p.fast = render_rays(m, rays, ro);
+  return p;
+}
+
+// Per ray: |fast - exact| colour <= the fast render's dropped weight (colours lie in [0, 1]) plus the
+// last bits the network's batches differ in; weight sum and depth agree up to the transmittance a
+// terminated ray left (at most the termination threshold) and rounding.
+void check_within_dropped(const Pair& p, float termination, float far) {
+  const Index n = p.exact.rgb.rows();
+  int worst = 0;
+  double worst_excess = -1;
+  for (Index r = 0; r < n; ++r) {
+    const float d = p.fast.dropped(r, 0);
+    const float e = (p.fast.rgb.row(r) - p.exact.rgb.row(r)).cwiseAbs().maxCoeff();
+    const double excess = double(e) - double(d);
+    if (excess > worst_excess) {
+      worst_excess = excess;
+      worst = int(r);
+    }
+    CHECK(e <= d + 2e-4f);
+    CHECK(std::abs(p.fast.weight_sum(r, 0) - p.exact.weight_sum(r, 0)) <= termination + 2e-4f);
+    CHECK(std::abs(p.fast.depth(r, 0) - p.exact.depth(r, 0)) <= termination * far + 2e-3f);
+  }
+  MESSAGE("largest colour error above the dropped weight: " << worst_excess << " (ray " << worst << ")");
+}
+
+}  // namespace
+
+TEST_CASE("an interval the bound proves empty has exactly the empty alpha, for any sdf and gradient the bound allows") {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(0.f, 1.f);
+  int proved = 0;
+  for (int i = 0; i < 200000; ++i) {
+    const float inv_s = std::exp(u(rng) * 9.f), dist = 1e-4f + u(rng) * 0.1f, cos_max = u(rng) * 3.f;
+    const float lo = (u(rng) * 40.f - 5.f) / inv_s, a = i % 3 == 0 ? 1.f : u(rng);
+    if (!neus::sample_alpha_empty(lo, cos_max, dist, inv_s, a)) continue;
+    ++proved;
+    // Any sdf >= lo and any true cosine within +-cos_max, at the same anneal ratio; and the extremes.
+    const float f = lo + u(rng) * u(rng) * 2.f, tc = (u(rng) * 2.f - 1.f) * cos_max;
+    REQUIRE(neus::sample_alpha(f, tc, dist, inv_s, a) == neus::empty_alpha());
+    for (float c : {-cos_max, 0.f, cos_max}) REQUIRE(neus::sample_alpha(lo, c, dist, inv_s, a) == neus::empty_alpha());
+  }
+  MESSAGE(proved << " intervals proved empty");
+  CHECK(proved > 10000);
+}
+
+TEST_CASE("the surface bound holds at random points and near the surface of three models") {
+  for (int which = 0; which < 3; ++which) {
+    CAPTURE(which);
+    const NeusModel m = which == 0 ? fixture() : which == 1 ? scene_small() : NeusModel(ModelConfig::neus(), 3);
+    const SurfaceBound b(m);  // the default grid
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<float> u(-1.6f, 1.6f);
+    Tensorf P(20000, 3);
+    for (Index i = 0; i < P.rows(); ++i) P.row(i) << u(rng), u(rng), u(rng);
+    const Tensorf f = m.sdf_infer(P, false, false).sdf;
+    int inside = 0, violations = 0;
+    double slack = 0, worst = 0;
+    for (Index i = 0; i < P.rows(); ++i) {
+      float lo, hi, L;
+      if (!b.bounds(P.row(i).transpose(), &lo, &hi, &L)) continue;
+      ++inside;
+      if (!(lo <= f(i, 0) && f(i, 0) <= hi)) {
+        ++violations;
+        worst = std::max(worst, double(std::max(lo - f(i, 0), f(i, 0) - hi)));
+      }
+      slack += double(hi - lo);
+    }
+    MESSAGE("model " << which << ": " << inside << " points in the grid, mean bound width " << slack / inside
+                      << "; " << violations << " outside the bound, by at most " << worst);
+    CHECK(inside > 15000);
+    CHECK(violations == 0);
+  }
+}
+
+TEST_CASE("the fast sampler places the exact sampler's samples") {
+  const NeusModel m = fixture(2000);
+  const Tensorf rays = test_rays(12);
+  RenderOptions ro = small_opts(Sampler::exact);
+  const RaySamples e = place_samples(m, rays, ro, 0, 0);
+  ro.sampler = Sampler::fast;
+  const RaySamples f = place_samples(m, rays, ro, 0, 0);
+  REQUIRE(e.z.rows() == f.z.rows());
+  REQUIRE(e.z.cols() == f.z.cols());
+  Index same = 0;
+  float worst = 0;
+  for (Index r = 0; r < e.z.rows(); ++r) {
+    same += std::memcmp(e.z.row(r).data(), f.z.row(r).data(), sizeof(float) * std::size_t(e.z.cols())) == 0;
+    worst = std::max(worst, (e.z.row(r) - f.z.row(r)).cwiseAbs().maxCoeff());
+  }
+  MESSAGE(same << " of " << e.z.rows() << " rays bit-identical; largest distance difference " << worst << "; SDF evaluations "
+               << f.evaluated << " fast, " << e.evaluated << " exact");
+  // The network's float results depend in their last bits on the batch they are computed in, and the
+  // fast sampler's batches are subsets: distances may differ in the last bits, never by more.
+  CHECK(worst <= 1e-4f);
+  CHECK(f.evaluated < e.evaluated);
+}
+
+TEST_CASE("fast renders equal exact ones within each ray's dropped weight: soft, sharp, no background") {
+  struct Case {
+    const char* name;
+    NeusModel model;
+  };
+  Case cases[] = {{"fixture soft (inv_s 22, background NeRF)", fixture()},
+                  {"fixture sharp (inv_s 2000, background NeRF)", fixture(2000)},
+                  {"scene_small (trained, no background)", scene_small()}};
+  const Tensorf rays = test_rays(16);
+  for (Case& c : cases) {
+    CAPTURE(c.name);
+    const Pair p = render_both(c.model, rays);
+    MESSAGE(c.name << ": SDF evaluations per ray fast " << double(p.fast.stats.placement_sdf + p.fast.stats.shading_sdf) / rays.rows()
+                   << " exact " << double(p.exact.stats.placement_sdf + p.exact.stats.shading_sdf) / rays.rows()
+                   << "; colour " << double(p.fast.stats.colour) / rays.rows() << " vs " << double(p.exact.stats.colour) / rays.rows()
+                   << "; max dropped " << p.fast.stats.max_dropped);
+    CHECK(p.exact.stats.max_dropped == 0);
+    CHECK(p.exact.dropped.maxCoeff() == 0);
+    check_within_dropped(p, RenderOptions{}.termination, 100.f);
+    CHECK(p.fast.stats.shading_sdf < p.exact.stats.shading_sdf);
+    CHECK(p.fast.stats.colour < p.exact.stats.colour);
+  }
+}
+
+TEST_CASE("the fast sampler is bit-identical with 1 and 2 threads") {
+  const NeusModel m = fixture(2000);
+  const Tensorf rays = test_rays(12);
+  RenderResult r[2];
+  for (int t = 0; t < 2; ++t) {
+    ThreadScope s(t + 1);
+    r[t] = render_rays(m, rays, small_opts(Sampler::fast));
+  }
+  auto same = [](const Tensorf& a, const Tensorf& b) {
+    return std::memcmp(a.data(), b.data(), sizeof(float) * std::size_t(a.size())) == 0;
+  };
+  CHECK(same(r[0].rgb, r[1].rgb));
+  CHECK(same(r[0].depth, r[1].depth));
+  CHECK(same(r[0].normal, r[1].normal));
+  CHECK(same(r[0].dropped, r[1].dropped));
+}
+
+TEST_CASE("the frozen-density cache keeps the same samples with the fast sampler as with the exact one") {
+  const NeusModel m = fixture(2000);
+  const Tensorf rays = test_rays(12);
+  const FrozenRays e = freeze_rays(m, rays, small_opts(Sampler::exact), 1e-4f);
+  const FrozenRays f = freeze_rays(m, rays, small_opts(Sampler::fast), 1e-4f);
+  REQUIRE(e.n_rays == f.n_rays);
+  Index differ = 0;
+  for (Index r = 0; r < e.n_rays; ++r)
+    differ += (e.offset[std::size_t(r) + 1] - e.offset[std::size_t(r)]) != (f.offset[std::size_t(r) + 1] - f.offset[std::size_t(r)]);
+  MESSAGE("kept " << f.kept() << " fast, " << e.kept() << " exact; rays whose count differs " << differ);
+  CHECK(differ <= e.n_rays / 100);
+  const Tensorf ce = frozen_colour_infer(m, e), cf = frozen_colour_infer(m, f);
+  CHECK((ce - cf).cwiseAbs().maxCoeff() <= 1e-3f);
+  CHECK(f.total_samples == e.total_samples);
+}
+
+TEST_CASE("the taped render core equals the plain one") {
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  const Index K = 4000;
+  Tensorf f(K, 1), tc(K, 1), hd(K, 1), raw(K, 1), dist(K, 1);
+  for (Index i = 0; i < K; ++i) {
+    f(i, 0) = 0.05f * u(rng);
+    tc(i, 0) = u(rng);
+    dist(i, 0) = 0.001f + 0.03f * (u(rng) + 1.f);
+    hd(i, 0) = dist(i, 0) * 0.5f;
+    raw(i, 0) = 5.f * u(rng);
+  }
+  for (float a : {0.f, 0.3f, 1.f}) {
+    const float inv_s = 300.f;
+    const Tensorf taped = neus::sample_alpha(ad::constant(f), ad::constant(tc), hd, ad::constant(Tensorf(Tensorf::Constant(1, 1, inv_s))), a).value();
+    for (Index i = 0; i < K; ++i) CHECK(std::abs(taped(i, 0) - neus::sample_alpha(f(i, 0), tc(i, 0), dist(i, 0), inv_s, a)) <= 2e-6f);
+  }
+  const Tensorf tb = neus::background_alpha(ad::constant(raw), dist).value();
+  for (Index i = 0; i < K; ++i) CHECK(std::abs(tb(i, 0) - neus::background_alpha(raw(i, 0), dist(i, 0))) <= 1e-6f);
+  // Weights of 40 rays of 100 samples: the taped exclusive cumprod against the plain transmittance.
+  Tensorf alpha(40, 100);
+  for (Index i = 0; i < alpha.size(); ++i) alpha.data()[i] = 0.5f * (u(rng) + 1.f) * (u(rng) > 0.8f ? 1.f : 0.02f);
+  const Tensorf w = neus::weights(ad::constant(alpha)).value();
+  for (Index r = 0; r < alpha.rows(); ++r) {
+    float T = 1.f;
+    for (Index k = 0; k < alpha.cols(); ++k) {
+      CHECK(std::abs(w(r, k) - alpha(r, k) * T) <= 1e-6f);
+      T = neus::transmit(T, alpha(r, k));
+    }
+  }
+}
+
+}  // namespace test_sampler
