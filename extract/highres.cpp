@@ -102,6 +102,7 @@ MarchingTetsResult extract_highres(const SdfBatchFn& sdf, const RegularGrid& g, 
   std::vector<std::int64_t> queue;
   std::vector<float> qvals;
   for (int a = 0; a + 1 < C; ++a) {
+    if (opt.progress && a > 0) opt.progress(a, C - 1);
     const int i0 = cc[a], i1 = cc[a + 1], L = i1 - i0 + 1;
     ++st.slabs;
     // Carry the last layer of the previous slab (x = i0) to layer 0; clear the rest.

@@ -35,6 +35,8 @@ struct HighresOptions {
   int coarse_step = 0;    // fine cells per coarse cell; 0: default_coarse_step(n)
   float band = 1.5f;      // active when some corner has |sdf - threshold| < band * cell diagonal
   float threshold = 0.f;  // the level set s (sdf > s is outside)
+  // Called after each slab with (slabs done, slabs); for progress lines. Empty: none.
+  std::function<void(std::int64_t done, std::int64_t total)> progress;
 };
 
 struct HighresStats {

@@ -161,13 +161,14 @@ int run(const Opts& o, const Globals& g) {
   } else if (model && !o.full) {
     // Without --full: extract/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
     // coarse step 4 (the default up to res 1024) the same mesh as the banded evaluation gave.
-    Progress pr("evaluate + marching tets", 1, g.quiet);
+    CountProgress pr("evaluate + marching tets", "slabs", g.quiet);
     HighresOptions ho;
     ho.coarse_step = o.coarse_step;
     ho.threshold = o.threshold;
+    ho.progress = pr.callback();
     HighresStats hs;
     r = extract_highres(*model, grid, ho, &hs);
-    pr.done("(" + std::to_string(hs.coarse_nodes + hs.fine_evaluated) + " of " + std::to_string(grid.num_nodes()) +
+    pr.finish("(" + std::to_string(hs.coarse_nodes + hs.fine_evaluated) + " of " + std::to_string(grid.num_nodes()) +
             " nodes evaluated, coarse step " + std::to_string(hs.coarse_step) + ")");
   } else {
     r = marching_tets(grid, values.data(), o.threshold);

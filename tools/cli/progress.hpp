@@ -68,7 +68,8 @@ class Progress {
 // alive for the call; call finish() after it for the final line.
 class CountProgress {
  public:
-  CountProgress(std::string stage, std::string unit, bool quiet) : stage_(std::move(stage)), unit_(std::move(unit)), quiet_(quiet) {}
+  CountProgress(std::string stage, std::string unit, bool quiet)
+      : stage_(std::move(stage)), unit_(std::move(unit)), quiet_(quiet), t0_(now_seconds()) {}
   std::function<void(std::int64_t, std::int64_t)> callback() {
     return [this](std::int64_t done, std::int64_t total) {
       if (!line_) line_ = std::make_unique<Progress>(stage_, long(total), quiet_);
@@ -77,11 +78,13 @@ class CountProgress {
   }
   void finish(const std::string& detail = "") {
     if (line_) line_->done(detail);
+    else if (!quiet_) std::fprintf(stderr, "%s done in %s %s\n", stage_.c_str(), Progress::fmt_time(now_seconds() - t0_).c_str(), detail.c_str());
   }
 
  private:
   std::string stage_, unit_;
   bool quiet_;
+  double t0_;
   std::unique_ptr<Progress> line_;
 };
 
