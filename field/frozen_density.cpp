@@ -97,7 +97,9 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   const int n_out = resolved_outside(model, opt);
   // The fast sampler drops only samples the cache would drop too: a provably empty one weighs at most
   // the empty alpha (1e-5) times a transmittance <= 1.0001, and past the termination every remaining one
-  // is lighter than min_weight. So it prunes only when min_weight is above that.
+  // is lighter than min_weight; the others are weighed with alphas from the placement's SDF values and
+  // those of weight >= min_weight evaluated (their alphas then exact). So it prunes only when
+  // min_weight is above the empty weight.
   std::shared_ptr<const SurfaceBound> bound;
   ShadingOptions so;
   so.colours = false;
@@ -106,6 +108,7 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
     so.prune = true;
     so.bound = bound.get();
     so.termination = std::min(opt.termination, min_weight);
+    so.refine_min_weight = min_weight;
   }
   const std::size_t chunk = std::size_t(std::max(opt.chunk_rays, 1));
   std::vector<ChunkOut> outs(num_chunks(std::size_t(N), chunk));

@@ -63,7 +63,7 @@ void composite(const ShadedChunk& c, bool white, Index b0, RenderResult& out) {
 
 void add_stats(RenderStats& s, const ShadedChunk& c, const RaySamples& rs, const RenderResult& out, Index b0) {
   s.rays += c.R;
-  s.placement_sdf += rs.evaluated;
+  s.placement_sdf += rs.evaluated + c.placement_evaluations;
   s.shading_sdf += c.sdf_evaluations;
   s.colour += c.colour_evaluations;
   s.background += c.background_evaluations;
@@ -159,7 +159,7 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
   so.prune = opt.sampler == Sampler::fast;
   so.bound = bound.get();
   so.termination = opt.termination;
-  so.colour_min_weight = opt.colour_min_weight;
+  so.refine_budget = opt.refine_budget;
   RenderResult out;
   out.rgb.resize(N, 3);
   out.depth.resize(N, 1);

@@ -24,13 +24,15 @@ namespace mneu {
 
 // The sampler: where the networks are evaluated along a ray (field/sampling.hpp, field/shading.hpp).
 //  - exact: NeuS's own, bit for bit (the PyTorch fixtures and comparisons use it);
-//  - fast: the same sample distances, bit for bit, with the SDF evaluations a surface bound
-//    (field/surface_bound.hpp, built once per model and cached) proves unnecessary skipped; then in
-//    render_core, inner samples whose alpha is provably the empty-space constant are not evaluated, a
-//    ray stops once its transmittance is below `termination`, and the colour network runs only at
-//    samples of weight >= colour_min_weight. Weights, depth and weight sum are exact up to the
-//    termination; RenderResult::dropped bounds each ray's colour error. With a warp the bound is not
-//    used (it is of the unwarped field); the other two savings are.
+//  - fast: the same sample distances (bit for bit up to the last bits of the network's batched float
+//    evaluation), with the SDF evaluations a surface bound (field/surface_bound.hpp, built once per
+//    model and cached) proves unnecessary skipped; then in render_core, samples whose alpha is provably
+//    the empty-space constant are not evaluated, a ray stops once its transmittance is below
+//    `termination`, the other samples get their alpha from the placement's SDF values along the ray,
+//    and per ray only the heaviest are evaluated by the SDF and colour networks, until the weight left
+//    without is at most `refine_budget`. RenderResult::dropped is that weight per ray (plus the empty
+//    samples' and the terminated remainder). With a warp the bound is not used (it is of the unwarped
+//    field); the rest is.
 enum class Sampler { exact, fast };
 
 struct RenderOptions {
@@ -43,8 +45,8 @@ struct RenderOptions {
   float cos_anneal_ratio = 1.f;   // 1 for every render of a trained model
   int chunk_rays = 256;           // rays per task (fixed: results do not depend on threads)
   Sampler sampler = Sampler::fast;
-  float termination = 1e-4f;        // fast: transmittance at which a ray stops
-  float colour_min_weight = 1e-4f;  // fast: lightest sample the colour network is run for
+  float termination = 1e-4f;    // fast: transmittance at which a ray stops
+  float refine_budget = 1e-3f;  // fast: per ray, weight left without a network evaluation
   SurfaceBoundOptions bound;        // fast: the bound's grid
   // Called after each chunk of rays with (rays done, total), from whichever thread finished it (one
   // call at a time); for progress lines. Empty: none.
@@ -61,7 +63,7 @@ struct RenderOptions {
 // What a render evaluated, summed over its rays (for benchmarks and reports).
 struct RenderStats {
   std::int64_t rays = 0;
-  std::int64_t placement_sdf = 0;  // SDF evaluations to place samples
+  std::int64_t placement_sdf = 0;  // SDF evaluations to place samples (and, fast, at placed samples for alphas)
   std::int64_t shading_sdf = 0;    // SDF + gradient + feature evaluations in render_core
   std::int64_t colour = 0;         // colour-network evaluations
   std::int64_t background = 0;     // background-NeRF evaluations
@@ -75,7 +77,7 @@ struct RenderResult {
   Tensorf depth;       // N x 1
   Tensorf weight_sum;  // N x 1
   Tensorf normal;      // N x 3
-  Tensorf dropped;     // N x 1: weight whose colour was not computed (fast sampler), >= |rgb error| per channel
+  Tensorf dropped;     // N x 1: weight whose colour was not computed (fast sampler; 0 for exact)
   RenderStats stats;
 };
 

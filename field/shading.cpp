@@ -16,7 +16,7 @@ using Eigen::Index;
 
 namespace {
 
-constexpr int kShadingWindow = 8;  // columns one round evaluates per ray (pruned mode)
+constexpr int kShadingWindow = 8;  // columns one round resolves per ray (pruned mode)
 
 // Everything render_core needs at warped sample points: sdf, gradient in posed space (J^T grad_src),
 // colour (0 where the warp marks the point empty); rows `rows` of pts and dirs.
@@ -96,21 +96,23 @@ class Walk {
         c.network[col(r, k)] = k < c.S && (n_out_ == 0 || c.inside[std::size_t(r * c.S + k)]);
       }
     if (so.prune && so.bound && !opt.warp) mark_empty(rs);
+    z_ = rs.z;
+    zsdf_ = rs.sdf;
+    zstate_.resize(std::size_t(c.R * c.S));
+    for (Index i = 0; i < c.R * c.S; ++i) zstate_[std::size_t(i)] = std::isfinite(zsdf_.data()[i]) ? 1 : 0;
   }
 
   void run() {
-    std::vector<Index> pos(std::size_t(c_.R), 0);
-    std::vector<float> T(std::size_t(c_.R), 1.f);
+    pos_.assign(std::size_t(c_.R), 0);
+    T_.assign(std::size_t(c_.R), 1.f);
     c_.end.assign(std::size_t(c_.R), int(c_.St));
-    for (;;) {
-      std::vector<std::pair<Index, Index>> net, bg;
-      for (Index r = 0; r < c_.R; ++r) advance(r, pos[std::size_t(r)], T[std::size_t(r)], net, bg);
-      if (net.empty() && bg.empty()) break;
-      evaluate_network(net);
-      evaluate_background(bg);
-    }
+    chosen_.assign(c_.state.size(), 0);
+    walk();
+    // Interpolated alphas may stop a ray early (or late); once refined, a ray whose exact transmittance
+    // is still above the termination walks on from where it stopped.
+    for (int round = 0; so_.prune && refine() && round < 16; ++round) walk();
     c_.transmittance.resize(c_.R, 1);
-    for (Index r = 0; r < c_.R; ++r) c_.transmittance(r, 0) = T[std::size_t(r)];
+    for (Index r = 0; r < c_.R; ++r) c_.transmittance(r, 0) = T_[std::size_t(r)];
     if (so_.colours && !opt_.warp) colour();
   }
 
@@ -137,32 +139,151 @@ class Walk {
     }
   }
 
-  // Resolves ray r's columns from pos on until one needs a network; requests it and the next few.
-  void advance(Index r, Index& pos, float& T, std::vector<std::pair<Index, Index>>& net,
-               std::vector<std::pair<Index, Index>>& bg) {
+  // Rounds over the chunk's rays, front to back, each resolving what it can and batching what it needs.
+  void walk() {
+    for (;;) {
+      Requests q;
+      for (Index r = 0; r < c_.R; ++r) advance(r, pos_[std::size_t(r)], T_[std::size_t(r)], q);
+      if (q.net.empty() && q.bg.empty() && q.z.empty()) break;
+      evaluate_network(q.net);
+      evaluate_background(q.bg);
+      evaluate_placed(q.z);
+    }
+  }
+
+  struct Requests {
+    std::vector<std::pair<Index, Index>> net, bg, z;  // columns for the networks; placed samples' SDF
+  };
+
+  // Whether column k of ray r (a network one) takes its alpha from the placement's SDF values.
+  bool interpolated(Index k) const { return so_.prune && k + 1 < c_.S; }
+  bool z_known(Index r, Index j) const { return zstate_[std::size_t(r * c_.S + j)] == 1; }
+
+  // The alpha of inner sample k from the SDF at its interval's ends: f(mid) ~ (f_k + f_k+1) / 2 and
+  // d . grad f ~ (f_k+1 - f_k) / (z_k+1 - z_k), the derivative of the SDF along the ray.
+  // With `entering`, the derivative's sign is taken as a ray entering the surface: NeuS's alpha of a
+  // leaving interval is 0, and an interval whose SDF has its minimum inside reads as leaving from its
+  // ends while its mid-point may be where the weight is, so refinement ranks samples by this reading.
+  float alpha_from_ends(Index r, Index k, bool entering = false) const {
+    const float a = zsdf_(r, k), b = zsdf_(r, k + 1), dz = dist_(r, k);
+    float tc = dz > 0.f ? (b - a) / dz : 0.f;
+    if (entering) tc = -std::abs(tc);
+    return neus::sample_alpha((a + b) * 0.5f, tc, dz, inv_s_, opt_.cos_anneal_ratio);
+  }
+
+  // Resolves ray r's columns from pos on until one needs an evaluation; requests it and the next few.
+  void advance(Index r, Index& pos, float& T, Requests& q) {
     for (; pos < c_.St; ++pos) {
       if (so_.prune && so_.termination > 0 && T < so_.termination) {
         c_.end[std::size_t(r)] = int(pos);
         pos = c_.St;
         return;
       }
-      const std::size_t q = col(r, pos);
-      if (c_.state[q] == 0 && empty_[q]) {
-        c_.alpha(r, pos) = neus::empty_alpha();
-      } else if (c_.state[q] == 0) {
-        int asked = 0;
-        for (Index k = pos; k < c_.St && (!so_.prune || asked < kShadingWindow); ++k) {
-          const std::size_t j = col(r, k);
-          if (c_.state[j] != 0 || empty_[j]) continue;
-          (c_.network[j] ? net : bg).emplace_back(r, k);
-          c_.state[j] = 3;  // requested
-          ++asked;
+      const std::size_t j = col(r, pos);
+      if (c_.state[j] == 0) {
+        if (empty_[j]) {
+          c_.state[j] = 5;
+          c_.alpha(r, pos) = neus::empty_alpha();
+        } else if (c_.network[j] && interpolated(pos) && z_known(r, pos) && z_known(r, pos + 1)) {
+          c_.state[j] = 4;
+          c_.alpha(r, pos) = alpha_from_ends(r, pos);
+        } else {
+          request_from(r, pos, q);
+          return;
         }
-        return;
       }
       c_.weight(r, pos) = c_.alpha(r, pos) * T;
       T = neus::transmit(T, c_.alpha(r, pos));
     }
+  }
+
+  // Requests what the next few unresolved columns of ray r from k0 on need (exact mode: all of them).
+  void request_from(Index r, Index k0, Requests& q) {
+    int asked = 0;
+    for (Index k = k0; k < c_.St && (!so_.prune || asked < kShadingWindow); ++k) {
+      const std::size_t j = col(r, k);
+      if (c_.state[j] != 0 || empty_[j]) continue;
+      if (c_.network[j] && interpolated(k)) {
+        bool any = false;
+        for (Index e : {k, k + 1}) {
+          std::uint8_t& z = zstate_[std::size_t(r * c_.S + e)];
+          if (z == 0) {
+            z = 2;  // requested
+            q.z.emplace_back(r, e);
+            any = true;
+          }
+        }
+        if (any) ++asked;
+        continue;
+      }
+      (c_.network[j] ? q.net : q.bg).emplace_back(r, k);
+      c_.state[j] = 3;  // requested
+      ++asked;
+    }
+  }
+
+  // Per ray, the heaviest network samples are evaluated by the networks (exact alpha, gradient and
+  // feature) until the weight left without is at most refine_budget (render) or every sample of weight
+  // >= refine_min_weight is (cache); then the weights are recomputed with the exact alphas. Returns
+  // whether a terminated ray's exact transmittance is above the termination again (it is resumed).
+  bool refine() {
+    std::vector<std::pair<Index, Index>> want;
+    std::vector<std::pair<float, Index>> cand;
+    for (Index r = 0; r < c_.R; ++r) {
+      cand.clear();
+      float mass = 0, T = 1.f;
+      for (Index k = 0; k < c_.end[std::size_t(r)]; ++k) {
+        const std::uint8_t s = c_.state[col(r, k)];
+        const float a = c_.alpha(r, k);
+        if ((s == 1 || s == 4) && !chosen_[col(r, k)]) {
+          const float w = s == 4 ? std::max(a, alpha_from_ends(r, k, true)) * T : c_.weight(r, k);
+          cand.emplace_back(w, k);
+          mass += w;
+        }
+        T = neus::transmit(T, a);
+      }
+      std::sort(cand.begin(), cand.end(), [](const auto& a, const auto& b) { return a.first > b.first || (a.first == b.first && a.second < b.second); });
+      for (const auto& [w, k] : cand) {
+        if (so_.colours ? mass <= so_.refine_budget : w < so_.refine_min_weight) break;
+        chosen_[col(r, k)] = 1;
+        mass -= w;
+        if (c_.state[col(r, k)] == 4) want.emplace_back(r, k);
+      }
+    }
+    evaluate_network(want);
+    bool resumed = false;
+    for (Index r = 0; r < c_.R; ++r) {
+      float T = 1.f;
+      const Index end = c_.end[std::size_t(r)];
+      for (Index k = 0; k < end; ++k) {
+        c_.weight(r, k) = c_.alpha(r, k) * T;
+        T = neus::transmit(T, c_.alpha(r, k));
+      }
+      T_[std::size_t(r)] = T;
+      if (end < c_.St && T >= so_.termination) {
+        c_.end[std::size_t(r)] = int(c_.St);
+        pos_[std::size_t(r)] = end;
+        resumed = true;
+      }
+    }
+    return resumed;
+  }
+
+  // SDF-only values at placed samples (the ends of interpolated intervals).
+  void evaluate_placed(const std::vector<std::pair<Index, Index>>& want) {
+    if (want.empty()) return;
+    Tensorf P(Index(want.size()), 3);
+    for (std::size_t i = 0; i < want.size(); ++i) {
+      const auto [r, j] = want[i];
+      for (int ch = 0; ch < 3; ++ch) P(Index(i), ch) = c_.rays(r, ch) + c_.rays(r, 3 + ch) * z_(r, j);
+    }
+    const Tensorf v = sampling::sdf_at(model_, P, opt_.warp);
+    for (std::size_t i = 0; i < want.size(); ++i) {
+      const auto [r, j] = want[i];
+      zsdf_(r, j) = v(Index(i), 0);
+      zstate_[std::size_t(r * c_.S + j)] = 1;
+    }
+    c_.placement_evaluations += Index(want.size());
   }
 
   // The SDF network at the requested inner samples. The exact mode evaluates every inner sample of the
@@ -246,7 +367,7 @@ class Walk {
     std::vector<std::pair<Index, Index>> want;
     for (Index r = 0; r < c_.R; ++r)
       for (Index k = 0; k < c_.S; ++k)
-        if (c_.state[col(r, k)] == 1 && (!so_.prune || c_.weight(r, k) >= so_.colour_min_weight)) want.emplace_back(r, k);
+        if (c_.state[col(r, k)] == 1 && (!so_.prune || chosen_[col(r, k)])) want.emplace_back(r, k);
     if (want.empty()) return;
     const bool full = !so_.prune;
     const Index n = full ? c_.R * c_.S : Index(want.size());
@@ -274,7 +395,12 @@ class Walk {
   Index n_out_ = 0;
   float inv_s_ = 1;
   Tensorf dist_, mid_, dist_b_, mid_b_;
-  std::vector<std::uint8_t> empty_;  // per column: provably the empty alpha
+  std::vector<std::uint8_t> empty_;   // per column: provably the empty alpha
+  std::vector<std::uint8_t> chosen_;  // per column: refined (evaluated and coloured), pruned mode
+  std::vector<Index> pos_;            // per ray: the next column the walk resolves
+  std::vector<float> T_;              // per ray: transmittance before that column
+  Tensorf z_, zsdf_;                  // placed distances and the SDF there (NaN: not evaluated)
+  std::vector<std::uint8_t> zstate_;  // per placed sample: 1 known, 2 requested, 0 not
 };
 
 }  // namespace

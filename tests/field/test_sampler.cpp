@@ -177,9 +177,10 @@ TEST_CASE("fast renders equal exact ones within each ray's dropped weight: soft,
                   {"scene_small (trained, no background)", scene_small()}};
   const Tensorf rays = test_rays(16);
   for (Case& c : cases) {
-    CAPTURE(c.name);
+    const std::string name = c.name;
+    CAPTURE(name);
     const Pair p = render_both(c.model, rays);
-    MESSAGE(c.name << ": SDF evaluations per ray fast " << double(p.fast.stats.placement_sdf + p.fast.stats.shading_sdf) / rays.rows()
+    MESSAGE(name << ": SDF evaluations per ray fast " << double(p.fast.stats.placement_sdf + p.fast.stats.shading_sdf) / rays.rows()
                    << " exact " << double(p.exact.stats.placement_sdf + p.exact.stats.shading_sdf) / rays.rows()
                    << "; colour " << double(p.fast.stats.colour) / rays.rows() << " vs " << double(p.exact.stats.colour) / rays.rows()
                    << "; max dropped " << p.fast.stats.max_dropped);
