@@ -27,6 +27,7 @@
 
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
 
@@ -82,6 +83,19 @@ struct Chunk {
   std::vector<Tensor<S>> a, s1;  // hidden activations and sigma'
   std::vector<Tensor<S>> r;      // gradient with respect to a_l in the input-gradient pass
   Tensor<S> ve;                  // gradient with respect to e
+};
+
+// The weights packed for the micro-kernel (kernel.hpp), once per pass and shared by all chunks: wt[l] is
+// B = W_l^T (the layer's product p W^T and ubar = qbar W^T), w[l] is B = W_l (q = u W and pbar = zbar W).
+template <class S>
+struct PackedWeights {
+  std::vector<PackedMatrix<S>> wt, w;
+  PackedWeights(const std::vector<const Tensor<S>*>& W, bool need_wt, bool need_w) : wt(W.size()), w(W.size()) {
+    parallel_chunks(W.size(), 1, [&](std::size_t l, std::size_t, std::size_t) {
+      if (need_wt) wt[l] = PackedMatrix<S>(*W[l], true);
+      if (need_w) w[l] = PackedMatrix<S>(*W[l], false);
+    });
+  }
 };
 
 // Encoding of x_in (rows x d_in): block 0 = x, then for each frequency f: sin(f x), cos(f x).
@@ -187,8 +201,8 @@ const Tensor<S>& layer_input(const MlpSpec& sp, int l, const Chunk<S>& c, Tensor
 
 // Forward on one chunk. Writes y (and g) into out rows; keeps what backward needs in c when `keep`.
 template <class S>
-void forward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, const std::vector<const Tensor<S>*>& B,
-                   const Tensor<S>& x, bool with_grad, bool keep, Chunk<S>& c, Eigen::Ref<Tensor<S>> out) {
+void forward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const std::vector<const Tensor<S>*>& W,
+                   const std::vector<const Tensor<S>*>& B, const Tensor<S>& x, bool with_grad, bool keep, Chunk<S>& c, Eigen::Ref<Tensor<S>> out) {
   const int L = sp.layers();
   const Tensor<S> xin = x * S(sp.scale);
   encode(sp, xin, c, with_grad || keep);
@@ -198,8 +212,7 @@ void forward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, co
   const bool need_s1 = with_grad || keep;
   Tensor<S> z, buf;
   for (int l = 0; l < L; ++l) {
-    z.noalias() = layer_input(sp, l, c, buf) * W[l]->transpose();
-    z.rowwise() += B[l]->row(0);
+    matmul_packed<S>(z, layer_input(sp, l, c, buf), P.wt[l], B[l]->data());  // z = p W^T + b
     if (l < L - 1) {
       softplus_inplace(sp, z, need_s1 ? &c.s1[l] : nullptr);
       if (need_s1) {
@@ -219,7 +232,7 @@ void forward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, co
   c.ve = Tensor<S>::Zero(R, sp.enc_dim());
   Tensor<S> q = W[L - 1]->row(0).replicate(R, 1) * S(1.0 / sp.scale);  // u_last W_last with u_last = e_0/scale
   for (int l = L - 1; l >= 0; --l) {
-    if (l < L - 1) q.noalias() = (c.r[l].array() * c.s1[l].array()).matrix() * (*W[l]);  // q_l = u_l W_l
+    if (l < L - 1) matmul_packed<S>(q, (c.r[l].array() * c.s1[l].array()).matrix(), P.w[l]);  // q_l = u_l W_l
     if (l == 0) {
       c.ve += q;
     } else if (sp.is_skip(l)) {
@@ -252,7 +265,7 @@ struct Grads {
 
 // Backward on one chunk, accumulating parameter adjoints into G and writing xbar rows.
 template <class S>
-void backward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, const Chunk<S>& c, bool with_grad,
+void backward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const Chunk<S>& c, bool with_grad,
                     const Tensor<S>& Ybar, bool want_x, Grads<S>& G, Eigen::Ref<Tensor<S>> xbar) {
   const int L = sp.layers();
   const Index R = Ybar.rows(), d_out = sp.d_out(), E = sp.enc_dim();
@@ -288,8 +301,8 @@ void backward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, c
           G.W[l].row(0) += qbar.colwise().sum() * (S(1) / scale);  // u_last = e_0 / scale
         } else {
           const Tensor<S> u = (c.r[l].array() * c.s1[l].array()).matrix();
-          G.W[l].noalias() += u.transpose() * qbar;
-          ubar.noalias() = qbar * W[l]->transpose();
+          matmul_tn<S>(G.W[l], u, qbar, true);  // Wbar_l += u_l^T qbar_l
+          matmul_packed<S>(ubar, qbar, P.wt[l]);    // ubar_l = qbar_l W_l^T
         }
       }
     }
@@ -301,9 +314,9 @@ void backward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, c
   Tensor<S> pbar, buf;
   for (int l = L - 1; l >= 0; --l) {
     if (!(l == L - 1 && ybar_zero)) {
-      G.W[l].noalias() += zbar.transpose() * layer_input(sp, l, c, buf);
+      matmul_tn<S>(G.W[l], zbar, layer_input(sp, l, c, buf), true);  // Wbar_l += zbar_l^T p_l
       G.b[l] += zbar.colwise().sum();
-      if (l > 0 || want_x) pbar.noalias() = zbar * (*W[l]);
+      if (l > 0 || want_x) matmul_packed<S>(pbar, zbar, P.w[l]);  // pbar_l = zbar_l W_l
     } else if (l > 0 || want_x) {
       pbar = Tensor<S>::Zero(R, sp.in_dim(l));
     }
@@ -366,11 +379,12 @@ Var<S> fused_mlp(const MlpSpec& sp, const Var<S>& x, const std::vector<Var<S>>& 
   for (const auto& v : b) record = record || (grad_enabled() && v.requires_grad());
   const std::size_t nc = num_chunks(std::size_t(N), std::size_t(kChunk));
   auto cache = std::make_shared<std::vector<Chunk<S>>>(record ? nc : 0);
+  const PackedWeights<S> P(Wv, true, with_grad);
   parallel_chunks(std::size_t(N), std::size_t(kChunk), [&](std::size_t b0, std::size_t e0, std::size_t ci) {
     Chunk<S> local;
     Chunk<S>& c = record ? (*cache)[ci] : local;
     const Tensor<S> xc = x.value().middleRows(Index(b0), Index(e0 - b0));
-    forward_chunk<S>(sp, Wv, Bv, xc, with_grad, record, c, out.middleRows(Index(b0), Index(e0 - b0)));
+    forward_chunk<S>(sp, P, Wv, Bv, xc, with_grad, record, c, out.middleRows(Index(b0), Index(e0 - b0)));
   });
   std::vector<Var<S>> inputs{x};
   inputs.insert(inputs.end(), W.begin(), W.end());
@@ -382,7 +396,7 @@ Var<S> fused_mlp(const MlpSpec& sp, const Var<S>& x, const std::vector<Var<S>>& 
                                     "use composite_mlp for create_graph through the network");
                       const int L = sp.layers();
                       std::vector<Var<S>> Wi(in.begin() + 1, in.begin() + 1 + L);
-                      const auto Wv = values_of(Wi);
+                      const PackedWeights<S> P(values_of(Wi), with_grad, true);
                       const bool want_x = in[0].requires_grad();
                       const std::size_t nc = cache->size();
                       const std::size_t ng = std::min(nc, kMaxGroups);
@@ -396,7 +410,7 @@ Var<S> fused_mlp(const MlpSpec& sp, const Var<S>& x, const std::vector<Var<S>>& 
                           const Index r0 = Index(ci) * kChunk, nr = std::min<Index>(kChunk, N - r0);
                           const Tensor<S> Yb = g.value().middleRows(r0, nr);
                           Tensor<S> xb_dummy(0, sp.d_in);
-                          backward_chunk<S>(sp, Wv, (*cache)[ci], with_grad, Yb, want_x, part[gi],
+                          backward_chunk<S>(sp, P, (*cache)[ci], with_grad, Yb, want_x, part[gi],
                                          want_x ? Eigen::Ref<Tensor<S>>(xbar.middleRows(r0, nr))
                                                 : Eigen::Ref<Tensor<S>>(xb_dummy));
                         }
@@ -462,10 +476,11 @@ void mlp_infer(const MlpSpec& sp, const std::vector<Tensor<S>>& W, const std::ve
   check_shapes(sp, x.cols(), Wv, Bv);
   const Index N = x.rows();
   out.resize(N, sp.d_out() + (with_grad ? sp.d_in : 0));
+  const PackedWeights<S> P(Wv, true, with_grad);
   parallel_chunks(std::size_t(N), std::size_t(kChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {
     Chunk<S> c;
     const Tensor<S> xc = x.middleRows(Index(b0), Index(e0 - b0));
-    forward_chunk<S>(sp, Wv, Bv, xc, with_grad, false, c, out.middleRows(Index(b0), Index(e0 - b0)));
+    forward_chunk<S>(sp, P, Wv, Bv, xc, with_grad, false, c, out.middleRows(Index(b0), Index(e0 - b0)));
   });
 }
 

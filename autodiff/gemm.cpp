@@ -2,6 +2,7 @@
 
 #include <vector>
 
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
 
@@ -27,33 +28,29 @@ void gemm(Tensor<S>& C, const Tensor<S>& A, bool ta, const Tensor<S>& B, bool tb
     return;
   }
   if (!ta) {
-    // Rows of C are independent: split them.
+    // Rows of C are independent: split them; op(B) is packed once for all chunks (kernel.hpp).
+    const PackedMatrix<S> Bp(B, tb);
     parallel_chunks(std::size_t(m), std::size_t(kRowChunk), [&](std::size_t b, std::size_t e, std::size_t) {
-      const Eigen::Index r0 = Eigen::Index(b), nr = Eigen::Index(e - b);
-      if (tb)
-        C.middleRows(r0, nr).noalias() = A.middleRows(r0, nr) * B.transpose();
-      else
-        C.middleRows(r0, nr).noalias() = A.middleRows(r0, nr) * B;
+      const Eigen::Index r0 = Eigen::Index(b);
+      kernel_gemm(C.data() + r0 * n, n, A.data() + r0 * k, k, Eigen::Index(e - b), Bp, static_cast<const S*>(nullptr),
+                  false);
     });
     return;
   }
-  // C = A^T op(B): reduction over the rows of A.
-  const std::size_t nc = num_chunks(std::size_t(k), std::size_t(kRedChunk));
-  if (nc == 1) {
-    if (tb)
-      C.noalias() = A.transpose() * B.transpose();
-    else
-      C.noalias() = A.transpose() * B;
+  if (tb) {  // A^T B^T = (B A)^T: not used by the tape's rules; Eigen's product
+    C.noalias() = A.transpose() * B.transpose();
     return;
   }
+  // C = A^T B: reduction over the rows of A, in fixed chunks whose partial products are added in order.
+  const std::size_t nc = num_chunks(std::size_t(k), std::size_t(kRedChunk));
   std::vector<Tensor<S>> part(nc);
   parallel_chunks(std::size_t(k), std::size_t(kRedChunk), [&](std::size_t b, std::size_t e, std::size_t c) {
-    const Eigen::Index r0 = Eigen::Index(b), nr = Eigen::Index(e - b);
-    if (tb)
-      part[c].noalias() = A.middleRows(r0, nr).transpose() * B.middleCols(r0, nr).transpose();
-    else
-      part[c].noalias() = A.middleRows(r0, nr).transpose() * B.middleRows(r0, nr);
+    Tensor<S>& P = nc == 1 ? C : part[c];
+    P.resize(m, n);
+    const Eigen::Index r0 = Eigen::Index(b);
+    kernel_gemm_tn(P.data(), n, A.data() + r0 * m, m, B.data() + r0 * n, n, Eigen::Index(e - b), m, n, false);
   });
+  if (nc == 1) return;
   C = part[0];
   for (std::size_t c = 1; c < nc; ++c) C += part[c];
 }

@@ -10,10 +10,12 @@
 
 namespace mneu::ad {
 
-void set_check_numerics(bool on) { numerics_detail::g_check.store(on, std::memory_order_relaxed); }
+void numerics_detail::count_checked(const NumericsCheck* c) { c->checked_.fetch_add(1, std::memory_order_relaxed); }
 
-CheckNumerics::CheckNumerics(bool on) : prev_(numerics_checked()) { set_check_numerics(on); }
-CheckNumerics::~CheckNumerics() { set_check_numerics(prev_); }
+NumericsScope::NumericsScope(const NumericsCheck* check) : prev_(task_context().numerics) {
+  task_context().numerics = check;
+}
+NumericsScope::~NumericsScope() { task_context().numerics = prev_; }
 
 namespace {
 template <class S>

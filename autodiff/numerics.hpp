@@ -5,7 +5,10 @@
 // NaN and Inf; the first bad tensor throws NumericsError. Its message names the op (and, inside
 // backward, the op whose rule was running), the output's shape and NaN/Inf counts, each input's shape
 // and finite range (min, max, NaN and Inf counts) and the named parameters the inputs depend on.
-// Off (the default), the only cost is one relaxed atomic load per op.
+// The check is scoped to a NumericsCheck the caller owns and installs (below); without one, the only
+// cost is one thread-local load per op.
+#include <atomic>
+#include <cstddef>
 #include <string>
 #include <vector>
 
@@ -23,19 +26,45 @@ struct NumericsError : Error {
         parameters(std::move(params)) {}
 };
 
-// Process-wide switch (not thread-local: worker threads run ops too).
-void set_check_numerics(bool on);
-
-// Turns checking on (or off) in its scope; restores the previous state.
-class CheckNumerics {
+// A numerics check the caller owns. Installing it (NumericsScope) turns checking on for the installing
+// thread and for the tasks that thread starts through parallel_chunks, and for nothing else: two
+// computations in one process (two embedders, two threads) each see only their own. It counts the
+// tensors it checked (outputs and adjoints), so a caller can see that it was in force.
+class NumericsCheck {
  public:
-  explicit CheckNumerics(bool on = true);
-  ~CheckNumerics();
-  CheckNumerics(const CheckNumerics&) = delete;
-  CheckNumerics& operator=(const CheckNumerics&) = delete;
+  NumericsCheck() = default;
+  NumericsCheck(const NumericsCheck&) = delete;
+  NumericsCheck& operator=(const NumericsCheck&) = delete;
+  std::size_t tensors_checked() const { return checked_.load(std::memory_order_relaxed); }
 
  private:
-  bool prev_;
+  friend void numerics_detail::count_checked(const NumericsCheck*);
+  mutable std::atomic<std::size_t> checked_{0};
+};
+
+// Installs `check` (nullptr: none, checking off) on the calling thread for its lifetime; the thread's
+// previous one comes back after. The check must outlive the scope.
+class NumericsScope {
+ public:
+  explicit NumericsScope(const NumericsCheck* check);
+  ~NumericsScope();
+  NumericsScope(const NumericsScope&) = delete;
+  NumericsScope& operator=(const NumericsScope&) = delete;
+
+ private:
+  const void* prev_;
+};
+
+// Turns checking on (or off) on this thread in its scope with a check of its own; restores the
+// previous state after.
+class CheckNumerics {
+ public:
+  explicit CheckNumerics(bool on = true) : scope_(on ? &check_ : nullptr) {}
+  const NumericsCheck& check() const { return check_; }
+
+ private:
+  NumericsCheck check_;
+  NumericsScope scope_;
 };
 
 // Range of a tensor's finite values and its NaN/Inf counts, as printed in reports: "(2 x 3) min -1 max 4,

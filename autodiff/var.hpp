@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include <mneu/core/parallel.hpp>
 #include <mneu/core/tensor.hpp>
 
 namespace mneu::ad {
@@ -117,15 +118,18 @@ Var<S> scalar(S v) {
   return constant(std::move(t));
 }
 
-// Checked numerics (mneu --check-numerics; autodiff/numerics.hpp): when on, every op's output and every
-// adjoint a backward rule returns is tested for NaN/Inf, and the first bad one throws NumericsError
-// naming the op, the shapes and finite ranges of its inputs and the parameters involved. Off, the cost
-// is one relaxed atomic load per op.
+// Checked numerics (mneu --check-numerics; autodiff/numerics.hpp): while a NumericsCheck is installed on
+// the thread (NumericsScope; parallel_chunks carries it into the tasks the thread starts), every op's
+// output and every adjoint a backward rule returns is tested for NaN/Inf, and the first bad one throws
+// NumericsError naming the op, the shapes and finite ranges of its inputs and the parameters involved.
+// Without one, the cost is one thread-local load per op.
+class NumericsCheck;
 namespace numerics_detail {
-inline std::atomic<bool> g_check{false};
 inline thread_local const char* t_backward_of = nullptr;  // the op whose backward rule is running
+inline const NumericsCheck* installed() { return static_cast<const NumericsCheck*>(task_context().numerics); }
+void count_checked(const NumericsCheck* c);  // numerics.cpp
 }  // namespace numerics_detail
-inline bool numerics_checked() { return numerics_detail::g_check.load(std::memory_order_relaxed); }
+inline bool numerics_checked() { return numerics_detail::installed() != nullptr; }
 // Throws NumericsError (numerics.cpp). adjoint_of < 0: `bad` is op's output; otherwise it is the adjoint
 // that op's backward rule returned for input adjoint_of, and g is the output adjoint it was given.
 template <class S>
@@ -135,7 +139,8 @@ template <class S>
 // Makes an op node: records inputs and backward only when recording is on and an input needs grad.
 template <class S>
 Var<S> make_op(const char* op, Tensor<S> value, std::vector<Var<S>> inputs, BackwardFn<S> backward) {
-  if (numerics_checked()) [[unlikely]] {
+  if (const NumericsCheck* chk = numerics_detail::installed()) [[unlikely]] {
+    numerics_detail::count_checked(chk);
     if (!value.allFinite()) numerics_fail<S>(op, -1, value, inputs, nullptr);
   }
   auto n = std::make_shared<Node<S>>();
@@ -158,8 +163,12 @@ Var<S> make_op(const char* op, Tensor<S> value, std::vector<Var<S>> inputs, Back
           ~Restore() { numerics_detail::t_backward_of = p; }
         } restore{prev};
         std::vector<Var<S>> r = bw(g, out, in);
-        for (std::size_t k = 0; k < r.size(); ++k)
-          if (r[k].defined() && !r[k].value().allFinite()) numerics_fail<S>(op, int(k), r[k].value(), in, &g);
+        const NumericsCheck* chk = numerics_detail::installed();  // the backward pass may run under another scope
+        for (std::size_t k = 0; chk && k < r.size(); ++k) {
+          if (!r[k].defined()) continue;
+          numerics_detail::count_checked(chk);
+          if (!r[k].value().allFinite()) numerics_fail<S>(op, int(k), r[k].value(), in, &g);
+        }
         return r;
       };
     } else {

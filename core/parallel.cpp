@@ -4,40 +4,54 @@
 #include <tbb/global_control.h>
 #include <tbb/info.h>
 #include <tbb/parallel_for.h>
-#include <tbb/task_scheduler_observer.h>
-#include <malloc.h>
+#if defined(__SSE__) || defined(__x86_64__)
 #include <xmmintrin.h>
-#include <pmmintrin.h>
+#define MNEU_HAVE_MXCSR 1
+#endif
 
 namespace mneu {
 
-void set_ftz_daz() {
-  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
-  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
-}
-
 namespace {
-struct FtzObserver : tbb::task_scheduler_observer {
-  FtzObserver() { observe(true); }
-  ~FtzObserver() override { observe(false); }
-  void on_scheduler_entry(bool) override { set_ftz_daz(); }
+#ifdef MNEU_HAVE_MXCSR
+constexpr unsigned kFtzDaz = 0x8040u;  // MXCSR bit 15: flush to zero; bit 6: denormals are zero
+#endif
+
+// Installs a TaskContext on this thread for its lifetime, restoring the thread's own after.
+class ContextScope {
+ public:
+  explicit ContextScope(const TaskContext& c) : prev_(task_context()) { task_context() = c; }
+  ~ContextScope() { task_context() = prev_; }
+  ContextScope(const ContextScope&) = delete;
+  ContextScope& operator=(const ContextScope&) = delete;
+
+ private:
+  TaskContext prev_;
 };
 }  // namespace
 
+FloatModeScope::FloatModeScope() {
+#ifdef MNEU_HAVE_MXCSR
+  prev_ = _mm_getcsr();
+  _mm_setcsr(prev_ | kFtzDaz);
+#else
+  prev_ = 0;
+#endif
+}
+
+FloatModeScope::~FloatModeScope() {
+#ifdef MNEU_HAVE_MXCSR
+  _mm_setcsr((_mm_getcsr() & ~kFtzDaz) | (prev_ & kFtzDaz));
+#endif
+}
+
 struct ThreadScope::Impl {
   std::unique_ptr<tbb::global_control> control;
-  FtzObserver observer;
 };
 
 ThreadScope::ThreadScope(int threads) : impl_(std::make_unique<Impl>()) {
-  // Batches allocate and free many 0.1-10 MB temporaries; glibc would mmap and unmap each one and
-  // page-fault it back in (a quarter of a training step's time). Keep such blocks in the heap.
-  mallopt(M_MMAP_THRESHOLD, 512 << 20);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   threads_ = threads > 0 ? threads : tbb::info::default_concurrency();
   impl_->control = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism,
                                                          static_cast<std::size_t>(threads_));
-  set_ftz_daz();
 }
 ThreadScope::~ThreadScope() = default;
 
@@ -50,16 +64,18 @@ void parallel_chunks(std::size_t n, std::size_t chunk,
   if (n == 0) return;
   if (chunk == 0) chunk = n;
   const std::size_t nc = num_chunks(n, chunk);
-  set_ftz_daz();
   if (nc == 1) {
+    FloatModeScope fp;
     fn(0, n, 0);
     return;
   }
+  const TaskContext ctx = task_context();
   // simple_partitioner with grain 1: one task per chunk; which thread runs it does not change its result.
   tbb::parallel_for(
       tbb::blocked_range<std::size_t>(0, nc, 1),
       [&](const tbb::blocked_range<std::size_t>& r) {
-        set_ftz_daz();
+        FloatModeScope fp;
+        ContextScope cs(ctx);
         for (std::size_t c = r.begin(); c < r.end(); ++c) {
           const std::size_t b = c * chunk, e = std::min(n, b + chunk);
           fn(b, e, c);

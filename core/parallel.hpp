@@ -2,8 +2,12 @@
 // core/parallel.hpp: TBB threading with results independent of the thread count (DESIGN.md).
 //
 // Work is cut into fixed-size chunks (the chunk size never depends on the number of threads); each chunk
-// is one task; reductions add per-chunk partial results in chunk order. FTZ/DAZ is set in every worker
-// (denormals in softplus tails would otherwise cost 100x), including the calling thread.
+// is one task; reductions add per-chunk partial results in chunk order.
+//
+// No process state leaks to a program that embeds mneu: each task runs with flush-to-zero and
+// denormals-are-zero (denormals in softplus tails would otherwise cost 100x) and restores the thread's
+// previous modes when it ends, on the calling thread and on TBB's workers alike; the caller's
+// TaskContext (below) is carried into every task and the worker's own restored afterwards.
 #include <cstddef>
 #include <functional>
 #include <memory>
@@ -11,10 +15,9 @@
 
 namespace mneu {
 
-// Owns the process's TBB configuration: worker count and the FTZ/DAZ observer; it also raises glibc's
-// mmap threshold so that large temporaries are reused rather than page-faulted in on every op. Create one in main()
-// (the CLI does, from --threads); 0 means all cores. Library calls work without one (TBB's default
-// arena; the calling thread's FTZ/DAZ is then set on first use of parallel_chunks).
+// Sets the TBB worker count for its lifetime (0 = all cores) and restores the previous limit after.
+// Create one in main() (the CLI does, from --threads); library calls work without one (TBB's default
+// arena).
 class ThreadScope {
  public:
   explicit ThreadScope(int threads = 0);
@@ -29,8 +32,30 @@ class ThreadScope {
   int threads_;
 };
 
-// Sets flush-to-zero and denormals-are-zero on the calling thread.
-void set_ftz_daz();
+// Flush-to-zero and denormals-are-zero on the calling thread for the guard's lifetime; the thread's
+// previous modes come back when it ends (the other MXCSR bits, exception flags included, are left as the
+// computation made them). No effect where the target has no such modes.
+class FloatModeScope {
+ public:
+  FloatModeScope();
+  ~FloatModeScope();
+  FloatModeScope(const FloatModeScope&) = delete;
+  FloatModeScope& operator=(const FloatModeScope&) = delete;
+
+ private:
+  unsigned prev_;
+};
+
+// Per-thread state that parallel_chunks carries from the thread that starts the work into each of its
+// tasks. Layers above own what the pointers mean and install them with their own guards (the numerics
+// check of autodiff/numerics.hpp); core only copies them.
+struct TaskContext {
+  const void* numerics = nullptr;
+};
+inline TaskContext& task_context() {  // the calling thread's
+  thread_local TaskContext c;
+  return c;
+}
 
 // Number of threads TBB will use now.
 int current_threads();

@@ -11,4 +11,12 @@ std::uint64_t current_rss_bytes();
 // Monotonic clock in seconds.
 double now_seconds();
 
+// The floating-point peak this build can reach: single-precision FLOP/s (in G) of fused multiply-adds of
+// the widest vectors the build targets (AVX-512, AVX2+FMA, else 16-byte multiply and add), measured by a
+// loop that touches no memory, on `threads` threads at once (summed), best of a few repetitions lasting
+// about `seconds` in all. The reference the network kernel's figures are stated against.
+double fma_peak_gflops(int threads, double seconds = 0.3);
+// The vector unit that loop used: "avx512", "avx2" or "generic".
+const char* fma_peak_isa();
+
 }  // namespace mneu

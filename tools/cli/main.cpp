@@ -1,5 +1,6 @@
 // mneu: the command-line tool. Exit status: 0 success, 1 bad input or failure (one clear message),
 // 2 bad usage.
+#include <malloc.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -29,6 +30,11 @@ std::vector<BenchCommand>& bench_registry() {
 
 int main(int argc, char** argv) {
   using namespace mneu::cli;
+  // The CLI's batches allocate and free many 0.1-10 MB temporaries; glibc would mmap and unmap each one
+  // and page-fault it back in (a quarter of a training step's time). Keep such blocks in the heap. This
+  // is process-wide, so it is the program's choice (here), not the library's.
+  mallopt(M_MMAP_THRESHOLD, 512 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   CLI::App app{"mneu: edit NeuS neural implicit fields through coloured meshes, on the CPU"};
   app.set_version_flag("--version", "mneu 0.1.0");
   app.require_subcommand(1);
@@ -88,7 +94,10 @@ int main(int argc, char** argv) {
       start_record(g.run_dir);
     }
     mneu::ThreadScope scope(g.threads);
-    mneu::ad::set_check_numerics(check_numerics);
+    // --check-numerics: one check for the whole command, installed on this thread (and so in every task
+    // it starts).
+    mneu::ad::NumericsCheck numerics;
+    mneu::ad::NumericsScope numerics_scope(check_numerics ? &numerics : nullptr);
     for (auto& [sub, run] : runners)
       if (sub->parsed()) {
         rc = run();
