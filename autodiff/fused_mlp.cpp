@@ -24,6 +24,7 @@
 #include <cmath>
 #include <memory>
 #include <optional>
+#include <type_traits>
 
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/autodiff/backward.hpp>
@@ -83,6 +84,7 @@ struct Chunk {
   std::vector<Tensor<S>> a, s1;  // hidden activations and sigma'
   std::vector<Tensor<S>> r;      // gradient with respect to a_l in the input-gradient pass
   Tensor<S> ve;                  // gradient with respect to e
+  Tensor<S> z, buf;              // scratch: the layer's product, a skip layer's input
 };
 
 // The weights packed for the micro-kernel (kernel.hpp), once per pass and shared by all chunks: wt[l] is
@@ -149,9 +151,11 @@ Tensor<S> spread_coords(const MlpSpec& sp, const Tensor<S>& v) {
 
 // Softplus in place and its derivative s1 = sigmoid(beta z), PyTorch's threshold semantics
 // (beta z > threshold: z itself and derivative 1). Evaluated with Eigen's packet math in one pass: the
-// stable form max(z, 0) + log1p(exp(-|beta z|)) / beta has no overflow and no branch, and log1p is
-// taken as log(u) * e / (u - 1) with u = 1 + e (exact to rounding, e for u == 1). It agrees with
-// PyTorch's log1p(exp(beta z)) / beta to rounding.
+// stable form max(z, 0) + log1p(exp(-|beta z|)) / beta has no overflow and no branch. With e =
+// exp(-|beta z|) in (0, 1], log1p(e) = 2 atanh(t), t = e / (2 + e) in (0, 1/3] (no cancellation): in
+// float the odd series of atanh to t^13 (truncation below 2e-8 relative), with one division shared by t
+// and the sigmoid; in double log(u) * e / (u - 1), u = 1 + e (exact to rounding, e for u == 1). Both
+// agree with PyTorch's log1p(exp(beta z)) / beta to rounding.
 template <class S>
 void softplus_inplace(const MlpSpec& sp, Tensor<S>& z, Tensor<S>* s1) {
   using namespace Eigen::internal;
@@ -169,13 +173,25 @@ void softplus_inplace(const MlpSpec& sp, Tensor<S>& z, Tensor<S>* s1) {
     const P bz = pmul(x, vb);
     const P past = pcmp_lt(vt, bz);
     const P e = pexp(pnegate(pabs(bz)));  // in (0, 1]
-    const P u = padd(one, e), d = psub(u, one);
-    const P l1p = pselect(pcmp_eq(d, zero), e, pdiv(pmul(plog(u), e), d));
+    const P u = padd(one, e);
+    P l1p, inv;  // log1p(e) and 1 / u
+    if constexpr (std::is_same_v<S, float>) {
+      const P v = padd(u, one);                        // 2 + e
+      const P r = pdiv(one, pmul(u, v));               // 1 / ((1 + e)(2 + e))
+      const P t = pmul(pmul(e, u), r), t2 = pmul(t, t);  // e / (2 + e)
+      P poly = pset1<P>(1.f / 13);
+      for (const float c : {1.f / 11, 1.f / 9, 1.f / 7, 1.f / 5, 1.f / 3, 1.f}) poly = pmadd(poly, t2, pset1<P>(c));
+      l1p = pmul(padd(t, t), poly);
+      inv = pmul(v, r);
+    } else {
+      const P d = psub(u, one);
+      l1p = pselect(pcmp_eq(d, zero), e, pdiv(pmul(plog(u), e), d));
+      inv = pdiv(one, u);
+    }
     const P spv = padd(pmax(x, zero), pmul(l1p, vib));
     pstoreu(zp + i, pselect(past, x, spv));
     if (sp1) {
-      const P inv = pdiv(one, u);  // sigmoid(|bz|) = 1/(1+e); sigmoid(-|bz|) = e/(1+e)
-      const P sig = pselect(pcmp_lt(bz, zero), pmul(e, inv), inv);
+      const P sig = pselect(pcmp_lt(bz, zero), pmul(e, inv), inv);  // sigmoid(-|bz|) = e/(1+e); sigmoid(|bz|) = 1/(1+e)
       pstoreu(sp1 + i, pselect(past, one, sig));
     }
   }
@@ -206,25 +222,30 @@ void forward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const std::vect
   const int L = sp.layers();
   const Tensor<S> xin = x * S(sp.scale);
   encode(sp, xin, c, with_grad || keep);
-  c.a.assign(L - 1, Tensor<S>());
-  c.s1.assign(L - 1, Tensor<S>());
+  c.a.resize(L - 1);  // resized, not reassigned: a reused workspace keeps its buffers
+  c.s1.resize(L - 1);
   // Inference (no input gradient, nothing kept for backward) needs neither sigma' nor a copy of z.
   const bool need_s1 = with_grad || keep;
-  Tensor<S> z, buf;
+  Tensor<S>& z = c.z;
   for (int l = 0; l < L; ++l) {
-    matmul_packed<S>(z, layer_input(sp, l, c, buf), P.wt[l], B[l]->data());  // z = p W^T + b
+    matmul_packed<S>(z, layer_input(sp, l, c, c.buf), P.wt[l], B[l]->data());  // z = p W^T + b
     if (l < L - 1) {
       softplus_inplace(sp, z, need_s1 ? &c.s1[l] : nullptr);
       if (need_s1) {
         c.a[l] = z;
       } else {
-        c.a[l].swap(z);  // z is rewritten by the next layer's product
+        c.a[l].swap(z);
+        if (l > 0) z.swap(c.a[l - 1]);  // a_{l-1} is no longer needed: its buffer takes the next product
       }
     }
   }
   const Index d_out = sp.d_out();
   out.leftCols(d_out) = z;
   out.col(0) /= S(sp.scale);
+  if (keep) {  // a chunk kept for backward holds only what backward reads
+    c.z = Tensor<S>();
+    c.buf = Tensor<S>();
+  }
   if (!with_grad) return;
   // Input gradient of y_0.
   const Index R = x.rows();
@@ -478,7 +499,8 @@ void mlp_infer(const MlpSpec& sp, const std::vector<Tensor<S>>& W, const std::ve
   out.resize(N, sp.d_out() + (with_grad ? sp.d_in : 0));
   const PackedWeights<S> P(Wv, true, with_grad);
   parallel_chunks(std::size_t(N), std::size_t(kChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {
-    Chunk<S> c;
+    // One workspace per thread, reused by its chunks and calls: no page faults for the chunk's buffers.
+    thread_local Chunk<S> c;
     const Tensor<S> xc = x.middleRows(Index(b0), Index(e0 - b0));
     forward_chunk<S>(sp, P, Wv, Bv, xc, with_grad, false, c, out.middleRows(Index(b0), Index(e0 - b0)));
   });

@@ -21,8 +21,9 @@ using Eigen::Index;
 namespace {
 
 // ---- vectors of the build's width: load, partial load/store, broadcast, fused multiply-add ----------
-// MR x NV vectors of C stay in registers: AVX-512 has 32 (8 x 3 = 24 accumulators), AVX2 16 (6 x 2),
-// the portable form is sized for 16 (4 x 2).
+// MR x NV vectors of C stay in registers: AVX-512 has 32 (6 x 4 = 24 accumulators: a 256-wide layer is
+// four full panels), AVX2 16 (6 x 2), the portable form is sized for 16 (4 x 2). A panel narrower than NV
+// vectors takes more rows instead, up to 8 (more rows than that run out of address registers).
 
 template <class S>
 struct Simd;
@@ -31,7 +32,7 @@ struct Simd;
 template <>
 struct Simd<float> {
   using V = __m512;
-  static constexpr int W = 16, MR = 8, NV = 3;
+  static constexpr int W = 16, MR = 6, NV = 4;
   static V zero() { return _mm512_setzero_ps(); }
   static V set1(float a) { return _mm512_set1_ps(a); }
   static V load(const float* p) { return _mm512_loadu_ps(p); }
@@ -43,7 +44,7 @@ struct Simd<float> {
 template <>
 struct Simd<double> {
   using V = __m512d;
-  static constexpr int W = 8, MR = 8, NV = 3;
+  static constexpr int W = 8, MR = 6, NV = 4;
   static V zero() { return _mm512_setzero_pd(); }
   static V set1(double a) { return _mm512_set1_pd(a); }
   static V load(const double* p) { return _mm512_loadu_pd(p); }
@@ -111,7 +112,8 @@ constexpr const char* kIsa = "generic";
 
 template <class S>
 constexpr Index kPanel = Index(Simd<S>::W) * Simd<S>::NV;  // NR: columns of a full panel
-constexpr Index kKc = 384;  // reduction block: a K x NR panel block of at most 72 KB (floats) stays in L1/L2
+constexpr Index kKc = 320;  // reduction block: the network's layers (K <= 295) in one, longer ones split
+constexpr Index kMc = 256;  // row block: the rows of A that every panel reuses stay in L2
 
 enum class Init { Zero, Bias, Accumulate };
 
@@ -156,15 +158,22 @@ void micro(const S* a, Index lda, const S* b, Index K, S* c, Index ldc, int nval
 template <class S, bool ARows>
 using MicroFn = void (*)(const S*, Index, const S*, Index, S*, Index, int, Init, const S*);
 
-// micro-kernels for every row count 1..MR and panel width 1..NV vectors: [nv - 1][mr - 1].
+// Rows of a block for a panel of nv vectors: as many accumulators as the full panel, at most 8 rows.
+template <class S>
+constexpr int rows_for(int nv) {
+  return std::min(Simd<S>::MR * Simd<S>::NV / nv, 8);
+}
+constexpr std::size_t kMaxRowsFloat = 8;
+
+// micro-kernels for every panel width nv (1..NV vectors) and row count 1..rows_for(nv): [nv - 1][mr - 1].
 template <class S, bool ARows, int NV, std::size_t... R>
-constexpr std::array<MicroFn<S, ARows>, sizeof...(R)> row_table(std::index_sequence<R...>) {
+constexpr std::array<MicroFn<S, ARows>, kMaxRowsFloat> row_table(std::index_sequence<R...>) {
   return {&micro<S, int(R) + 1, NV, ARows>...};
 }
 template <class S, bool ARows, std::size_t... J>
 constexpr auto micro_table(std::index_sequence<J...>) {
-  return std::array<std::array<MicroFn<S, ARows>, Simd<S>::MR>, sizeof...(J)>{
-      row_table<S, ARows, int(J) + 1>(std::make_index_sequence<Simd<S>::MR>())...};
+  return std::array<std::array<MicroFn<S, ARows>, kMaxRowsFloat>, sizeof...(J)>{
+      row_table<S, ARows, int(J) + 1>(std::make_index_sequence<std::size_t(rows_for<S>(int(J) + 1))>())...};
 }
 template <class S, bool ARows>
 const auto kMicro = micro_table<S, ARows>(std::make_index_sequence<Simd<S>::NV>());
@@ -184,24 +193,27 @@ Panel<S> panel(Index p, Index K, Index N) {
   return {col, width, width / W, col * K};
 }
 
-// C (m x n) (=, +=) op(A) B over packed panels (offsets as panel() gives them); reduction blocks of kKc.
+// C (m x n) (=, +=) op(A) B over packed panels (offsets as panel() gives them), in row blocks of kMc
+// and reduction blocks of kKc.
 template <class S, bool ARows>
 void drive(S* C, Index ldc, const S* A, Index lda, Index m, const S* Bp, Index K, Index N, const S* bias, bool accumulate) {
-  constexpr int MR = Simd<S>::MR;
   const Index np = (N + kPanel<S> - 1) / kPanel<S>;
-  for (Index p = 0; p < np; ++p) {
-    const Panel<S> pn = panel<S>(p, K, N);
-    const int nvalid = int(std::min(pn.width, N - pn.col));
-    for (Index i = 0; i < m; i += MR) {
-      const int mr = int(std::min<Index>(MR, m - i));
-      const auto fn = kMicro<S, ARows>[std::size_t(pn.nvec - 1)][std::size_t(mr - 1)];
-      S* c = C + i * ldc + pn.col;
-      for (Index k0 = 0; k0 < K || k0 == 0; k0 += kKc) {
-        const Index kc = std::min(kKc, K - k0);
-        const Init init = (k0 > 0 || accumulate) ? Init::Accumulate : bias ? Init::Bias : Init::Zero;
-        const S* a = ARows ? A + i * lda + k0 : A + k0 * lda + i;
-        fn(a, lda, Bp + pn.offset + k0 * pn.width, kc, c, ldc, nvalid, init, bias ? bias + pn.col : nullptr);
-        if (K == 0) break;
+  for (Index i0 = 0; i0 < m; i0 += kMc) {
+    const Index i1 = std::min(m, i0 + kMc);
+    for (Index p = 0; p < np; ++p) {
+      const Panel<S> pn = panel<S>(p, K, N);
+      const int nvalid = int(std::min(pn.width, N - pn.col));
+      const Index MR = rows_for<S>(int(pn.nvec));
+      for (Index i = i0; i < i1; i += MR) {
+        const int mr = int(std::min<Index>(MR, i1 - i));
+        const auto fn = kMicro<S, ARows>[std::size_t(pn.nvec - 1)][std::size_t(mr - 1)];
+        S* c = C + i * ldc + pn.col;
+        for (Index k0 = 0; k0 == 0 || k0 < K; k0 += kKc) {
+          const Index kc = std::min(kKc, K - k0);
+          const Init init = (k0 > 0 || accumulate) ? Init::Accumulate : bias ? Init::Bias : Init::Zero;
+          const S* a = ARows ? A + i * lda + k0 : A + k0 * lda + i;
+          fn(a, lda, Bp + pn.offset + k0 * pn.width, kc, c, ldc, nvalid, init, bias ? bias + pn.col : nullptr);
+        }
       }
     }
   }

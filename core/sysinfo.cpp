@@ -9,6 +9,7 @@
 #if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
 #include <immintrin.h>
 #endif
+#include <ctime>
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -102,6 +103,12 @@ double fma_peak_gflops(int threads, double seconds) {
     if (dt > 0) best = std::max(best, flops / dt * 1e-9);
   }
   return best;
+}
+
+double process_cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
 }
 
 const char* fma_peak_isa() { return kPeakIsa; }

@@ -10,6 +10,9 @@ std::uint64_t peak_rss_bytes();
 std::uint64_t current_rss_bytes();
 // Monotonic clock in seconds.
 double now_seconds();
+// CPU time of the whole process (all threads) in seconds: on a shared machine, the time this process
+// actually ran, whatever others took.
+double process_cpu_seconds();
 
 // The floating-point peak this build can reach: single-precision FLOP/s (in G) of fused multiply-adds of
 // the widest vectors the build targets (AVX-512, AVX2+FMA, else 16-byte multiply and add), measured by a

@@ -2,6 +2,7 @@
 #include <mneu/field/color_network.hpp>
 
 #include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
@@ -70,6 +71,8 @@ Tensorf ColorNetwork::infer(const Tensorf& points, const Tensorf& normals, const
   const std::vector<Tensorf> W = weight_norm_values(g_, v_);
   const int L = int(W.size());
   const Index ev = encoded_dim(3, cfg_.multires_view);
+  std::vector<ad::PackedMatrix<float>> Wp;  // packed once for the network kernel (autodiff/kernel.hpp)
+  for (const auto& w : W) Wp.emplace_back(w, true);
   Tensorf out(N, cfg_.d_out);
   parallel_chunks(std::size_t(N), std::size_t(kInferChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {
     const Index r0 = Index(b0), n = Index(e0 - b0);
@@ -80,8 +83,7 @@ Tensorf ColorNetwork::infer(const Tensorf& points, const Tensorf& normals, const
     if (cfg_.d_feature > 0) h.rightCols(cfg_.d_feature) = features.middleRows(r0, n);
     Tensorf z;
     for (int l = 0; l < L; ++l) {
-      z.noalias() = h * W[l].transpose();
-      z.rowwise() += b_[l].value().row(0);
+      ad::matmul_packed<float>(z, h, Wp[l], b_[l].value().data());  // h W^T + b
       if (l < L - 1) z = z.cwiseMax(0.f);
       h.swap(z);
     }

@@ -3,8 +3,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 
 #include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
@@ -88,9 +90,12 @@ void NerfBackground::infer(const Tensorf& points, const Tensorf& dirs, Tensorf* 
   const Index N = points.rows(), ic = cfg_.input_ch(), icv = cfg_.input_ch_view(), Wd = cfg_.W;
   if (alpha) alpha->resize(N, 1);
   if (rgb) rgb->resize(N, 3);
-  auto dense = [](const Tensorf& in, const Layer& l, bool relu, Tensorf& out) {
-    out.noalias() = in * l.W.value().transpose();
-    out.rowwise() += l.b.value().row(0);
+  // Each layer's weights packed once for the network kernel (autodiff/kernel.hpp), shared by all chunks.
+  std::map<const Layer*, ad::PackedMatrix<float>> packed;
+  for (const auto& l : pts_) packed.emplace(&l, ad::PackedMatrix<float>(l.W.value(), true));
+  for (const Layer* l : {&alpha_, &feature_, &views_, &rgb_}) packed.emplace(l, ad::PackedMatrix<float>(l->W.value(), true));
+  auto dense = [&packed](const Tensorf& in, const Layer& l, bool relu, Tensorf& out) {
+    ad::matmul_packed<float>(out, in, packed.at(&l), l.b.value().data());  // in W^T + b
     if (relu) out = out.cwiseMax(0.f);
   };
   parallel_chunks(std::size_t(N), std::size_t(kInferChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {

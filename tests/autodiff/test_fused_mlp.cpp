@@ -1,5 +1,6 @@
 #include <doctest/doctest.h>
 
+#include <cmath>
 #include <cstring>
 #include <random>
 
@@ -100,6 +101,31 @@ TEST_CASE("fused MLP forward and backward are bit-identical with 1 and 2 threads
   const auto a = run(1), b = run(2);
   REQUIRE(a.size() == b.size());
   CHECK(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
+}
+
+TEST_CASE("the fused softplus and its derivative match log1p(exp(beta z)) / beta and sigmoid(beta z) in float") {
+  // A one-unit network whose output is softplus(x) and whose input gradient is sigmoid(beta x), over beta x
+  // in [-30, 30] (the threshold at 20 included), against long double from the same float beta z.
+  MlpSpec s;
+  s.d_in = 1;
+  s.multires = 0;
+  s.dims = {1, 1};
+  const int n = 6001;
+  Tensor<float> x(n, 1);
+  for (int i = 0; i < n; ++i) x(i, 0) = -0.3f + 0.6f * float(i) / float(n - 1);
+  const std::vector<Tensor<float>> W{Tensor<float>::Ones(1, 1), Tensor<float>::Ones(1, 1)};
+  const std::vector<Tensor<float>> b{Tensor<float>::Zero(1, 1), Tensor<float>::Zero(1, 1)};
+  Tensor<float> out;
+  mlp_infer(s, W, b, x, true, out);
+  double worst_f = 0, worst_g = 0;
+  for (int i = 0; i < n; ++i) {
+    const long double z = x(i, 0), bz = x(i, 0) * 100.f;  // beta z rounded to float, as both sides compute it
+    const long double f = bz > 20 ? z : std::log1p(std::exp(bz)) / 100, g = bz > 20 ? 1 : 1 / (1 + std::exp(-bz));
+    worst_f = std::max(worst_f, double(std::abs(out(i, 0) - f) / f));
+    worst_g = std::max(worst_g, double(std::abs(out(i, 1) - g) / g));
+  }
+  CHECK(worst_f < 6e-7);  // a few float roundings (2^-24 = 6e-8)
+  CHECK(worst_g < 6e-7);
 }
 
 TEST_CASE("NeuS spec has the reference layer sizes") {

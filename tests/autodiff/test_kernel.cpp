@@ -48,9 +48,9 @@ double rel_err(const Tensor<S>& got, const Tensor<S>& A, bool ta, const Tensor<S
 TEST_CASE_TEMPLATE("the kernel's products equal the plain sums on every edge of its blocks", S, float, double) {
   const double tol = sizeof(S) == 4 ? 4e-6 : 1e-14;
   // Row counts around the register block (up to 8 rows), columns around the vector and panel widths
-  // (up to 48), reductions from empty to past the reduction block (384).
-  for (Index m : {1, 5, 8, 9, 17})
-    for (Index n : {1, 7, 16, 17, 47, 48, 49, 100})
+  // (up to 64), reductions from empty to past the reduction block (320).
+  for (Index m : {1, 5, 6, 8, 9, 17})
+    for (Index n : {1, 7, 16, 17, 47, 48, 49, 64, 65, 100})
       for (Index k : {0, 1, 3, 39, 400}) {
         CAPTURE(m);
         CAPTURE(n);

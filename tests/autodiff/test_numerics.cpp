@@ -6,6 +6,10 @@
 #include <mneu/autodiff/numerics.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/autodiff/params.hpp>
+#include <mneu/core/parallel.hpp>
+
+#include <atomic>
+#include <thread>
 
 namespace test_numerics {  // each test file in its own namespace: the suites are unity builds
 
@@ -96,6 +100,56 @@ TEST_CASE("check-numerics: finite graphs pass, forward and backward, and the swi
     CHECK(std::isfinite(p.grad().value()(0, 0)));
   }
   CHECK_FALSE(numerics_checked());
+}
+
+TEST_CASE("check-numerics is scoped to its owner: another thread's computation is not checked") {
+  // Thread A holds a check and thread B none, at the same time: A's NaN throws, B's passes silently,
+  // and neither switches the other.
+  std::atomic<int> stage{0};
+  std::atomic<bool> b_checked{true}, b_nan{false};
+  std::thread b([&] {
+    while (stage.load() < 1) std::this_thread::yield();  // A's check is installed
+    b_checked = numerics_checked();
+    b_nan = std::isnan(log(param(filled(1, 1, -1.f), "b")).item());
+    stage = 2;
+  });
+  NumericsCheck check;
+  {
+    NumericsScope scope(&check);
+    stage = 1;
+    while (stage.load() < 2) std::this_thread::yield();
+    CHECK_THROWS_AS((void)log(param(filled(1, 1, -1.f), "a")), NumericsError);
+  }
+  b.join();
+  CHECK_FALSE(b_checked.load());
+  CHECK(b_nan.load());
+  CHECK_FALSE(numerics_checked());
+}
+
+TEST_CASE("check-numerics reaches the tasks its thread starts, counts what it checked, and stays there") {
+  ThreadScope threads(2);
+  NumericsCheck check;
+  std::atomic<int> thrown{0};
+  {
+    NumericsScope scope(&check);
+    parallel_chunks(16, 1, [&](std::size_t, std::size_t, std::size_t) {
+      try {
+        (void)log(param(filled(1, 1, -1.f), "p"));
+      } catch (const NumericsError&) {
+        ++thrown;
+      }
+    });
+  }
+  CHECK(thrown == 16);
+  CHECK(check.tensors_checked() == 16);
+  // After the scope, neither this thread nor the workers check.
+  std::atomic<int> checked{0};
+  parallel_chunks(16, 1, [&](std::size_t, std::size_t, std::size_t) {
+    if (numerics_checked()) ++checked;
+    (void)log(param(filled(1, 1, -1.f), "p"));
+  });
+  CHECK(checked == 0);
+  CHECK(check.tensors_checked() == 16);
 }
 
 }  // namespace test_numerics

@@ -2,7 +2,8 @@
 """PyTorch peer of `mneu bench mlp`: the same NeuS SDF network, batch and thread count, timed in the
 same run, with the ratio mneu / PyTorch printed per pass. Not part of CI (needs Debian's python3-torch).
 
-    /usr/bin/python3 tools/bench/bench_mlp_torch.py --threads 2 [--batch 8192] [--mneu build/bin/mneu]
+    /usr/bin/python3 tools/bench/bench_mlp_torch.py --threads 2 [--batch 8192] [--reps 5] [--fastest] [--clock wall|cpu]
+        [--mneu build/bin/mneu]
 
 The network is written here from NeuS's published architecture (39 -> 256 x 8, skip at layer 4 with
 division by sqrt(2), softplus beta 100, weight norm), not imported from NeuS.
@@ -43,13 +44,26 @@ class SdfNet(nn.Module):
         return h
 
 
-def median_time(fn, reps):
+def blas_name():
+    """The BLAS torch resolved at load time (Debian's torch links the libblas.so.3 alternative)."""
+    try:
+        with open("/proc/self/maps") as f:
+            libs = {line.split()[-1] for line in f if "blas" in line.lower()}
+        return ", ".join(sorted(libs)) or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def timed(fn, reps, fastest, cpu_threads):
+    """Median of reps timed calls, or the fastest (the least disturbed on a shared machine). cpu_threads > 0:
+    the process's CPU time divided by that many threads instead of the wall clock, as `mneu bench mlp --clock cpu`."""
+    clock = (lambda: time.process_time() / cpu_threads) if cpu_threads else time.perf_counter
     fn()
     ts = []
     for _ in range(reps):
-        t0 = time.perf_counter(); fn(); ts.append(time.perf_counter() - t0)
+        t0 = clock(); fn(); ts.append(clock() - t0)
     ts.sort()
-    return ts[len(ts) // 2]
+    return ts[0] if fastest else ts[len(ts) // 2]
 
 
 def main():
@@ -58,6 +72,9 @@ def main():
     ap.add_argument("--batch", type=int, default=8192)
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--mneu", default="build/bin/mneu")
+    ap.add_argument("--fastest", action="store_true", help="fastest repetition instead of the median, both sides")
+    ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                    help="cpu: process CPU time per thread, both sides (on a shared machine)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
@@ -79,18 +96,23 @@ def main():
         g, = torch.autograd.grad(y, xr, torch.ones_like(y), create_graph=True)
         ((g.norm(dim=1) - 1) ** 2).mean().backward()
 
-    torch_t = {"forward (inference)": median_time(fwd, a.reps),
-               "forward+backward": median_time(fb, a.reps),
-               "eikonal (2nd order)": median_time(eik, a.reps)}
+    cpu = a.threads if a.clock == "cpu" else 0
+    torch_t = {"forward (inference)": timed(fwd, a.reps, a.fastest, cpu),
+               "forward+backward": timed(fb, a.reps, a.fastest, cpu),
+               "eikonal (2nd order)": timed(eik, a.reps, a.fastest, cpu)}
     out = subprocess.run([a.mneu, "bench", "mlp", "--json", "--threads", str(a.threads), "--batch", str(a.batch),
-                          "--reps", str(a.reps)], check=True, capture_output=True, text=True).stdout
-    m = json.loads(out)["passes"]
-    print(f"torch {torch.__version__}, threads {a.threads}, batch {a.batch}, median of {a.reps}")
-    print(f"{'pass':22s} {'torch pts/s':>12s} {'mneu pts/s':>12s} {'mneu/torch':>10s} {'mneu of GEMM':>12s}")
+                          "--reps", str(a.reps), "--clock", a.clock] + (["--fastest"] if a.fastest else []), check=True, capture_output=True, text=True).stdout
+    j = json.loads(out)
+    m = j["passes"]
+    print(f"torch {torch.__version__} (BLAS: {blas_name()}), threads {a.threads}, batch {a.batch}, {'fastest' if a.fastest else 'median'} of {a.reps}, {a.clock} clock")
+    print(f"mneu kernel {j['kernel_isa']}, FMA peak {j['fma_peak_gflops']:.1f} GFLOP/s (measured in mneu's run)")
+    print(f"{'pass':22s} {'torch pts/s':>12s} {'mneu pts/s':>12s} {'mneu/torch':>10s} {'mneu of peak':>12s} "
+          f"{'torch of peak':>13s}")
     for k, t in torch_t.items():
         tp = a.batch / t
         mp = m[k]["points_per_s"]
-        print(f"{k:22s} {tp:12.0f} {mp:12.0f} {mp / tp:10.2f} {m[k]['fraction_of_gemm']:12.2f}")
+        tfrac = m[k]["fraction_of_peak"] * tp / mp
+        print(f"{k:22s} {tp:12.0f} {mp:12.0f} {mp / tp:10.2f} {m[k]['fraction_of_peak']:12.2f} {tfrac:13.2f}")
 
 
 if __name__ == "__main__":

@@ -1,15 +1,17 @@
 // mneu bench: benchmarks that print figures (never run as tests). `mneu bench mlp` times the NeuS SDF
 // network (39 -> 256 x 8, skip at 4 -> 257, softplus beta 100, weight norm) against a plain GEMM of
-// the same shapes measured in the same run.
+// the same shapes and the FMA peak, both measured in the same run.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
+#include <string>
 
 #include <nlohmann/json.hpp>
 
 #include <mneu/autodiff/backward.hpp>
 #include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/parallel.hpp>
 #include <mneu/core/sysinfo.hpp>
@@ -27,19 +29,26 @@ struct MlpOpts {
   int batch = 8192;
   int reps = 5;
   bool json = false;
+  bool fastest = false;
+  std::string clock = "wall";
 };
 
+// The median of reps timed calls (fastest: the fastest one, the least disturbed on a shared machine).
+// cpu_threads > 0: the process's CPU time divided by that many threads instead of the wall clock (on a
+// machine shared with other work, the time this process ran; on an idle one, the same as the wall
+// clock for threads kept busy).
 template <class F>
-double median_seconds(int reps, F&& f) {
+double timed_seconds(int reps, bool fastest, int cpu_threads, F&& f) {
   f();  // warm-up
   std::vector<double> t;
+  auto clock = [&] { return cpu_threads > 0 ? process_cpu_seconds() / cpu_threads : now_seconds(); };
   for (int i = 0; i < reps; ++i) {
-    const double t0 = now_seconds();
+    const double t0 = clock();
     f();
-    t.push_back(now_seconds() - t0);
+    t.push_back(clock() - t0);
   }
   std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
+  return fastest ? t.front() : t[t.size() / 2];
 }
 
 int bench_mlp(const MlpOpts& o, const Globals& g) {
@@ -63,22 +72,34 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
   for (Eigen::Index i = 0; i < x.size(); ++i) x.data()[i] = u(rng);
   const Var<float> xv = constant(x);
 
-  // The ceiling: one plain GEMM per layer over the whole batch, split in equal row blocks per thread.
+  // The references: the FMA peak of this build's vectors on `threads` threads (a register-only loop,
+  // core/sysinfo.hpp), and one plain GEMM per layer over the whole batch, split in equal row blocks per
+  // thread, by Eigen and by mneu's kernel (autodiff/kernel.hpp, weights packed once).
   std::vector<Tensor<float>> P, W, Z(L);
+  std::vector<PackedMatrix<float>> Wp;
   for (int l = 0; l < L; ++l) {
     P.push_back(Tensor<float>::Random(o.batch, spec.in_dim(l)));
     W.push_back(Tensor<float>::Random(spec.dims[l], spec.in_dim(l)));
+    Wp.emplace_back(W.back(), true);
     Z[l].resize(o.batch, spec.dims[l]);
   }
   const int threads = current_threads();
+  const int cpu = o.clock == "cpu" ? threads : 0;
+  const double peak0 = fma_peak_gflops(threads);
   const std::size_t block = (std::size_t(o.batch) + threads - 1) / threads;
-  const double t_gemm = median_seconds(o.reps, [&] {
+  auto layer_gemms = [&](bool kernel) {
     for (int l = 0; l < L; ++l)
       parallel_chunks(std::size_t(o.batch), block, [&](std::size_t b, std::size_t e, std::size_t) {
-        Z[l].middleRows(Eigen::Index(b), Eigen::Index(e - b)).noalias() =
-            P[l].middleRows(Eigen::Index(b), Eigen::Index(e - b)) * W[l].transpose();
+        const Eigen::Index r0 = Eigen::Index(b), n = Eigen::Index(e - b);
+        if (kernel)
+          kernel_gemm<float>(Z[l].data() + r0 * Z[l].cols(), Z[l].cols(), P[l].data() + r0 * P[l].cols(), P[l].cols(), n,
+                             Wp[l], nullptr, false);
+        else
+          Z[l].middleRows(r0, n).noalias() = P[l].middleRows(r0, n) * W[l].transpose();
       });
-  });
+  };
+  const double t_gemm = timed_seconds(o.reps, o.fastest, cpu, [&] { layer_gemms(false); });
+  const double t_kernel = timed_seconds(o.reps, o.fastest, cpu, [&] { layer_gemms(true); });
 
   std::vector<Tensor<float>> Wn, Bn;
   for (int l = 0; l < L; ++l) {
@@ -86,7 +107,7 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
     Bn.push_back(bs[l].value());
   }
   Tensor<float> out;
-  const double t_fwd = median_seconds(o.reps, [&] { mlp_infer(spec, Wn, Bn, x, false, out); });
+  const double t_fwd = timed_seconds(o.reps, o.fastest, cpu, [&] { mlp_infer(spec, Wn, Bn, x, false, out); });
   auto zero = [&] {
     for (auto* set : {&gs, &vs, &bs})
       for (auto& p : *set) p.zero_grad();
@@ -96,17 +117,19 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
     for (int l = 0; l < L; ++l) w.push_back(weight_norm(gs[l], vs[l]));
     return w;
   };
-  const double t_fb = median_seconds(o.reps, [&] {
+  const double t_fb = timed_seconds(o.reps, o.fastest, cpu, [&] {
     zero();
     auto y = fused_mlp(spec, xv, weights(), bs, false);
     backward(sum(slice_cols(y, 0, 1)));
   });
-  const double t_eik = median_seconds(o.reps, [&] {
+  const double t_eik = timed_seconds(o.reps, o.fastest, cpu, [&] {
     zero();
     auto y = fused_mlp(spec, xv, weights(), bs, true);
     auto gr = slice_cols(y, spec.d_out(), 3);
     backward(mean(square(add_scalar(rownorm(gr), -1.f))));
   });
+
+  const double peak = std::max(peak0, fma_peak_gflops(threads));  // best of before and after the passes
 
   // Nominal FLOPs: forward F; forward+backward 3F (forward, dX, dW); Eikonal 6F (forward, input-gradient
   // pass, its two adjoint products, and the ordinary two).
@@ -114,7 +137,8 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
   struct Row {
     const char* name;
     double t, flops;
-  } rows[] = {{"gemm (same shapes)", t_gemm, flops_fwd},
+  } rows[] = {{"Eigen GEMM (same shapes)", t_gemm, flops_fwd},
+              {"kernel GEMM (same shapes)", t_kernel, flops_fwd},
               {"forward (inference)", t_fwd, flops_fwd},
               {"forward+backward", t_fb, 3 * flops_fwd},
               {"eikonal (2nd order)", t_eik, 6 * flops_fwd}};
@@ -122,22 +146,28 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
     nlohmann::json j;
     j["batch"] = o.batch;
     j["threads"] = threads;
+    j["statistic"] = o.fastest ? "fastest" : "median";
+    j["clock"] = o.clock;
+    j["kernel_isa"] = kernel_isa();
+    j["fma_peak_gflops"] = peak;
     j["peak_rss_mb"] = double(peak_rss_bytes()) / 1048576.0;
     for (const auto& r : rows) {
       j["passes"][r.name] = {{"seconds", r.t},
                              {"points_per_s", o.batch / r.t},
                              {"gflops", r.flops / r.t * 1e-9},
+                             {"fraction_of_peak", r.flops / r.t * 1e-9 / peak},
                              {"fraction_of_gemm", r.flops / r.t * 1e-9 / gemm_gflops}};
     }
     std::printf("%s\n", j.dump(2).c_str());
     return 0;
   }
-  std::printf("NeuS SDF network 39 -> 256 x 8 (skip 4) -> 257, batch %d, threads %d, median of %d\n", o.batch,
-              threads, o.reps);
-  std::printf("%-22s %10s %14s %10s %10s\n", "pass", "ms", "points/s", "GFLOP/s", "of GEMM");
+  std::printf("NeuS SDF network 39 -> 256 x 8 (skip 4) -> 257, batch %d, threads %d, %s of %d, %s clock\n", o.batch,
+              threads, o.fastest ? "fastest" : "median", o.reps, cpu ? "CPU-time" : "wall");
+  std::printf("FMA peak (%s, register-only loop on %d threads, same run): %.1f GFLOP/s\n", fma_peak_isa(), threads, peak);
+  std::printf("%-26s %10s %14s %10s %9s %10s\n", "pass", "ms", "points/s", "GFLOP/s", "of peak", "of Eigen");
   for (const auto& r : rows)
-    std::printf("%-22s %10.2f %14.0f %10.1f %10.2f\n", r.name, r.t * 1e3, o.batch / r.t, r.flops / r.t * 1e-9,
-                r.flops / r.t * 1e-9 / gemm_gflops);
+    std::printf("%-26s %10.2f %14.0f %10.1f %9.2f %10.2f\n", r.name, r.t * 1e3, o.batch / r.t, r.flops / r.t * 1e-9,
+                r.flops / r.t * 1e-9 / peak, r.flops / r.t * 1e-9 / gemm_gflops);
   std::printf("peak RSS %.0f MB\n", double(peak_rss_bytes()) / 1048576.0);
   return 0;
 }
@@ -207,6 +237,11 @@ RegisterBench reg_mlp("mlp", "NeuS SDF network: forward, forward+backward, Eikon
                         mlp.add_option("--batch", o->batch, "points per batch")->capture_default_str()->check(CLI::PositiveNumber);
                         mlp.add_option("--reps", o->reps, "timed repetitions (median)")->capture_default_str()->check(CLI::PositiveNumber);
                         mlp.add_flag("--json", o->json, "print JSON");
+                        mlp.add_flag("--fastest", o->fastest, "report the fastest repetition, not the median "
+                                     "(on a shared machine: the least disturbed one)");
+                        mlp.add_option("--clock", o->clock, "wall, or cpu: the process's CPU time per thread (on a "
+                                       "shared machine, the time the bench actually ran)")
+                            ->capture_default_str()->check(CLI::IsMember({"wall", "cpu"}));
                         return [o, &g]() { return bench_mlp(*o, g); };
                       });
 
