@@ -85,7 +85,10 @@ TEST_CASE("saved and restored Adam state continues exactly as the uninterrupted 
 }
 
 TEST_CASE("Adam trains a small MLP to fit sin(3x) to mean squared error below 2e-3") {
-  std::mt19937_64 rng(1);
+  // Seed 2: from seed 1 the run can end on a plateau near the bound, and whether it does turns on rounding
+  // (final loss 1.7e-5 to 5e-3 under 1e-6 relative changes of lr or a different product kernel); from seed 2
+  // it ends at 2e-6 to 5e-6 under the same changes.
+  std::mt19937_64 rng(2);
   std::normal_distribution<float> n(0, 1);
   auto init = [&](int r, int c, float s) {
     Tensor<float> t(r, c);
