@@ -8,7 +8,16 @@ same run, with the ratio mneu / PyTorch printed per pass. Not part of CI (needs 
 The network is written here from NeuS's published architecture (39 -> 256 x 8, skip at layer 4 with
 division by sqrt(2), softplus beta 100, weight norm), not imported from NeuS.
 """
-import argparse, json, math, subprocess, time
+import argparse, json, math, os, subprocess, sys, time
+
+# OpenBLAS sizes its own thread pool at load time, whatever torch.set_num_threads says later: give it the
+# --threads count before torch is imported (unless the caller set it).
+for i, arg in enumerate(sys.argv):
+    if arg == "--threads" and i + 1 < len(sys.argv):
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", sys.argv[i + 1])
+    elif arg.startswith("--threads="):
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", arg.split("=", 1)[1])
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "2")
 
 import torch
 import torch.nn as nn
@@ -104,7 +113,7 @@ def main():
                           "--reps", str(a.reps), "--clock", a.clock] + (["--fastest"] if a.fastest else []), check=True, capture_output=True, text=True).stdout
     j = json.loads(out)
     m = j["passes"]
-    print(f"torch {torch.__version__} (BLAS: {blas_name()}), threads {a.threads}, batch {a.batch}, {'fastest' if a.fastest else 'median'} of {a.reps}, {a.clock} clock")
+    print(f"torch {torch.__version__} (BLAS: {blas_name()}, OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}), threads {a.threads}, batch {a.batch}, {'fastest' if a.fastest else 'median'} of {a.reps}, {a.clock} clock")
     print(f"mneu kernel {j['kernel_isa']}, FMA peak {j['fma_peak_gflops']:.1f} GFLOP/s (measured in mneu's run)")
     print(f"{'pass':22s} {'torch pts/s':>12s} {'mneu pts/s':>12s} {'mneu/torch':>10s} {'mneu of peak':>12s} "
           f"{'torch of peak':>13s}")

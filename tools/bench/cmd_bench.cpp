@@ -85,7 +85,10 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
   }
   const int threads = current_threads();
   const int cpu = o.clock == "cpu" ? threads : 0;
-  const double peak0 = fma_peak_gflops(threads);
+  // With the CPU-time clock the peak is one thread's loop times the threads: a wall-clock loop on all of
+  // them at once measures only what a shared machine grants at that moment.
+  auto measure_peak = [&] { return cpu ? threads * fma_peak_gflops(1) : fma_peak_gflops(threads); };
+  const double peak0 = measure_peak();
   const std::size_t block = (std::size_t(o.batch) + threads - 1) / threads;
   auto layer_gemms = [&](bool kernel) {
     for (int l = 0; l < L; ++l)
@@ -129,7 +132,7 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
     backward(mean(square(add_scalar(rownorm(gr), -1.f))));
   });
 
-  const double peak = std::max(peak0, fma_peak_gflops(threads));  // best of before and after the passes
+  const double peak = std::max(peak0, measure_peak());  // best of before and after the passes
 
   // Nominal FLOPs: forward F; forward+backward 3F (forward, dX, dW); Eikonal 6F (forward, input-gradient
   // pass, its two adjoint products, and the ordinary two).
@@ -163,7 +166,8 @@ int bench_mlp(const MlpOpts& o, const Globals& g) {
   }
   std::printf("NeuS SDF network 39 -> 256 x 8 (skip 4) -> 257, batch %d, threads %d, %s of %d, %s clock\n", o.batch,
               threads, o.fastest ? "fastest" : "median", o.reps, cpu ? "CPU-time" : "wall");
-  std::printf("FMA peak (%s, register-only loop on %d threads, same run): %.1f GFLOP/s\n", fma_peak_isa(), threads, peak);
+  std::printf("FMA peak (%s, register-only loop %s, same run): %.1f GFLOP/s\n", fma_peak_isa(),
+              cpu ? "on one thread, times the threads" : "on all threads at once", peak);
   std::printf("%-26s %10s %14s %10s %9s %10s\n", "pass", "ms", "points/s", "GFLOP/s", "of peak", "of Eigen");
   for (const auto& r : rows)
     std::printf("%-26s %10.2f %14.0f %10.1f %9.2f %10.2f\n", r.name, r.t * 1e3, o.batch / r.t, r.flops / r.t * 1e-9,
