@@ -6,7 +6,9 @@
 // rendering need grad_x f and its derivative with respect to the weights on every step. Recorded
 // double-backward makes ~15 full-batch elementwise passes per layer, each streaming the whole batch
 // through memory. The fused op instead runs all layers on a chunk of 256 rows that stays in cache, in
-// parallel over chunks, and derives the second-order backward by hand (equations in fused_mlp.cpp).
+// parallel over chunks, and derives the second-order backward by hand (equations in fused_mlp.cpp). Its
+// products run on the register-blocked kernel of kernel.hpp, the weights packed once per pass (W^T for
+// the layers, W for the gradients with respect to their inputs) and shared by all chunks.
 // The generic path remains the reference: tests check the fused op against it and against finite
 // differences, first and second order.
 //

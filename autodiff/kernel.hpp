@@ -7,7 +7,7 @@
 // both operands into its blocked layout; here the weight operand is packed once per pass (PackedMatrix:
 // column panels, K x NR each, contiguous and zero-padded) and reused by every chunk, the activation
 // operand is read in place, and a register-blocked micro-kernel (MR rows x NR columns of C held in
-// vector registers for the whole reduction) does the products with fused multiply-adds. The vector width
+// vector registers through each reduction block of up to 320) does the products with fused multiply-adds. The vector width
 // is the build's: AVX-512 (16 floats), AVX2 with FMA (8) or a portable 16-byte vector (SSE2 on x86-64
 // without -march=native, NEON elsewhere); double uses the same code at half the width.
 //
