@@ -24,9 +24,11 @@
 #include <cmath>
 #include <memory>
 #include <optional>
+#include <type_traits>
 
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/autodiff/backward.hpp>
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
 
@@ -82,6 +84,20 @@ struct Chunk {
   std::vector<Tensor<S>> a, s1;  // hidden activations and sigma'
   std::vector<Tensor<S>> r;      // gradient with respect to a_l in the input-gradient pass
   Tensor<S> ve;                  // gradient with respect to e
+  Tensor<S> z, buf;              // scratch: the layer's product, a skip layer's input
+};
+
+// The weights packed for the micro-kernel (kernel.hpp), once per pass and shared by all chunks: wt[l] is
+// B = W_l^T (the layer's product p W^T and ubar = qbar W^T), w[l] is B = W_l (q = u W and pbar = zbar W).
+template <class S>
+struct PackedWeights {
+  std::vector<PackedMatrix<S>> wt, w;
+  PackedWeights(const std::vector<const Tensor<S>*>& W, bool need_wt, bool need_w) : wt(W.size()), w(W.size()) {
+    parallel_chunks(W.size(), 1, [&](std::size_t l, std::size_t, std::size_t) {
+      if (need_wt) wt[l] = PackedMatrix<S>(*W[l], true);
+      if (need_w) w[l] = PackedMatrix<S>(*W[l], false);
+    });
+  }
 };
 
 // Encoding of x_in (rows x d_in): block 0 = x, then for each frequency f: sin(f x), cos(f x).
@@ -135,9 +151,11 @@ Tensor<S> spread_coords(const MlpSpec& sp, const Tensor<S>& v) {
 
 // Softplus in place and its derivative s1 = sigmoid(beta z), PyTorch's threshold semantics
 // (beta z > threshold: z itself and derivative 1). Evaluated with Eigen's packet math in one pass: the
-// stable form max(z, 0) + log1p(exp(-|beta z|)) / beta has no overflow and no branch, and log1p is
-// taken as log(u) * e / (u - 1) with u = 1 + e (exact to rounding, e for u == 1). It agrees with
-// PyTorch's log1p(exp(beta z)) / beta to rounding.
+// stable form max(z, 0) + log1p(exp(-|beta z|)) / beta has no overflow and no branch. With e =
+// exp(-|beta z|) in (0, 1], log1p(e) = 2 atanh(t), t = e / (2 + e) in (0, 1/3] (no cancellation): in
+// float the odd series of atanh to t^13 (truncation below 2e-8 relative), with one division shared by t
+// and the sigmoid; in double log(u) * e / (u - 1), u = 1 + e (exact to rounding, e for u == 1). Both
+// agree with PyTorch's log1p(exp(beta z)) / beta to rounding.
 template <class S>
 void softplus_inplace(const MlpSpec& sp, Tensor<S>& z, Tensor<S>* s1) {
   using namespace Eigen::internal;
@@ -155,13 +173,25 @@ void softplus_inplace(const MlpSpec& sp, Tensor<S>& z, Tensor<S>* s1) {
     const P bz = pmul(x, vb);
     const P past = pcmp_lt(vt, bz);
     const P e = pexp(pnegate(pabs(bz)));  // in (0, 1]
-    const P u = padd(one, e), d = psub(u, one);
-    const P l1p = pselect(pcmp_eq(d, zero), e, pdiv(pmul(plog(u), e), d));
+    const P u = padd(one, e);
+    P l1p, inv;  // log1p(e) and 1 / u
+    if constexpr (std::is_same_v<S, float>) {
+      const P v = padd(u, one);                        // 2 + e
+      const P r = pdiv(one, pmul(u, v));               // 1 / ((1 + e)(2 + e))
+      const P t = pmul(pmul(e, u), r), t2 = pmul(t, t);  // e / (2 + e)
+      P poly = pset1<P>(1.f / 13);
+      for (const float c : {1.f / 11, 1.f / 9, 1.f / 7, 1.f / 5, 1.f / 3, 1.f}) poly = pmadd(poly, t2, pset1<P>(c));
+      l1p = pmul(padd(t, t), poly);
+      inv = pmul(v, r);
+    } else {
+      const P d = psub(u, one);
+      l1p = pselect(pcmp_eq(d, zero), e, pdiv(pmul(plog(u), e), d));
+      inv = pdiv(one, u);
+    }
     const P spv = padd(pmax(x, zero), pmul(l1p, vib));
     pstoreu(zp + i, pselect(past, x, spv));
     if (sp1) {
-      const P inv = pdiv(one, u);  // sigmoid(|bz|) = 1/(1+e); sigmoid(-|bz|) = e/(1+e)
-      const P sig = pselect(pcmp_lt(bz, zero), pmul(e, inv), inv);
+      const P sig = pselect(pcmp_lt(bz, zero), pmul(e, inv), inv);  // sigmoid(-|bz|) = e/(1+e); sigmoid(|bz|) = 1/(1+e)
       pstoreu(sp1 + i, pselect(past, one, sig));
     }
   }
@@ -187,31 +217,35 @@ const Tensor<S>& layer_input(const MlpSpec& sp, int l, const Chunk<S>& c, Tensor
 
 // Forward on one chunk. Writes y (and g) into out rows; keeps what backward needs in c when `keep`.
 template <class S>
-void forward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, const std::vector<const Tensor<S>*>& B,
-                   const Tensor<S>& x, bool with_grad, bool keep, Chunk<S>& c, Eigen::Ref<Tensor<S>> out) {
+void forward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const std::vector<const Tensor<S>*>& W,
+                   const std::vector<const Tensor<S>*>& B, const Tensor<S>& x, bool with_grad, bool keep, Chunk<S>& c, Eigen::Ref<Tensor<S>> out) {
   const int L = sp.layers();
   const Tensor<S> xin = x * S(sp.scale);
   encode(sp, xin, c, with_grad || keep);
-  c.a.assign(L - 1, Tensor<S>());
-  c.s1.assign(L - 1, Tensor<S>());
+  c.a.resize(L - 1);  // resized, not reassigned: a reused workspace keeps its buffers
+  c.s1.resize(L - 1);
   // Inference (no input gradient, nothing kept for backward) needs neither sigma' nor a copy of z.
   const bool need_s1 = with_grad || keep;
-  Tensor<S> z, buf;
+  Tensor<S>& z = c.z;
   for (int l = 0; l < L; ++l) {
-    z.noalias() = layer_input(sp, l, c, buf) * W[l]->transpose();
-    z.rowwise() += B[l]->row(0);
+    matmul_packed<S>(z, layer_input(sp, l, c, c.buf), P.wt[l], B[l]->data());  // z = p W^T + b
     if (l < L - 1) {
       softplus_inplace(sp, z, need_s1 ? &c.s1[l] : nullptr);
       if (need_s1) {
         c.a[l] = z;
       } else {
-        c.a[l].swap(z);  // z is rewritten by the next layer's product
+        c.a[l].swap(z);
+        if (l > 0) z.swap(c.a[l - 1]);  // a_{l-1} is no longer needed: its buffer takes the next product
       }
     }
   }
   const Index d_out = sp.d_out();
   out.leftCols(d_out) = z;
   out.col(0) /= S(sp.scale);
+  if (keep) {  // a chunk kept for backward holds only what backward reads
+    c.z = Tensor<S>();
+    c.buf = Tensor<S>();
+  }
   if (!with_grad) return;
   // Input gradient of y_0.
   const Index R = x.rows();
@@ -219,7 +253,7 @@ void forward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, co
   c.ve = Tensor<S>::Zero(R, sp.enc_dim());
   Tensor<S> q = W[L - 1]->row(0).replicate(R, 1) * S(1.0 / sp.scale);  // u_last W_last with u_last = e_0/scale
   for (int l = L - 1; l >= 0; --l) {
-    if (l < L - 1) q.noalias() = (c.r[l].array() * c.s1[l].array()).matrix() * (*W[l]);  // q_l = u_l W_l
+    if (l < L - 1) matmul_packed<S>(q, (c.r[l].array() * c.s1[l].array()).matrix(), P.w[l]);  // q_l = u_l W_l
     if (l == 0) {
       c.ve += q;
     } else if (sp.is_skip(l)) {
@@ -252,7 +286,7 @@ struct Grads {
 
 // Backward on one chunk, accumulating parameter adjoints into G and writing xbar rows.
 template <class S>
-void backward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, const Chunk<S>& c, bool with_grad,
+void backward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const Chunk<S>& c, bool with_grad,
                     const Tensor<S>& Ybar, bool want_x, Grads<S>& G, Eigen::Ref<Tensor<S>> xbar) {
   const int L = sp.layers();
   const Index R = Ybar.rows(), d_out = sp.d_out(), E = sp.enc_dim();
@@ -288,8 +322,8 @@ void backward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, c
           G.W[l].row(0) += qbar.colwise().sum() * (S(1) / scale);  // u_last = e_0 / scale
         } else {
           const Tensor<S> u = (c.r[l].array() * c.s1[l].array()).matrix();
-          G.W[l].noalias() += u.transpose() * qbar;
-          ubar.noalias() = qbar * W[l]->transpose();
+          matmul_tn<S>(G.W[l], u, qbar, true);  // Wbar_l += u_l^T qbar_l
+          matmul_packed<S>(ubar, qbar, P.wt[l]);    // ubar_l = qbar_l W_l^T
         }
       }
     }
@@ -301,9 +335,9 @@ void backward_chunk(const MlpSpec& sp, const std::vector<const Tensor<S>*>& W, c
   Tensor<S> pbar, buf;
   for (int l = L - 1; l >= 0; --l) {
     if (!(l == L - 1 && ybar_zero)) {
-      G.W[l].noalias() += zbar.transpose() * layer_input(sp, l, c, buf);
+      matmul_tn<S>(G.W[l], zbar, layer_input(sp, l, c, buf), true);  // Wbar_l += zbar_l^T p_l
       G.b[l] += zbar.colwise().sum();
-      if (l > 0 || want_x) pbar.noalias() = zbar * (*W[l]);
+      if (l > 0 || want_x) matmul_packed<S>(pbar, zbar, P.w[l]);  // pbar_l = zbar_l W_l
     } else if (l > 0 || want_x) {
       pbar = Tensor<S>::Zero(R, sp.in_dim(l));
     }
@@ -366,11 +400,12 @@ Var<S> fused_mlp(const MlpSpec& sp, const Var<S>& x, const std::vector<Var<S>>& 
   for (const auto& v : b) record = record || (grad_enabled() && v.requires_grad());
   const std::size_t nc = num_chunks(std::size_t(N), std::size_t(kChunk));
   auto cache = std::make_shared<std::vector<Chunk<S>>>(record ? nc : 0);
+  const PackedWeights<S> P(Wv, true, with_grad);
   parallel_chunks(std::size_t(N), std::size_t(kChunk), [&](std::size_t b0, std::size_t e0, std::size_t ci) {
     Chunk<S> local;
     Chunk<S>& c = record ? (*cache)[ci] : local;
     const Tensor<S> xc = x.value().middleRows(Index(b0), Index(e0 - b0));
-    forward_chunk<S>(sp, Wv, Bv, xc, with_grad, record, c, out.middleRows(Index(b0), Index(e0 - b0)));
+    forward_chunk<S>(sp, P, Wv, Bv, xc, with_grad, record, c, out.middleRows(Index(b0), Index(e0 - b0)));
   });
   std::vector<Var<S>> inputs{x};
   inputs.insert(inputs.end(), W.begin(), W.end());
@@ -382,7 +417,7 @@ Var<S> fused_mlp(const MlpSpec& sp, const Var<S>& x, const std::vector<Var<S>>& 
                                     "use composite_mlp for create_graph through the network");
                       const int L = sp.layers();
                       std::vector<Var<S>> Wi(in.begin() + 1, in.begin() + 1 + L);
-                      const auto Wv = values_of(Wi);
+                      const PackedWeights<S> P(values_of(Wi), with_grad, true);
                       const bool want_x = in[0].requires_grad();
                       const std::size_t nc = cache->size();
                       const std::size_t ng = std::min(nc, kMaxGroups);
@@ -396,7 +431,7 @@ Var<S> fused_mlp(const MlpSpec& sp, const Var<S>& x, const std::vector<Var<S>>& 
                           const Index r0 = Index(ci) * kChunk, nr = std::min<Index>(kChunk, N - r0);
                           const Tensor<S> Yb = g.value().middleRows(r0, nr);
                           Tensor<S> xb_dummy(0, sp.d_in);
-                          backward_chunk<S>(sp, Wv, (*cache)[ci], with_grad, Yb, want_x, part[gi],
+                          backward_chunk<S>(sp, P, (*cache)[ci], with_grad, Yb, want_x, part[gi],
                                          want_x ? Eigen::Ref<Tensor<S>>(xbar.middleRows(r0, nr))
                                                 : Eigen::Ref<Tensor<S>>(xb_dummy));
                         }
@@ -462,10 +497,12 @@ void mlp_infer(const MlpSpec& sp, const std::vector<Tensor<S>>& W, const std::ve
   check_shapes(sp, x.cols(), Wv, Bv);
   const Index N = x.rows();
   out.resize(N, sp.d_out() + (with_grad ? sp.d_in : 0));
+  const PackedWeights<S> P(Wv, true, with_grad);
   parallel_chunks(std::size_t(N), std::size_t(kChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {
-    Chunk<S> c;
+    // One workspace per thread, reused by its chunks and calls: no page faults for the chunk's buffers.
+    thread_local Chunk<S> c;
     const Tensor<S> xc = x.middleRows(Index(b0), Index(e0 - b0));
-    forward_chunk<S>(sp, Wv, Bv, xc, with_grad, false, c, out.middleRows(Index(b0), Index(e0 - b0)));
+    forward_chunk<S>(sp, P, Wv, Bv, xc, with_grad, false, c, out.middleRows(Index(b0), Index(e0 - b0)));
   });
 }
 
