@@ -41,6 +41,8 @@ find_package(CLI11 REQUIRED)
 find_package(PNG REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(OpenEXR REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)  # `mneu view`'s server (libcpp-httplib-dev)
 
 add_library(mneu_options INTERFACE)
 target_compile_definitions(mneu_options INTERFACE EIGEN_DONT_PARALLELIZE)
@@ -146,6 +148,19 @@ add_executable(mneu_cli ${tool_srcs})
 set_target_properties(mneu_cli PROPERTIES OUTPUT_NAME mneu)
 mneu_unity(mneu_cli)
 target_link_libraries(mneu_cli PRIVATE mneu CLI11::CLI11)
+# `mneu view`'s page (tools/view/), embedded in the binary; three.js is read at run time from Debian's
+# libjs-three. httplib's compile definitions (pkg-config) must match the library's.
+set(view_assets index.html viewer.js viewer.css)
+set(view_assets_cpp ${CMAKE_BINARY_DIR}/generated/view_assets.cpp)
+list(TRANSFORM view_assets PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/tools/view/ OUTPUT_VARIABLE view_asset_paths)
+list(JOIN view_assets "|" view_assets_arg)
+add_custom_command(OUTPUT ${view_assets_cpp}
+  COMMAND ${CMAKE_COMMAND} -DOUT=${view_assets_cpp} -DDIR=${CMAKE_CURRENT_SOURCE_DIR}/tools/view
+          -DFILES=${view_assets_arg} -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_assets.cmake
+  DEPENDS ${view_asset_paths} ${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_assets.cmake
+  COMMENT "Embedding the viewer's page (tools/view/)" VERBATIM)
+target_sources(mneu_cli PRIVATE ${view_assets_cpp})
+target_link_libraries(mneu_cli PRIVATE PkgConfig::HTTPLIB)
 # The demo's shipped model (tests/data/models/README.md says how it was made).
 target_compile_definitions(mneu_cli PRIVATE MNEU_DEMO_MODEL="${CMAKE_CURRENT_SOURCE_DIR}/tests/data/models/scene_small.safetensors")
 

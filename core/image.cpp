@@ -104,8 +104,9 @@ bool decode(png_structp png, png_infop info, PngRead& r) {
 
 }  // namespace
 
-Image8 read_png(const std::string& path) {
-  std::string bytes = read_file(path);
+Image8 read_png(const std::string& path) { return decode_png(read_file(path), path); }
+
+Image8 decode_png(std::string bytes, const std::string& path) {
   if (bytes.size() < 8 || png_sig_cmp(reinterpret_cast<png_const_bytep>(bytes.data()), 0, 8) != 0)
     throw Error(path, "byte 0", "not a PNG file (missing PNG signature)");
   Image8 img;
@@ -133,7 +134,9 @@ Image8 read_png(const std::string& path) {
   return img;
 }
 
-void write_png(const std::string& path, const Image8& img) {
+void write_png(const std::string& path, const Image8& img) { write_file_atomic(path, encode_png(img, path)); }
+
+std::string encode_png(const Image8& img, const std::string& path) {
   if (img.channels != 1 && img.channels != 3 && img.channels != 4)
     throw Error(path, "", "cannot write a PNG with " + std::to_string(img.channels) +
                               " channels; expected 1, 3 or 4");
@@ -155,7 +158,7 @@ void write_png(const std::string& path, const Image8& img) {
   if (!png_image_write_to_memory(&pi, out.data(), &size, 0, img.data.data(), 0, nullptr))
     throw Error(path, "", std::string("libpng: ") + pi.message);
   out.resize(size);
-  write_file_atomic(path, out);
+  return out;
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -24,6 +24,10 @@ struct ImageF {
 Image8 read_png(const std::string& path);
 // Writes atomically (temporary name, then rename).
 void write_png(const std::string& path, const Image8& img);
+// The same in memory: the bytes write_png writes, and read_png of bytes held in memory (`name` is what
+// errors call them).
+std::string encode_png(const Image8& img, const std::string& name = "image");
+Image8 decode_png(std::string bytes, const std::string& name);
 
 // Float maps as OpenEXR (channels named Y, or R G B), 32-bit float, written atomically.
 void write_exr(const std::string& path, const ImageF& img);

@@ -3,6 +3,7 @@
 set -euo pipefail
 pkgs=(cmake ninja-build g++ make libeigen3-dev libtbb-dev doctest-dev libnanoflann-dev libtinyobjloader-dev
       libcli11-dev nlohmann-json3-dev libpng-dev libopenexr-dev
+      libcpp-httplib-dev libjs-three pkg-config  # mneu view: its web server and three.js
       clang libclang-rt-dev)  # clang + libclang-rt-dev: libFuzzer and sanitizers (tools/fuzz.sh)
 missing=()
 for p in "${pkgs[@]}"; do

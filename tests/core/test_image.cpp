@@ -107,6 +107,21 @@ TEST_CASE("PNG round trip is exact for RGBA, RGB and grey and leaves no temporar
   fs::remove_all(d);
 }
 
+TEST_CASE("encode_png is the bytes write_png writes; decode_png reads them back and rejects garbage") {
+  fs::path d = fresh_dir("png_mem");
+  const mneu::Image8 img = pattern(9, 5, 3);
+  const std::string bytes = mneu::encode_png(img);
+  mneu::write_png((d / "a.png").string(), img);
+  CHECK(mneu::read_file((d / "a.png").string()) == bytes);
+  const mneu::Image8 back = mneu::decode_png(bytes, "memory");
+  CHECK(back.width == 9);
+  CHECK(back.height == 5);
+  CHECK(back.data == img.data);
+  CHECK_THROWS_WITH_AS(mneu::decode_png(bytes.substr(0, bytes.size() / 2), "half"), doctest::Contains("half"), mneu::Error);
+  CHECK_THROWS_AS(mneu::decode_png("not a png", "text"), mneu::Error);
+  fs::remove_all(d);
+}
+
 TEST_CASE("16-bit PNG reduces to 8 bits by the high byte; grey+alpha becomes RGBA") {
   fs::path d = fresh_dir("png16");
   // 2x1 RGB, 16 bits: 0x12FF would round to 0x13 if scaled; cv2.imread (and we) keep the high byte.

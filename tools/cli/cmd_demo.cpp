@@ -44,6 +44,7 @@
 #include "render_util.hpp"
 #include "sheet.hpp"
 #include "train_util.hpp"
+#include "view_report.hpp"
 
 #ifndef MNEU_DEMO_MODEL
 #define MNEU_DEMO_MODEL ""
@@ -272,6 +273,7 @@ int run(const Opts& o, const Globals& g) {
   std::printf("[5/5] done in %.0f s: %s (rows: add, remove, deform, paint; columns: source mesh, edited mesh, "
               "render before, render after) and %s\n",
               now_seconds() - t_start, path("summary.png").c_str(), path("metrics.json").c_str());
+  view::write_demo_report(dir, g);  // DIR/index.html: the viewer with the meshes, renders and metrics
   return 0;
 }
 
