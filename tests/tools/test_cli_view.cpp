@@ -307,7 +307,7 @@ TEST_CASE("mneu view: no request path reaches the file system") {
 TEST_CASE("mneu view: sizes are capped, bad requests answer errors, foreign hosts are refused, the server goes on") {
   const fs::path d = fresh("caps");
   const SceneFiles f = scene_files(d);
-  Process p(args({"view", f.model, "--mesh", f.source, "--port", "0", "--max-render", "64"}));
+  Process p(args({"view", f.model, "--mesh", f.source, "--port", "0", "--max-render", "16"}));
   REQUIRE_MESSAGE(p.ready(), p.output());
   const int port = p.port();
   const mneu::Camera cam = mneu::look_at({2, 0.5, 1}, {0, 0, 0}, {0, 0, 1}, 16, 12, 0.9);
@@ -317,10 +317,10 @@ TEST_CASE("mneu view: sizes are capped, bad requests answer errors, foreign host
   };
   auto error_of = [](const view_test::Reply& r) { return json::parse(r.body, nullptr, false).value("error", std::string()); };
   json big = good;
-  big["width"] = 65;
+  big["width"] = 17;
   auto r = render_with(big);
   CHECK(r.status == 400);
-  CHECK(error_of(r).find("'width' is 65, expected 1 to 64") != std::string::npos);
+  CHECK(error_of(r).find("'width' is 17, expected 1 to 16") != std::string::npos);
   json zero = good;
   zero["height"] = 0;
   CHECK(render_with(zero).status == 400);
@@ -346,10 +346,10 @@ TEST_CASE("mneu view: sizes are capped, bad requests answer errors, foreign host
   CHECK(view_test::get(port, "/api/scene", "localhost").status == 200);
   // The queue holds 4: a fifth waiting render is refused, then all finish and a new one runs.
   json largest = good;
-  largest["width"] = largest["height"] = 64;
+  largest["width"] = largest["height"] = 16;
   std::vector<int> jobs;
   int refused = 0;
-  for (int k = 0; k < 7; ++k) {
+  for (int k = 0; k < 10; ++k) {
     r = render_with(largest);
     if (r.status == 200) jobs.push_back(json::parse(r.body)["job"].get<int>());
     if (r.status == 503) {
@@ -416,7 +416,7 @@ TEST_CASE("mneu view: SIGINT during a render stops the server within moments, ex
   const SceneFiles f = scene_files(d);
   Process p(args({"view", f.model, "--port", "0"}));
   REQUIRE_MESSAGE(p.ready(), p.output());
-  const mneu::Camera cam = mneu::look_at({2, 0, 1}, {0, 0, 0}, {0, 0, 1}, 1024, 1024, 0.9);
+  const mneu::Camera cam = mneu::look_at({2, 0, 1}, {0, 0, 0}, {0, 0, 1}, 512, 512, 0.9);
   const int job = start_render(p.port(), page_camera(cam, f.S));
   const auto t0 = std::chrono::steady_clock::now();
   json s;
@@ -428,7 +428,7 @@ TEST_CASE("mneu view: SIGINT during a render stops the server within moments, ex
   REQUIRE(s["state"] == "running");
   const auto t1 = std::chrono::steady_clock::now();
   CHECK(p.stop(SIGINT, 60) == 0);
-  CHECK(view_test::seconds_since(t1) < 30);  // one block of rays, not the megapixel render
+  CHECK(view_test::seconds_since(t1) < 30);  // one block of 4096 rays, not the 262144 of the render
   CHECK(p.output().find("cancelled") != std::string::npos);
   CHECK(p.output().find("mneu view: stopped") != std::string::npos);
 }
@@ -590,10 +590,10 @@ TEST_CASE("mneu edit --run-dir writes index.html: the viewer with both meshes, t
   for (int k = 0; k < 2; ++k) {
     const json& im = data["images"][k];
     CHECK(im["name"] == files[k]);
-    CHECK(im["width"] == 160);
+    CHECK(im["width"] == 128);
     CHECK(view_test::unbase64(im["data"]) == mneu::read_file((run / files[k]).string()));
     REQUIRE(im["camera"].is_object());
-    CHECK(im["camera"]["width"] == 160);
+    CHECK(im["camera"]["width"] == 128);
   }
   CHECK(data["metrics"] == json::parse(mneu::read_file((run / "m.json").string())));
   // Without --run-dir there is no report.

@@ -174,7 +174,7 @@ void write_edit_report(const Globals& g, const std::string& model, const std::st
     vi.meshes = in.meshes;
     vi.model_scale_mat = in.scale_mat;
     const ViewData d = load_view_data(vi);
-    const Camera cam = view_of_point(edit_centre(d), 160);
+    const Camera cam = view_of_point(edit_centre(d), 128);
     const std::string b = (fs::path(g.run_dir) / "render_before.png").string(), a = (fs::path(g.run_dir) / "render_after.png").string();
     render_to(b, before, cam);
     render_to(a, after, cam);
