@@ -22,6 +22,7 @@
 #include <mneu/field/model.hpp>
 #include <mneu/field/render.hpp>
 #include <mneu/mesh/ply.hpp>
+#include <mneu/optim/scripted_edits.hpp>
 
 namespace test_cli_view {  // each test file in its own namespace: the suites are unity builds
 
@@ -66,39 +67,11 @@ std::string model_with_scale_mat(const fs::path& dir, const Eigen::Matrix4d& S) 
   return path;
 }
 
-// A sphere of radius r about c: an octahedron whose faces are split in four `levels` times, the new
-// vertices pushed onto the sphere. Counter-clockwise seen from outside. Grey.
+// A grey sphere of radius r about c (optim/scripted_edits.hpp's icosphere).
 mneu::Mesh sphere(double r, const Eigen::Vector3d& c, int levels) {
-  std::vector<Eigen::Vector3d> v{{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
-  std::vector<std::array<int, 3>> f{{0, 2, 4}, {2, 1, 4}, {1, 3, 4}, {3, 0, 4}, {2, 0, 5}, {1, 2, 5}, {3, 1, 5}, {0, 3, 5}};
-  for (int l = 0; l < levels; ++l) {
-    std::map<std::pair<int, int>, int> mid;
-    auto midpoint = [&](int a, int b) {
-      const auto key = std::minmax(a, b);
-      const auto it = mid.find(key);
-      if (it != mid.end()) return it->second;
-      v.push_back((v[std::size_t(a)] + v[std::size_t(b)]).normalized());
-      return mid[key] = int(v.size()) - 1;
-    };
-    std::vector<std::array<int, 3>> g;
-    for (const auto& t : f) {
-      const int ab = midpoint(t[0], t[1]), bc = midpoint(t[1], t[2]), ca = midpoint(t[2], t[0]);
-      g.push_back({t[0], ab, ca});
-      g.push_back({ab, t[1], bc});
-      g.push_back({ca, bc, t[2]});
-      g.push_back({ab, bc, ca});
-    }
-    f = g;
-  }
-  mneu::Mesh m;
-  m.V.resize(Eigen::Index(v.size()), 3);
-  m.C.resize(Eigen::Index(v.size()), 4);
-  for (std::size_t i = 0; i < v.size(); ++i) {
-    m.V.row(Eigen::Index(i)) = (c + r * v[i]).cast<float>().transpose();
-    m.C.row(Eigen::Index(i)) << 0.5f, 0.5f, 0.5f, 1.f;
-  }
-  m.F.resize(Eigen::Index(f.size()), 3);
-  for (std::size_t k = 0; k < f.size(); ++k) m.F.row(Eigen::Index(k)) << f[k][0], f[k][1], f[k][2];
+  mneu::Mesh m = mneu::optim::icosphere(c, r, levels);
+  m.C.resize(m.V.rows(), 4);
+  m.C.rowwise() = Eigen::RowVector4f(0.5f, 0.5f, 0.5f, 1.f);
   return m;
 }
 

@@ -128,7 +128,7 @@ struct ViewServer::Impl {
   std::vector<ViewModel> models;
   ServerOptions opt;
   httplib::Server svr;
-  std::string page, scene, three, orbit;
+  std::string page, js, css, scene, three, orbit;
   std::vector<std::string> payloads;
   std::string grad_payload;
 
@@ -159,6 +159,8 @@ ViewServer::ViewServer(ViewData data, std::vector<ViewModel> models, const Serve
   s.three = t.three;
   s.orbit = t.orbit_controls;
   s.page = served_page();
+  s.js = asset("viewer.js");
+  s.css = asset("viewer.css");
   for (const auto& m : s.data.meshes) s.payloads.push_back(encode_mesh(m));
   if (s.data.grad) s.grad_payload = encode_mesh(*s.data.grad);
   json scene = describe(s.data);
@@ -216,7 +218,6 @@ void ViewServer::Impl::routes() {
   auto text = [](const std::string* body, const char* type) {
     return [body, type](const httplib::Request&, httplib::Response& res) { res.set_content(*body, type); };
   };
-  static const std::string js(asset("viewer.js")), css(asset("viewer.css"));
   svr.Get("/", text(&page, "text/html; charset=utf-8"));
   svr.Get("/index.html", text(&page, "text/html; charset=utf-8"));
   svr.Get("/viewer.js", text(&js, "text/javascript; charset=utf-8"));
@@ -260,6 +261,7 @@ void ViewServer::Impl::render_routes() {
       if (!data.grad) throw RequestError{400, "no gradient mesh was given (--grad)"};
       m = &*data.grad;
     } else {
+      if (data.meshes.empty()) throw RequestError{400, "no mesh was given (--mesh)"};
       m = &data.meshes[std::size_t(int_field(body, "mesh", 0, int(data.meshes.size()) - 1))];
     }
     res.set_content(encode_png(rasterize_mesh(m->mesh, cam), "raster"), "image/png");
@@ -343,6 +345,9 @@ void ViewServer::Impl::run_job(Job& job) {
   } catch (const std::exception& e) {  // Error, bad_alloc: the job fails, the server goes on
     state = "error";
     error = e.what();
+  } catch (...) {
+    state = "error";
+    error = "unknown error";
   }
   const double dt = now_seconds() - t0;
   if (!opt.quiet) {
