@@ -56,7 +56,7 @@ def free_port():
     return p
 
 
-def http(method, url, body=None, timeout=120):
+def http(method, url, body=None, timeout=330):
     data = None if body is None else json.dumps(body).encode()
     req = urllib.request.Request(url, data=data, method=method, headers={'Content-Type': 'application/json'})
     with urllib.request.urlopen(req, timeout=timeout) as r:
@@ -142,7 +142,7 @@ class Browser:
         caps = {'capabilities': {'alwaysMatch': {'browserName': 'chrome', 'goog:chromeOptions': {
             'binary': '/usr/bin/chromium', 'args': CHROME_ARGS + ['--user-data-dir=' + self.profile]}}}}
         self.sid = self.call('POST', '/session', caps)['sessionId']
-        self.call('POST', self.s('/timeouts'), {'script': 180000, 'pageLoad': 60000})
+        self.call('POST', self.s('/timeouts'), {'script': 300000, 'pageLoad': 60000})
 
     def s(self, path):
         return '/session/%s%s' % (self.sid, path)

@@ -17,6 +17,7 @@
     { name: 'painted', color: [0.9, 0.25, 0.8] },
   ];
   const REMOVED = { name: 'removed (source)', color: [0.95, 0.2, 0.15] };
+  const SOURCE_MOVED = { name: 'moved (source, wireframe: the surface before the edit)', color: [0.55, 0.75, 1.0], hex: 0x8cbfff };
   const NO_COLOR = 0.6;  // the rasterizer's grey for meshes without colours
   const VIRIDIS = [[0.267, 0.005, 0.329], [0.229, 0.322, 0.546], [0.128, 0.567, 0.551],
                    [0.369, 0.789, 0.383], [0.993, 0.906, 0.144]];  // mneu grad's ramp
@@ -320,13 +321,23 @@
       paint(dg, (v) => LABELS[label[v]].color);
       const group = new THREE.Group();
       group.add(meshObject(dg));
-      const removed = [], si = src.arrays.index;
-      for (let f = 0; f < si.length / 3; ++f)
-        if (sl[si[3 * f]] === 2 || sl[si[3 * f + 1]] === 2 || sl[si[3 * f + 2]] === 2) removed.push(f);
+      // The source as it was where the edit changed it: faces that lost a vertex solid red, faces whose
+      // vertices all moved as a wireframe (the surface before the edit, e.g. under a deformation or a
+      // hole that was closed).
+      const removed = [], moved = [], si = src.arrays.index;
+      for (let f = 0; f < si.length / 3; ++f) {
+        const a = sl[si[3 * f]], b = sl[si[3 * f + 1]], c = sl[si[3 * f + 2]];
+        if (a === 2 || b === 2 || c === 2) removed.push(f);
+        else if (a && b && c) moved.push(f);
+      }
       if (removed.length) {
         const rg = soupGeometry(src.arrays.position, si, removed);
         paint(rg, () => REMOVED.color);
         group.add(meshObject(rg));
+      }
+      if (moved.length) {
+        const wire = new THREE.WireframeGeometry(soupGeometry(src.arrays.position, si, moved));
+        group.add(new THREE.LineSegments(wire, new THREE.LineBasicMaterial({ color: SOURCE_MOVED.hex })));
       }
       layers.add({ kind: 'diff', label: 'difference: ' + m.name, title: m.diff ? m.diff.summary : '', object: group,
                    visible: false, box: dg.boundingBox, vertices: p.header.vertices, faces: p.header.faces,
@@ -465,6 +476,7 @@
     const counts = [d.unchanged, d.moved, d.added, d.painted];
     LABELS.forEach((l, i) => swatchRow(div, l.color, l.name + (counts[i] !== undefined ? ': ' + counts[i] : '')));
     swatchRow(div, REMOVED.color, REMOVED.name + (d.removed !== undefined ? ': ' + d.removed : ''));
+    swatchRow(div, SOURCE_MOVED.color, SOURCE_MOVED.name + (d.source_moved !== undefined ? ': ' + d.source_moved : ''));
   }
 
   function swatchRow(div, color, text) {
@@ -554,6 +566,12 @@
       sel.addEventListener('change', () => this.showDims());
       view.onDraw = () => this.showDims();
       $('render-btn').addEventListener('click', () => this.start());
+      // The column is there from the start, so that the mesh view keeps its size (and the renders its aspect).
+      const hint = document.createElement('p');
+      hint.className = 'hint';
+      hint.textContent = 'Renders of this view appear here ("Render this view", key r); a click on one puts the ' +
+        'mesh view back at its camera.';
+      $('renders').append(hint);
       if (!models.length) {
         $('render-btn').disabled = true;
         $('render-dims').textContent = 'no model given';
