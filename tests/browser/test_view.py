@@ -473,8 +473,9 @@ def main():
         test_server(b, mneu, setup, out)
     finally:
         b.close()
-    print('browser tests: %d failed, %.0f s; screenshots in %s' % (len(failures), time.time() - t0, out))
-    if not a.keep and not failures:
+    keep = a.keep or failures
+    print('browser tests: %d failed, %.0f s%s' % (len(failures), time.time() - t0, '; inputs and screenshots in ' + out if keep else ''))
+    if not keep:
         shutil.rmtree(out, ignore_errors=True)
     return 1 if failures else 0
 

@@ -3,6 +3,7 @@
 
 #include <httplib.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <condition_variable>
@@ -17,6 +18,7 @@
 
 #include <mneu/core/error.hpp>
 #include <mneu/core/image.hpp>
+#include <mneu/core/parallel.hpp>
 #include <mneu/core/sysinfo.hpp>
 #include <mneu/extract/raster.hpp>
 #include <mneu/field/camera.hpp>
@@ -31,7 +33,13 @@ namespace {
 using nlohmann::json;
 
 constexpr std::size_t kMaxBody = 64 * 1024;
-constexpr Eigen::Index kRenderBlock = 4096;  // rays per progress step (a multiple of the renderer's chunk)
+// Rays per progress step and cancellation check: two of the renderer's chunks (256 rays) per thread. The
+// image does not depend on it: a block is a whole number of chunks, so every chunk holds the rays it holds
+// in one call over the image.
+Eigen::Index render_block() {
+  const Eigen::Index chunk = RenderOptions{}.chunk_rays;
+  return chunk * std::clamp<Eigen::Index>(2 * current_threads(), 2, 32);
+}
 constexpr std::size_t kKeptJobs = 16;
 
 // A request the server refuses: HTTP status and the message the page shows.
@@ -331,12 +339,13 @@ void ViewServer::Impl::run_job(Job& job) {
   try {
     const Tensorf rays = neus_rays(job.cam, data.S);
     Tensorf rgb(rays.rows(), 3);
-    for (Eigen::Index b = 0; b < rays.rows() && state == "done"; b += kRenderBlock) {
+    const Eigen::Index block = render_block();
+    for (Eigen::Index b = 0; b < rays.rows() && state == "done"; b += block) {
       if (stopping) {
         state = "cancelled";
         break;
       }
-      const Eigen::Index n = std::min(kRenderBlock, rays.rows() - b);
+      const Eigen::Index n = std::min(block, rays.rows() - b);
       const Tensorf block = rays.middleRows(b, n);
       rgb.middleRows(b, n) = render_rays(models[std::size_t(job.model)].model, block, RenderOptions{}).rgb;
       job.done += long(n);
