@@ -2,6 +2,7 @@
 #include <mneu/octree/octree.hpp>
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <limits>
@@ -73,6 +74,68 @@ std::vector<uint64_t> dilate(std::vector<uint64_t> set, int band, int L) {
   return set;
 }
 
+
+struct DepthGroup {
+  std::vector<uint64_t> points, band;  // voxel codes (level L), sorted; band: first voxels of band cells
+};
+
+// Appends the voxel codes (level L) of the rows of P; points within 1e-9 of the root size outside the
+// cube count as on its boundary (the automatic root has no padding when padding = 0, and its corner is
+// rounded). Error names the set and row of a point outside the closed cube or non-finite.
+void append_codes(const Tensor<float>* P_, std::size_t s, const Eigen::Vector3d& root_min, double root_size, int L,
+                  std::vector<uint64_t>& codes) {
+  if (!P_) fail("point set " + std::to_string(s), "null pointer");
+  const Tensor<float>& P = *P_;
+  if (P.rows() > 0 && P.cols() != 3)
+    fail("point set " + std::to_string(s), "#P x " + std::to_string(P.cols()) + ", expected #P x 3");
+  const int64_t n = int64_t(1) << L;
+  const double scale = double(n) / root_size, tol = 1e-9 * root_size, top = root_size + tol;
+  const std::size_t base = codes.size();
+  codes.resize(base + std::size_t(P.rows()));
+  std::vector<int64_t> bad(num_chunks(std::size_t(P.rows()), kChunk), -1);
+  parallel_chunks(std::size_t(P.rows()), kChunk, [&](std::size_t b, std::size_t e, std::size_t c) {
+    for (std::size_t r = b; r < e; ++r) {
+      uint64_t q[3];
+      for (int a = 0; a < 3; ++a) {
+        const double t = double(P(int64_t(r), a)) - root_min[a];
+        if (!(t >= -tol && t <= top)) {  // also catches NaN
+          if (bad[c] < 0) bad[c] = int64_t(r);
+          q[a] = 0;
+          continue;
+        }
+        q[a] = uint64_t(std::clamp<int64_t>(int64_t(std::floor(t * scale)), 0, n - 1));
+      }
+      codes[base + r] = morton(q[0], q[1], q[2]);
+    }
+  });
+  for (int64_t r : bad)
+    if (r >= 0)
+      fail("point set " + std::to_string(s) + ", row " + std::to_string(r), "point outside the root cube (or non-finite)");
+}
+
+// Band seeds of depth d (codes of level-d cells, sorted, unique): the cells holding points of depth d
+// whose parent holds >= K points of depth >= d, i.e. the level-d leaves of the K-rule tree holding them.
+std::vector<uint64_t> seed_cells(const std::vector<DepthGroup>& groups, int d, int L, int K) {
+  const std::vector<uint64_t>& pts = groups[std::size_t(d)].points;
+  const int up = 3 * (L - d + 1), cell = 3 * (L - d);
+  std::vector<uint64_t> seeds;
+  for (std::size_t i = 0; i < pts.size();) {
+    const uint64_t parent = pts[i] >> up;
+    std::size_t j = i;
+    while (j < pts.size() && (pts[j] >> up) == parent) ++j;
+    int64_t count = 0;
+    for (int e = d; e <= L; ++e) {
+      const std::vector<uint64_t>& g = groups[std::size_t(e)].points;
+      count += std::lower_bound(g.begin(), g.end(), (parent + 1) << up) - std::lower_bound(g.begin(), g.end(), parent << up);
+    }
+    if (count >= K)
+      for (std::size_t q = i; q < j; ++q)
+        if (seeds.empty() || seeds.back() != pts[q] >> cell) seeds.push_back(pts[q] >> cell);
+    i = j;
+  }
+  return seeds;
+}
+
 }  // namespace
 
 void Octree::split(int32_t node) {
@@ -83,21 +146,40 @@ void Octree::split(int32_t node) {
   group_parent_.push_back(node);
 }
 
-// K rule and band: a cell at `level` whose voxel codes start at code0 holds the sorted point codes
-// [p0, p1) and the band voxels [r0, r1); it splits when it holds >= K points or a band voxel.
-void Octree::grow(int32_t node, int level, uint64_t code0, const uint64_t* p0, const uint64_t* p1,
-                  const uint64_t* r0, const uint64_t* r1, int K) {
-  if (level == L_ || (p1 - p0 < K && r0 == r1)) return;
+// Point and band codes of one depth group, restricted to a cell (sorted ranges).
+struct Octree::Span {
+  const uint64_t *p0, *p1, *r0, *r1;
+  int depth;
+};
+
+// K rule and band: a cell at `level` whose voxel codes start at code0 splits when it holds >= K points of
+// the groups deeper than `level` or a band cell of such a group. `spans` lists those groups only.
+void Octree::grow(int32_t node, int level, uint64_t code0, const Span* spans, int n_spans, int K) {
+  if (level == L_ || n_spans == 0) return;
+  int64_t count = 0;
+  bool band = false;
+  for (int i = 0; i < n_spans; ++i) {
+    count += spans[i].p1 - spans[i].p0;
+    band = band || spans[i].r0 != spans[i].r1;
+  }
+  if (count < K && !band) return;
   split(node);
   const int32_t first = node_[std::size_t(node)];
   const uint64_t span = uint64_t(1) << (3 * (L_ - level - 1));
+  std::array<Span, kOctreeMaxDepth + 1> rest, child;
+  std::copy(spans, spans + n_spans, rest.begin());
   for (int c = 0; c < 8; ++c) {
     const uint64_t end = code0 + span * uint64_t(c + 1);
-    const uint64_t* pe = std::lower_bound(p0, p1, end);
-    const uint64_t* re = std::lower_bound(r0, r1, end);
-    grow(first + c, level + 1, code0 + span * uint64_t(c), p0, pe, r0, re, K);
-    p0 = pe;
-    r0 = re;
+    int m = 0;
+    for (int i = 0; i < n_spans; ++i) {
+      Span& s = rest[std::size_t(i)];
+      const uint64_t* pe = std::lower_bound(s.p0, s.p1, end);
+      const uint64_t* re = std::lower_bound(s.r0, s.r1, end);
+      if (s.depth > level + 1 && (pe != s.p0 || re != s.r0)) child[std::size_t(m++)] = {s.p0, pe, s.r0, re, s.depth};
+      s.p0 = pe;
+      s.r0 = re;
+    }
+    grow(first + c, level + 1, code0 + span * uint64_t(c), child.data(), m, K);
   }
 }
 
@@ -238,6 +320,13 @@ Octree Octree::build(const std::vector<const Tensor<float>*>& sets, const Octree
 
 Octree Octree::build(const std::vector<const Tensor<float>*>& sets, const OctreeOptions& opt,
                      const Eigen::Vector3d& root_min, double root_size) {
+  std::vector<OctreePoints> graded;
+  for (const Tensor<float>* P : sets) graded.push_back({P, -1});
+  return build_graded(graded, opt, root_min, root_size);
+}
+
+Octree Octree::build_graded(const std::vector<OctreePoints>& sets, const OctreeOptions& opt,
+                            const Eigen::Vector3d& root_min, double root_size) {
   if (opt.max_depth < 0 || opt.max_depth > kOctreeMaxDepth)
     fail("options", "max_depth " + std::to_string(opt.max_depth) + ", expected 0.." + std::to_string(kOctreeMaxDepth));
   if (opt.min_points < 1) fail("options", "min_points (K) " + std::to_string(opt.min_points) + ", expected >= 1");
@@ -249,64 +338,31 @@ Octree Octree::build(const std::vector<const Tensor<float>*>& sets, const Octree
   o.root_min_ = root_min;
   o.root_size_ = root_size;
   const int L = o.L_;
-  const int64_t n = int64_t(1) << L;
-  // Points within 1e-9 of the root size outside the cube count as on its boundary (the automatic root
-  // has no padding when padding = 0, and its corner is rounded).
-  const double scale = double(n) / root_size, tol = 1e-9 * root_size, top = root_size + tol;
-
-  // Morton codes of the voxels holding each point, sorted once.
-  std::vector<uint64_t> codes;
+  // Sorted Morton codes of the voxels holding each point, one group per depth.
+  std::vector<DepthGroup> groups(std::size_t(L) + 1);
   for (std::size_t s = 0; s < sets.size(); ++s) {
-    if (!sets[s]) fail("point set " + std::to_string(s), "null pointer");
-    const Tensor<float>& P = *sets[s];
-    if (P.rows() > 0 && P.cols() != 3)
-      fail("point set " + std::to_string(s), "#P x " + std::to_string(P.cols()) + ", expected #P x 3");
-    const std::size_t base = codes.size();
-    codes.resize(base + std::size_t(P.rows()));
-    std::vector<int64_t> bad(num_chunks(std::size_t(P.rows()), kChunk), -1);
-    parallel_chunks(std::size_t(P.rows()), kChunk, [&](std::size_t b, std::size_t e, std::size_t c) {
-      for (std::size_t r = b; r < e; ++r) {
-        uint64_t q[3];
-        for (int a = 0; a < 3; ++a) {
-          const double t = double(P(int64_t(r), a)) - root_min[a];
-          if (!(t >= -tol && t <= top)) {  // also catches NaN
-            if (bad[c] < 0) bad[c] = int64_t(r);
-            q[a] = 0;
-            continue;
-          }
-          q[a] = uint64_t(std::clamp<int64_t>(int64_t(std::floor(t * scale)), 0, n - 1));
-        }
-        codes[base + r] = morton(q[0], q[1], q[2]);
-      }
-    });
-    for (int64_t r : bad)
-      if (r >= 0)
-        fail("point set " + std::to_string(s) + ", row " + std::to_string(r),
-             "point outside the root cube (or non-finite)");
+    const int d = sets[s].depth < 0 ? L : sets[s].depth;
+    if (sets[s].depth < -1 || d > L)
+      fail("point set " + std::to_string(s), "depth " + std::to_string(sets[s].depth) + ", expected -1 (max_depth) or 0.." + std::to_string(L));
+    append_codes(sets[s].points, s, root_min, root_size, L, groups[std::size_t(d)].points);
   }
-  tbb::parallel_sort(codes.begin(), codes.end());
-
-  // Band seeds: full-depth leaves of the K-rule tree holding points, i.e. voxels with points whose
-  // parent cell holds >= K points (the ancestors then hold them too).
-  std::vector<uint64_t> band;
-  if (opt.band > 0 && L >= 1) {
-    std::vector<uint64_t> seeds;
-    for (std::size_t i = 0; i < codes.size();) {
-      std::size_t j = i;
-      while (j < codes.size() && (codes[j] >> 3) == (codes[i] >> 3)) ++j;
-      if (int64_t(j - i) >= opt.min_points)
-        for (std::size_t q = i; q < j; ++q)
-          if (seeds.empty() || seeds.back() != codes[q]) seeds.push_back(codes[q]);
-      i = j;
+  std::vector<Span> spans;
+  for (int d = 1; d <= L; ++d) {
+    DepthGroup& g = groups[std::size_t(d)];
+    tbb::parallel_sort(g.points.begin(), g.points.end());
+  }
+  for (int d = 1; d <= L; ++d) {
+    DepthGroup& g = groups[std::size_t(d)];
+    if (opt.band > 0) {
+      g.band = dilate(seed_cells(groups, d, L, opt.min_points), opt.band, d);
+      for (uint64_t& c : g.band) c <<= 3 * (L - d);  // the cell's first voxel: sorted order is kept
     }
-    band = dilate(std::move(seeds), opt.band, L);
+    if (!g.points.empty() || !g.band.empty())
+      spans.push_back({g.points.data(), g.points.data() + g.points.size(), g.band.data(), g.band.data() + g.band.size(), d});
   }
-
   o.node_.assign(1, -1);
-  o.grow(0, 0, 0, codes.data(), codes.data() + codes.size(), band.data(), band.data() + band.size(),
-         opt.min_points);
-  std::vector<uint64_t>().swap(codes);
-  std::vector<uint64_t>().swap(band);
+  o.grow(0, 0, 0, spans.data(), int(spans.size()), opt.min_points);
+  std::vector<DepthGroup>().swap(groups);
   o.balance();
   o.collect_leaves();
   return o;

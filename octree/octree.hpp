@@ -1,12 +1,16 @@
 #pragma once
 // octree/octree.hpp: the adaptive octree of the paper (Sec. 3.4, "Octree-based Optimization").
 //
-// A root cube S_0 covers the given points (the union of the source and target mesh vertices); a cell with
-// at least K points splits into eight, up to depth L (root depth 0). Points are counted with multiplicity
-// (a vertex present in both meshes counts twice). Two refinements follow, both for extraction:
-//  - surface band (DMTet's advice, DESIGN.md): after the K rule, every finest cell within `band` rings of
-//    26-neighbours of a full-depth leaf holding points becomes a full-depth leaf too, so that level
-//    changes stay off the surface. Seeds are taken from the K-rule tree once (no flooding).
+// A root cube S_0 covers the given points (mesh vertices, or dense surface samples: optim/edit_grid.hpp);
+// a cell with at least K points splits into eight, up to depth L (root depth 0). Points are counted with
+// multiplicity. Each point set may carry its own depth d <= L (graded refinement: an edited region to
+// full depth, the rest of the surface coarser): its points count for the K rule only in cells of level
+// < d, so they refine down to level d and no further. Two refinements follow, both for extraction:
+//  - surface band (DMTet's advice, DESIGN.md): after the K rule, every level-d cell within `band` rings
+//    of 26-neighbours of a level-d seed becomes a leaf of level >= d too, so that level changes stay off
+//    the surface. The seeds of a depth d are the level-d cells holding points of depth d whose parent
+//    holds >= K points of depth >= d (the level-d leaves of the K-rule tree that hold points, when every
+//    set has depth L). Seeds are taken from the K-rule tree once (no flooding).
 //  - 2:1 balance across faces and edges: two leaves sharing a face or an edge segment differ by at most
 //    one level. Vertex-only neighbours are not balanced: octree_tets needs only that every node on a
 //    leaf's face is its corner, an edge midpoint or the face centre, which face+edge balance gives.
@@ -36,6 +40,13 @@ struct OctreeOptions {
   float padding = 0.05f;  // root side = (1 + 2 padding) * largest extent of the points' box, >= 0
 };
 
+// A point set and the depth down to which it refines (-1: the tree's max_depth; 0: it only has to lie in
+// the root).
+struct OctreePoints {
+  const Tensor<float>* points = nullptr;
+  int depth = -1;
+};
+
 struct OctreeCell {
   int32_t level = 0, x = 0, y = 0, z = 0;
 };
@@ -59,6 +70,10 @@ class Octree {
   // unused. Points outside the closed cube throw Error; no points gives the root as the one leaf.
   static Octree build(const std::vector<const Tensor<float>*>& point_sets, const OctreeOptions& opt,
                       const Eigen::Vector3d& root_min, double root_size);
+  // Graded: each set refines down to its own depth (in [0, opt.max_depth], or -1 for max_depth; Error
+  // otherwise). With every depth -1 this is the build above.
+  static Octree build_graded(const std::vector<OctreePoints>& point_sets, const OctreeOptions& opt,
+                             const Eigen::Vector3d& root_min, double root_size);
 
   int max_depth() const { return L_; }
   const Eigen::Vector3d& root_min() const { return root_min_; }
@@ -79,8 +94,8 @@ class Octree {
   Octree() = default;
   int32_t walk(int32_t from, OctreeCell from_cell, const OctreeCell& target, OctreeCell* found) const;
   void split(int32_t node);
-  void grow(int32_t node, int level, uint64_t code0, const uint64_t* p0, const uint64_t* p1,
-            const uint64_t* r0, const uint64_t* r1, int K);
+  struct Span;
+  void grow(int32_t node, int level, uint64_t code0, const Span* spans, int n_spans, int K);
   void balance();
   void collect_leaves();
 

@@ -215,7 +215,38 @@ int transition_tets(uint32_t mask, int (*out)[4]) {
   return n;
 }
 
+// Pass 1 of octree_tets: node masks, owned nodes and prefix sums of nodes and tets per leaf.
+struct LeafCounts {
+  std::vector<uint32_t> mask, owned;
+  std::vector<int64_t> node_base, tet_base;  // #leaves + 1
+};
+
+LeafCounts count_leaves(const Octree& o) {
+  const std::vector<OctreeCell>& leaves = o.leaves();
+  const std::size_t nl = leaves.size();
+  LeafCounts lc{std::vector<uint32_t>(nl), std::vector<uint32_t>(nl), std::vector<int64_t>(nl + 1, 0),
+                std::vector<int64_t>(nl + 1, 0)};
+  parallel_chunks(nl, kLeavesPerChunk, [&](std::size_t b, std::size_t e, std::size_t) {
+    for (std::size_t i = b; i < e; ++i) {
+      lc.mask[i] = present_mask(o, int32_t(i));
+      lc.owned[i] = owned_mask(leaves[i], lc.mask[i]);
+      lc.node_base[i + 1] = std::popcount(lc.owned[i]);
+      lc.tet_base[i + 1] = count_tets(lc.mask[i]);
+    }
+  });
+  for (std::size_t i = 0; i < nl; ++i) lc.node_base[i + 1] += lc.node_base[i], lc.tet_base[i + 1] += lc.tet_base[i];
+  return lc;
+}
+
 }  // namespace
+
+OctreeStats octree_tet_counts(const Octree& o) {
+  const LeafCounts lc = count_leaves(o);
+  OctreeStats st = o.stats();
+  st.nodes = lc.node_base.back();
+  st.tets = lc.tet_base.back();
+  return st;
+}
 
 TetMesh octree_tets(const Octree& o, OctreeStats* stats, std::vector<int32_t>* tet_leaf) {
   const std::vector<OctreeCell>& leaves = o.leaves();
@@ -223,18 +254,9 @@ TetMesh octree_tets(const Octree& o, OctreeStats* stats, std::vector<int32_t>* t
   const int L = o.max_depth();
   const int32_t nvox = int32_t(1) << L;
 
-  // Pass 1: node masks, counts of owned nodes and of tets per leaf.
-  std::vector<uint32_t> mask(nl), owned(nl);
-  std::vector<int64_t> node_base(nl + 1, 0), tet_base(nl + 1, 0);
-  parallel_chunks(nl, kLeavesPerChunk, [&](std::size_t b, std::size_t e, std::size_t) {
-    for (std::size_t i = b; i < e; ++i) {
-      mask[i] = present_mask(o, int32_t(i));
-      owned[i] = owned_mask(leaves[i], mask[i]);
-      node_base[i + 1] = std::popcount(owned[i]);
-      tet_base[i + 1] = count_tets(mask[i]);
-    }
-  });
-  for (std::size_t i = 0; i < nl; ++i) node_base[i + 1] += node_base[i], tet_base[i + 1] += tet_base[i];
+  const LeafCounts lc = count_leaves(o);
+  const std::vector<uint32_t>&mask = lc.mask, &owned = lc.owned;
+  const std::vector<int64_t>&node_base = lc.node_base, &tet_base = lc.tet_base;
   const int64_t nn = node_base[nl], nt = tet_base[nl];
   if (nn > std::numeric_limits<int32_t>::max())
     throw Error("octree_tets", "nodes", std::to_string(nn) + " nodes exceed int32 indices");

@@ -29,4 +29,8 @@ namespace mneu {
 // Throws Error when nodes or tets exceed int32 indices.
 TetMesh octree_tets(const Octree& octree, OctreeStats* stats = nullptr, std::vector<int32_t>* tet_leaf = nullptr);
 
+// The stats octree_tets would fill, counted without building nodes or tets (24 bytes per leaf): for
+// sizing a tree against a node budget.
+OctreeStats octree_tet_counts(const Octree& octree);
+
 }  // namespace mneu

@@ -160,10 +160,16 @@ bool same_bytes(const T& a, const T& b) {
          std::memcmp(a.data(), b.data(), sizeof(*a.data()) * std::size_t(a.size())) == 0;
 }
 
-// Reference octree by brute force on a voxel level array: K rule by copying points into children,
-// band by refining the leaf of every voxel near a seed, balance by splitting any leaf with a face- or
-// edge-adjacent voxel two levels finer until none is left.
-std::vector<int> reference_levels(const std::vector<Eigen::Vector3i>& vox, int L, int K, int band) {
+// Reference octree by brute force on a voxel level array: K rule by copying points into children
+// (a point counts in cells shallower than its depth), band by refining the leaf of every level-d cell
+// near a level-d seed to level d, balance by splitting any leaf with a face- or edge-adjacent voxel two
+// levels finer until none is left.
+struct VoxelPoint {
+  Eigen::Vector3i v;  // voxel at level L
+  int depth;
+};
+
+std::vector<int> reference_levels(const std::vector<VoxelPoint>& pts0, int L, int K, int band) {
   const int64_t n = int64_t(1) << L;
   std::vector<int> lev(std::size_t(n * n * n), 0);
   auto at = [&](int64_t x, int64_t y, int64_t z) -> int& { return lev[std::size_t((x * n + y) * n + z)]; };
@@ -175,33 +181,39 @@ std::vector<int> reference_levels(const std::vector<Eigen::Vector3i>& vox, int L
       for (int64_t j = y0; j < y0 + s; ++j)
         for (int64_t k = z0; k < z0 + s; ++k) at(i, j, k) = l + 1;
   };
-  std::set<std::array<int, 3>> seeds;
-  std::function<void(int, Eigen::Vector3i, const std::vector<Eigen::Vector3i>&)> grow =
-      [&](int l, Eigen::Vector3i c, const std::vector<Eigen::Vector3i>& pts) {
-        if (l == L) {
-          if (!pts.empty()) seeds.insert({c[0], c[1], c[2]});
-          return;
-        }
-        if (int(pts.size()) < K) return;
+  std::vector<std::set<std::array<int, 3>>> seeds(std::size_t(L) + 1);  // per level
+  std::function<void(int, Eigen::Vector3i, const std::vector<VoxelPoint>&)> grow =
+      [&](int l, Eigen::Vector3i c, const std::vector<VoxelPoint>& pts) {
+        // Reached at level l >= 1 only through a split parent: its points of depth l make it a seed.
+        for (const auto& p : pts)
+          if (l >= 1 && p.depth == l) seeds[std::size_t(l)].insert({c[0], c[1], c[2]});
+        if (l == L) return;
+        int count = 0;
+        for (const auto& p : pts) count += p.depth > l;
+        if (count < K) return;
         split_leaf_of(int64_t(c[0]) << (L - l), int64_t(c[1]) << (L - l), int64_t(c[2]) << (L - l));
         for (int ch = 0; ch < 8; ++ch) {
           const Eigen::Vector3i cc = 2 * c + Eigen::Vector3i(ch >> 2, (ch >> 1) & 1, ch & 1);
-          std::vector<Eigen::Vector3i> sub;
+          std::vector<VoxelPoint> sub;
           for (const auto& p : pts)
-            if ((p[0] >> (L - l - 1)) == cc[0] && (p[1] >> (L - l - 1)) == cc[1] && (p[2] >> (L - l - 1)) == cc[2])
+            if (p.depth > l && (p.v[0] >> (L - l - 1)) == cc[0] && (p.v[1] >> (L - l - 1)) == cc[1] &&
+                (p.v[2] >> (L - l - 1)) == cc[2])
               sub.push_back(p);
           grow(l + 1, cc, sub);
         }
       };
-  grow(0, Eigen::Vector3i::Zero(), vox);
-  for (const auto& s : seeds)
-    for (int dx = -band; dx <= band; ++dx)
-      for (int dy = -band; dy <= band; ++dy)
-        for (int dz = -band; dz <= band; ++dz) {
-          const int64_t x = s[0] + dx, y = s[1] + dy, z = s[2] + dz;
-          if (x < 0 || y < 0 || z < 0 || x >= n || y >= n || z >= n) continue;
-          while (at(x, y, z) < L) split_leaf_of(x, y, z);
-        }
+  grow(0, Eigen::Vector3i::Zero(), pts0);
+  for (int d = 1; d <= L; ++d) {
+    const int64_t nd = int64_t(1) << d, s = int64_t(1) << (L - d);
+    for (const auto& c : seeds[std::size_t(d)])
+      for (int dx = -band; dx <= band; ++dx)
+        for (int dy = -band; dy <= band; ++dy)
+          for (int dz = -band; dz <= band; ++dz) {
+            const int64_t x = c[0] + dx, y = c[1] + dy, z = c[2] + dz;
+            if (x < 0 || y < 0 || z < 0 || x >= nd || y >= nd || z >= nd) continue;
+            while (at(x * s, y * s, z * s) < d) split_leaf_of(x * s, y * s, z * s);
+          }
+  }
   for (bool changed = true; changed;) {
     changed = false;
     for (int64_t x = 0; x < n; ++x)
@@ -214,6 +226,34 @@ std::vector<int> reference_levels(const std::vector<Eigen::Vector3i>& vox, int L
           }
   }
   return lev;
+}
+
+// Voxels (level L) of the rows of T in o's root, each with the given depth.
+void append_voxels(const Octree& o, const Tensor<float>& T, int depth, std::vector<VoxelPoint>& out) {
+  const int L = o.max_depth();
+  const double inv = double(1 << L) / o.root_size();
+  for (int64_t i = 0; i < T.rows(); ++i) {
+    Eigen::Vector3i v;
+    for (int a = 0; a < 3; ++a) v[a] = std::clamp(int(std::floor((double(T(i, a)) - o.root_min()[a]) * inv)), 0, (1 << L) - 1);
+    out.push_back({v, depth});
+  }
+}
+
+// Five gaussian blobs of different spread and size, split into two sets.
+std::pair<Tensor<float>, Tensor<float>> blobs() {
+  std::mt19937 rng(11);
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::vector<Eigen::Vector3d> pts;
+  for (int b = 0; b < 5; ++b) {
+    const Eigen::Vector3d c(g(rng) * 0.3, g(rng) * 0.3, g(rng) * 0.3);
+    for (int i = 0; i < 300 * (b + 1); ++i) pts.push_back(c + Eigen::Vector3d(g(rng), g(rng), g(rng)) * 0.02 * (b + 1));
+  }
+  Tensor<float> P1(int64_t(pts.size() / 2), 3), P2(int64_t(pts.size() - pts.size() / 2), 3);
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    Tensor<float>& T = i < pts.size() / 2 ? P1 : P2;
+    T.row(int64_t(i < pts.size() / 2 ? i : i - pts.size() / 2)) = pts[i].transpose().cast<float>();
+  }
+  return {P1, P2};
 }
 
 }  // namespace
@@ -383,35 +423,77 @@ TEST_CASE("K rule: a cell with >= K points splits, one with fewer is a leaf; dep
 }
 
 TEST_CASE("leaves equal a brute-force K rule + band + 2:1 balance reference (only forced splits)") {
-  std::mt19937 rng(11);
-  std::normal_distribution<double> g(0.0, 1.0);
-  std::vector<Eigen::Vector3d> pts;
-  for (int b = 0; b < 5; ++b) {  // five blobs of different spread and size
-    const Eigen::Vector3d c(g(rng) * 0.3, g(rng) * 0.3, g(rng) * 0.3);
-    for (int i = 0; i < 300 * (b + 1); ++i) pts.push_back(c + Eigen::Vector3d(g(rng), g(rng), g(rng)) * 0.02 * (b + 1));
-  }
-  Tensor<float> P1(int64_t(pts.size() / 2), 3), P2(int64_t(pts.size() - pts.size() / 2), 3);
-  for (std::size_t i = 0; i < pts.size(); ++i) {
-    Tensor<float>& T = i < pts.size() / 2 ? P1 : P2;
-    T.row(int64_t(i < pts.size() / 2 ? i : i - pts.size() / 2)) = pts[i].transpose().cast<float>();
-  }
+  const auto [P1, P2] = blobs();
   const int L = 5;
   for (int K : {1, 4, 16})
     for (int band : {0, 1, 2}) {
       CAPTURE(K);
       CAPTURE(band);
       const Octree o = Octree::build({&P1, &P2}, {.max_depth = L, .min_points = K, .band = band});
-      const double inv = double(1 << L) / o.root_size();
-      std::vector<Eigen::Vector3i> vox;
-      for (const Tensor<float>* T : {&P1, &P2})
-        for (int64_t i = 0; i < T->rows(); ++i) {
-          Eigen::Vector3i v;
-          for (int a = 0; a < 3; ++a)
-            v[a] = std::clamp(int(std::floor((double((*T)(i, a)) - o.root_min()[a]) * inv)), 0, (1 << L) - 1);
-          vox.push_back(v);
-        }
+      std::vector<VoxelPoint> vox;
+      append_voxels(o, P1, L, vox);
+      append_voxels(o, P2, L, vox);
       CHECK(paint(o) == reference_levels(vox, L, K, band));
     }
+}
+
+TEST_CASE("graded depths: each set refines to its own depth; leaves equal the brute-force reference") {
+  const auto [P1, P2] = blobs();
+  const int L = 5;
+  const Octree box = Octree::build({&P1, &P2}, {.max_depth = 0});  // the automatic root of the blobs
+  const Eigen::Vector3d lo = box.root_min();
+  const double side = box.root_size();
+  for (const auto& d : {std::array<int, 2>{5, 3}, std::array<int, 2>{2, 5}, std::array<int, 2>{4, 4}, std::array<int, 2>{0, 3}})
+    for (int K : {1, 8})
+      for (int band : {0, 1, 2}) {
+        const int d1 = d[0], d2 = d[1];
+        CAPTURE(d1);
+        CAPTURE(d2);
+        CAPTURE(K);
+        CAPTURE(band);
+        const Octree o = Octree::build_graded({{&P1, d1}, {&P2, d2}}, {.max_depth = L, .min_points = K, .band = band}, lo, side);
+        std::vector<VoxelPoint> vox;
+        append_voxels(o, P1, d1, vox);
+        append_voxels(o, P2, d2, vox);
+        CHECK(paint(o) == reference_levels(vox, L, K, band));
+        CHECK(max_level_jump(o) <= 1);
+        // Nothing is finer than the deepest set (balance refines only coarser leaves).
+        CHECK(o.stats().depth <= std::max(d1, d2));
+      }
+  // Depth -1 is max_depth: the same tree as the plain build.
+  const Octree a = Octree::build_graded({{&P1, -1}, {&P2, 5}}, {.max_depth = 5, .min_points = 4}, lo, side);
+  const Octree b = Octree::build({&P1, &P2}, {.max_depth = 5, .min_points = 4}, lo, side);
+  CHECK(paint(a) == paint(b));
+  CHECK_THROWS_WITH_AS(Octree::build_graded({{&P1, 6}}, {.max_depth = 5}, lo, side), doctest::Contains("point set 0"), Error);
+  CHECK_THROWS_AS(Octree::build_graded({{&P1, -2}}, {.max_depth = 5}, lo, side), Error);
+}
+
+TEST_CASE("graded extraction: a sphere refined to depth 7 on one half and 5 on the other stays watertight") {
+  const Tensor<float> up = sphere_points(200000, kR, [](const Eigen::Vector3d& d) { return d.z() > 0; });
+  const Tensor<float> down = sphere_points(20000, kR, [](const Eigen::Vector3d& d) { return d.z() <= 0; });
+  const Octree o = Octree::build_graded({{&up, 7}, {&down, 5}}, {.max_depth = 7, .min_points = 8, .band = 1},
+                                 Eigen::Vector3d::Constant(-0.6), 1.2);
+  const Extraction x = extract_sphere(o);
+  check_closed_sphere(x);
+  CHECK(x.levels.count(7) == 1);
+  CHECK(x.levels.count(5) == 1);
+  CHECK(*x.levels.begin() >= 5);
+}
+
+TEST_CASE("octree_tet_counts gives the nodes and tets octree_tets builds") {
+  const auto [P1, P2] = blobs();
+  for (int band : {0, 2}) {
+    const Octree box = Octree::build({&P1, &P2}, {.max_depth = 0});
+    const Octree o = Octree::build_graded({{&P1, 6}, {&P2, 4}}, {.max_depth = 6, .min_points = 4, .band = band},
+                                   box.root_min(), box.root_size());
+    OctreeStats built;
+    const TetMesh tm = octree_tets(o, &built);
+    const OctreeStats counted = octree_tet_counts(o);
+    CHECK(counted.nodes == tm.nodes.rows());
+    CHECK(counted.tets == tm.tets.rows());
+    CHECK(counted.leaves == built.leaves);
+    CHECK(counted.leaves_at_depth == built.leaves_at_depth);
+  }
 }
 
 TEST_CASE("the band makes every voxel within band rings of a K-rule full-depth point leaf a full-depth leaf") {
