@@ -34,16 +34,15 @@ struct Grid {
 };
 
 Grid octree_grid(const Mesh& source, const Mesh& target, int depth, const GeometryEditOptions& opt) {
-  OctreeOptions oo;
-  oo.max_depth = depth;
-  oo.min_points = opt.octree_k;
-  oo.band = opt.band;
-  const Octree tree = Octree::build({&source.V, &target.V}, oo, Eigen::Vector3d::Constant(-opt.root_size / 2),
-                                    double(opt.root_size));
+  EditGridOptions go = opt.grid;
+  go.octree_k = opt.octree_k;
+  go.band = opt.band;
+  go.root_size = opt.root_size;
+  go.seed = opt.seed;
+  EditGrid eg = edit_grid(source, target, depth, go);
   Grid g;
-  OctreeStats st;
-  g.tm = octree_tets(tree, &st);
-  g.nodes = st.nodes;
+  g.tm = std::move(eg.tm);
+  g.nodes = eg.stats.nodes;
   return g;
 }
 

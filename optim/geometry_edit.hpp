@@ -14,6 +14,7 @@
 
 #include <mneu/field/model.hpp>
 #include <mneu/mesh/mesh.hpp>
+#include <mneu/optim/edit_grid.hpp>
 
 namespace mneu::optim {
 
@@ -24,6 +25,10 @@ struct GeometryEditOptions {
   float eikonal_weight = 1e-4f;
   int octree_k = 8;
   int band = 1;
+  // The octree of each depth (optim/edit_grid.hpp): dense surface samples, the edited region at full
+  // depth, the rest within grid.max_nodes. octree_k, band, root_size and seed here set its fields of
+  // those names.
+  EditGridOptions grid;
   std::int64_t target_samples = 100000;  // area-uniform samples of the target mesh
   int eikonal_points = 4096;             // target samples per step for the Eikonal term
   float root_size = 2.f;                 // the octree root cube [-1, 1]^3 (NeuS space)
