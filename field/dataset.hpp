@@ -68,6 +68,34 @@ Dataset read_nerf_synthetic(const std::string& dir, const std::string& split = "
 Dataset read_neus_dataset(const std::string& dir);
 // One of the two, by what the folder holds (transforms_<split>.json or cameras_sphere.npz).
 Dataset read_dataset(const std::string& dir, const std::string& split = "train");
+
+// The cameras of a dataset without its images: what colour extraction and colour editing need (rays from
+// the camera origins the scene was photographed from). masks: empty (no camera has one), or one per
+// camera, 1 channel, 255 = object; an empty mask (width 0) marks a camera without one, such as a camera
+// added for augmentation.
+struct CameraSet {
+  std::vector<Camera> cameras;  // NeuS space, OpenCV axes
+  std::vector<Image8> masks;
+  Eigen::Matrix4d scale_mat = Eigen::Matrix4d::Identity();  // NeuS space -> the dataset's world
+  std::string kind;             // as Dataset::kind
+  std::string dir;              // the folder it came from (for messages), or empty
+
+  bool has_mask(std::size_t i) const { return i < masks.size() && masks[i].width > 0; }
+  // Whether camera i's mask holds the object (> 127) at the pixel nearest to px, in Camera::project's
+  // pixel coordinates; false outside the image, true for a camera without a mask.
+  bool in_mask(std::size_t i, const Eigen::Vector2d& px) const;
+  // Appends a camera without a mask (masks, if any, stay one per camera).
+  void add(const Camera& c);
+};
+
+// The cameras (and masks) of a NeRF-synthetic folder (transforms_<split>.json: masks from RGBA alpha) or
+// of a NeuS/IDR folder (cameras_sphere.npz: mask/*.png where present; image sizes from the PNG headers of
+// image/*.png, which are not decoded), by what the folder holds, as read_dataset. The same checks and
+// Errors as the dataset readers.
+CameraSet read_cameras(const std::string& dir, const std::string& split = "train");
+// The cameras and masks of a loaded dataset.
+CameraSet camera_set(const Dataset& ds);
+
 // K (3 x 3, K(2,2) = 1) and camera-to-world from a 3 x 4 projection matrix; throws Error if singular.
 void decompose_projection(const Eigen::Matrix<double, 3, 4>& P, Eigen::Matrix3d& K, Eigen::Matrix4d& c2w,
                           const std::string& what);

@@ -1,6 +1,9 @@
 // field/dataset_neus.cpp: the NeuS / IDR dataset format (NEUS.md "Dataset").
 #include <algorithm>
+#include <cmath>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
 
 #include <Eigen/LU>
 #include <Eigen/QR>
@@ -67,9 +70,23 @@ Eigen::Matrix4d mat4(const std::map<std::string, NpyArray>& npz, const std::stri
   return m;
 }
 
-}  // namespace
+// Width and height from a PNG's IHDR chunk (the first 24 bytes), without decoding the image.
+void png_size(const fs::path& path, int& width, int& height) {
+  std::ifstream f(path, std::ios::binary);
+  unsigned char b[24] = {};
+  static const unsigned char sig[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  if (!f.read(reinterpret_cast<char*>(b), 24) || !std::equal(sig, sig + 8, b) || std::memcmp(b + 12, "IHDR", 4) != 0)
+    throw Error(path.string(), "header", "not a PNG file (no PNG signature and IHDR chunk)");
+  auto be32 = [&](int at) { return std::uint32_t(b[at]) << 24 | std::uint32_t(b[at + 1]) << 16 | std::uint32_t(b[at + 2]) << 8 | b[at + 3]; };
+  const std::uint32_t w = be32(16), h = be32(20);
+  if (w == 0 || h == 0 || w > (1u << 20) || h > (1u << 20))
+    throw Error(path.string(), "IHDR", "image size " + std::to_string(w) + "x" + std::to_string(h) + " out of range");
+  width = int(w);
+  height = int(h);
+}
 
-Dataset read_neus_dataset(const std::string& dir) {
+// The NeuS/IDR folder; with_images false reads only the image sizes (CameraSet needs no pixels).
+Dataset read_neus(const std::string& dir, bool with_images) {
   const fs::path root(dir), cams = root / "cameras_sphere.npz";
   const auto npz = read_npz(cams.string());
   const auto images = pngs(root / "image"), masks = pngs(root / "mask");
@@ -95,9 +112,14 @@ Dataset read_neus_dataset(const std::string& dir) {
     Eigen::Matrix3d K;
     Camera c;
     decompose_projection(P, K, c.c2w, cams.string() + " " + wk);
-    Image8 im = read_png(images[i].string());
-    c.width = im.width;
-    c.height = im.height;
+    Image8 im;
+    if (with_images) {
+      im = read_png(images[i].string());
+      c.width = im.width;
+      c.height = im.height;
+    } else {
+      png_size(images[i], c.width, c.height);
+    }
     c.fx = K(0, 0);
     c.fy = K(1, 1);
     c.cx = K(0, 2);
@@ -106,24 +128,72 @@ Dataset read_neus_dataset(const std::string& dir) {
     ds.names.push_back(images[i].string());
     if (!masks.empty()) {
       const Image8 mk = read_png(masks[i].string());
-      if (mk.width != im.width || mk.height != im.height)
+      if (mk.width != c.width || mk.height != c.height)
         throw Error(masks[i].string(), "", "mask size differs from its image");
       Image8 m1{mk.width, mk.height, 1, std::vector<std::uint8_t>(std::size_t(mk.width) * mk.height)};
       for (int y = 0; y < mk.height; ++y)
         for (int x = 0; x < mk.width; ++x) m1.at(x, y, 0) = mk.at(x, y, 0);
       ds.masks.push_back(std::move(m1));
     }
-    ds.images.push_back(std::move(im));
+    if (with_images) ds.images.push_back(std::move(im));
   }
   return ds;
 }
 
-Dataset read_dataset(const std::string& dir, const std::string& split) {
+}  // namespace
+
+Dataset read_neus_dataset(const std::string& dir) { return read_neus(dir, true); }
+
+namespace {
+
+enum class Layout { NerfSynthetic, Neus };
+
+Layout dataset_layout(const std::string& dir, const std::string& split) {
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) throw Error(dir, "", "no such dataset directory");
-  if (fs::exists(fs::path(dir) / ("transforms_" + split + ".json"), ec)) return read_nerf_synthetic(dir, split);
-  if (fs::exists(fs::path(dir) / "cameras_sphere.npz", ec)) return read_neus_dataset(dir);
+  if (fs::exists(fs::path(dir) / ("transforms_" + split + ".json"), ec)) return Layout::NerfSynthetic;
+  if (fs::exists(fs::path(dir) / "cameras_sphere.npz", ec)) return Layout::Neus;
   throw Error(dir, "", "not a dataset: expected transforms_" + split + ".json (NeRF-synthetic) or cameras_sphere.npz (NeuS/IDR)");
+}
+
+}  // namespace
+
+Dataset read_dataset(const std::string& dir, const std::string& split) {
+  return dataset_layout(dir, split) == Layout::NerfSynthetic ? read_nerf_synthetic(dir, split) : read_neus_dataset(dir);
+}
+
+CameraSet camera_set(const Dataset& ds) {
+  CameraSet cs;
+  cs.cameras = ds.cameras;
+  cs.masks = ds.masks;
+  cs.scale_mat = ds.scale_mat;
+  cs.kind = ds.kind;
+  return cs;
+}
+
+CameraSet read_cameras(const std::string& dir, const std::string& split) {
+  // NeRF-synthetic masks are the images' alpha: those are decoded (and dropped); NeuS/IDR images are not.
+  CameraSet cs = camera_set(dataset_layout(dir, split) == Layout::NerfSynthetic ? read_nerf_synthetic(dir, split)
+                                                                                : read_neus(dir, false));
+  cs.dir = dir;
+  return cs;
+}
+
+bool CameraSet::in_mask(std::size_t i, const Eigen::Vector2d& px) const {
+  if (i >= cameras.size()) throw Error("camera set", "camera " + std::to_string(i), "out of range");
+  const Camera& c = cameras[i];
+  const double x = std::round(px.x()), y = std::round(px.y());
+  if (!(x >= 0 && y >= 0 && x < c.width && y < c.height)) return false;
+  if (!has_mask(i)) return true;
+  const Image8& m = masks[i];
+  if (m.width != c.width || m.height != c.height || m.channels < 1)
+    throw Error("camera set", "mask " + std::to_string(i), "size differs from its camera's image");
+  return m.at(int(x), int(y), 0) > 127;
+}
+
+void CameraSet::add(const Camera& c) {
+  cameras.push_back(c);
+  if (!masks.empty()) masks.push_back(Image8{});
 }
 
 }  // namespace mneu
