@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <optional>
 #include <string>
 
@@ -33,6 +34,21 @@ void check_options(int depth, const EditGridOptions& o) {
   if (!(o.root_size > 0) || !std::isfinite(o.root_size))
     fail("options", "root_size " + std::to_string(o.root_size) + ", expected a finite value > 0");
   if (!std::isfinite(o.region_margin)) fail("options", "region_margin is not finite");
+  if (!o.root_centre.allFinite()) fail("options", "root_centre is not finite");
+}
+
+// Every vertex of a face of m inside the root cube (its samples then are too).
+void check_inside(const Mesh& m, const char* what, const EditGridOptions& o) {
+  const float half = 0.5f * o.root_size;
+  for (Index f = 0; f < m.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const Index v = m.F(f, k);
+      if (((m.V.row(v).transpose() - o.root_centre).array().abs() <= half).all()) continue;
+      char b[200];
+      std::snprintf(b, sizeof b, "lies outside the octree's root cube, side %g centred at (%g, %g, %g) in NeuS space",
+                    double(o.root_size), double(o.root_centre.x()), double(o.root_centre.y()), double(o.root_centre.z()));
+      fail(std::string(what) + ", vertex " + std::to_string(v), b);
+    }
 }
 
 // Faces of one mesh, split by whether a vertex lies within `margin` of a changed point.
@@ -82,7 +98,11 @@ Tensor<float> sample_faces(const Mesh& m, const std::vector<Index>& faces, doubl
   sub.V = m.V;
   sub.F.resize(Index(faces.size()), 3);
   for (std::size_t i = 0; i < faces.size(); ++i) sub.F.row(Index(i)) = m.F.row(faces[i]);
-  return sample_surface(sub, std::int64_t(n), seed);
+  Tensor<float> P = sample_surface(sub, std::int64_t(n), seed);
+  // Faces lie in the root cube (check_inside); a sample's float rounding must not take it out.
+  const Eigen::Array3f lo = opt.root_centre.array() - 0.5f * opt.root_size, hi = opt.root_centre.array() + 0.5f * opt.root_size;
+  for (Index i = 0; i < P.rows(); ++i) P.row(i) = P.row(i).array().max(lo.transpose()).min(hi.transpose());
+  return P;
 }
 
 double cells_per_area(const EditGridOptions& opt, int depth) {
@@ -112,6 +132,8 @@ EditGrid edit_grid(const Mesh& source, const Mesh& target, const Tensor<float>& 
   check_options(depth, opt);
   validate_mesh(source, "source mesh");
   validate_mesh(target, "target mesh");
+  check_inside(source, "source mesh", opt);
+  check_inside(target, "target mesh", opt);
   if (changed.rows() > 0 && changed.cols() != 3) fail("changed points", "expected #C x 3");
   EditGrid g;
   g.depth = depth;
@@ -129,7 +151,7 @@ EditGrid edit_grid(const Mesh& source, const Mesh& target, const Tensor<float>& 
   const Tensor<float> rt = sample_faces(target, ft.region, ft.region_area, dl, opt.seed * 4 + 2, opt, "target mesh");
   g.region_samples = rs.rows() + rt.rows();
   const OctreeOptions oo{.max_depth = depth, .min_points = opt.octree_k, .band = opt.band};
-  const Eigen::Vector3d root_min = Eigen::Vector3d::Constant(-0.5 * double(opt.root_size));
+  const Eigen::Vector3d root_min = opt.root_centre.cast<double>() - Eigen::Vector3d::Constant(0.5 * double(opt.root_size));
   for (int rd = depth; rd >= 0; --rd) {
     // A smooth surface of area A crosses about A / (sqrt(2) h^2) or more cells of side h (a plane section
     // of a cube has at most sqrt(2) h^2): a rest depth whose estimate is twice the budget is not tried.

@@ -37,7 +37,8 @@ struct EditGridOptions {
   // in a few seconds per step on the reference network on 2 cores (README, "Octree").
   std::int64_t max_nodes = 2'500'000;
   float region_margin = -1.f;    // NeuS units; < 0: 2 mean edge lengths of the meshes + 2 cells of depth L
-  float root_size = 2.f;         // the root cube [-root_size / 2, root_size / 2]^3 (NeuS space)
+  float root_size = 2.f;         // the root cube: side root_size (NeuS units) ...
+  Eigen::Vector3f root_centre = Eigen::Vector3f::Zero();  // ... centred here (NeuS space): [-1, 1]^3
   std::int64_t max_samples = std::int64_t(1) << 26;  // Error beyond (about 1.6 GB of samples and codes)
   std::uint64_t seed = 0;
 };
@@ -59,8 +60,8 @@ struct EditGrid {
 Tensor<float> changed_points(const Mesh& source, const Mesh& target, const EditDiff& diff);
 
 // The grid of an edit at depth L (1..16) refining first the surface near `changed` (#C x 3, may be
-// empty: then the whole source surface is the rest). source and target valid with faces; every sample
-// inside the root cube (Error naming the mesh otherwise).
+// empty: then the whole source surface is the rest). source and target valid with faces, every face
+// inside the root cube (Error naming the mesh and the vertex otherwise).
 EditGrid edit_grid(const Mesh& source, const Mesh& target, const Tensor<float>& changed, int depth,
                    const EditGridOptions& opt = {});
 // The same with the changed points of classify_edit(source, target).

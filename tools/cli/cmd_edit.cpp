@@ -29,6 +29,7 @@ struct Opts {
   std::string model, target, source, out, mode = "geometry", metrics;
   std::vector<int> depths{7, 8, 9};
   int iters = 100, k = 8, band = 1, views = 32;
+  std::int64_t max_nodes = optim::EditGridOptions{}.max_nodes;
   int color_iters = optim::ColourEditOptions{}.iters, color_batch = optim::ColourEditOptions{}.batch;
   double color_lr = optim::ColourEditOptions{}.lr;
   int metrics_views = 6, metrics_size = 64;
@@ -104,6 +105,7 @@ int run(const Opts& o, const Globals& g) {
     eo.preserve_clearance = o.preserve_clearance;
     eo.octree_k = o.k;
     eo.band = o.band;
+    eo.grid.max_nodes = o.max_nodes;
     eo.refresh_every = o.refresh_every;
     eo.seed = g.seed;
     Progress pr("geometry", long(o.depths.size()) * o.iters, g.quiet);
@@ -128,8 +130,9 @@ int run(const Opts& o, const Globals& g) {
     metrics["depths"] = o.depths;
   }
   if (colour) {
+    // A dataset's cameras (NeRF-synthetic or NeuS/IDR), read without decoding NeuS images, else a sphere's.
     const std::vector<Camera> cams = o.dataset.empty() ? sphere_cameras(o.views, 2.5, 256, 256, 0.9)
-                                                       : read_dataset(o.dataset).cameras;
+                                                       : read_cameras(o.dataset).cameras;
     optim::ColourEditOptions co;
     co.iters = o.color_iters;
     co.batch = o.color_batch;
@@ -196,7 +199,8 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                sub.add_option("--color-batch", o->color_batch, "colour: (vertex, camera) pairs per step")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--color-lr", o->color_lr, "colour: Adam learning rate")->capture_default_str();
                sub.add_option("--views", o->views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)")->capture_default_str();
-               sub.add_option("--dataset", o->dataset, "colour: use this dataset's cameras instead");
+               sub.add_option("--dataset", o->dataset, "colour: use this dataset's cameras instead (NeRF-synthetic or NeuS/IDR "
+                              "folder)");
                sub.add_option("--depths", o->depths, "octree depths, coarse to fine")->capture_default_str()->delimiter(',');
                sub.add_option("--iters", o->iters, "iterations per depth")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
@@ -211,8 +215,11 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                               "unedited surface to the source model's, so its colours stay (0: the paper's loss)")->capture_default_str();
                sub.add_option("--refresh-every", o->refresh_every, "evaluate every octree node every N steps, between them "
                               "only nodes near the surface and the target (1: every node every step)")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--octree-k", o->k, "a cell with at least K vertices splits")->capture_default_str();
-               sub.add_option("--octree-band", o->band, "rings of full-depth cells around vertex cells")->capture_default_str();
+               sub.add_option("--octree-k", o->k, "a cell with at least K surface samples splits")->capture_default_str();
+               sub.add_option("--octree-band", o->band, "rings of cells around the surface at each depth")->capture_default_str();
+               sub.add_option("--max-nodes", o->max_nodes, "octree node budget per depth: the edited region keeps the full "
+                              "depth, the rest of the surface is refined less until the tree fits (0: none)")
+                   ->capture_default_str()->check(CLI::NonNegativeNumber);
                sub.add_option("--metrics", o->metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)");
                sub.add_option("--metrics-views", o->metrics_views, "preservation: views on a sphere of radius 2.5")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--metrics-size", o->metrics_size, "preservation: image width = height")->capture_default_str()->check(CLI::PositiveNumber);

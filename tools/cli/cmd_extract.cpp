@@ -17,8 +17,8 @@
 #include <mneu/mesh/ply.hpp>
 #include <mneu/extract/space.hpp>
 #include <mneu/mesh/topology.hpp>
-#include <mneu/octree/octree.hpp>
-#include <mneu/octree/octree_tets.hpp>
+#include <mneu/extract/masked_colours.hpp>
+#include <mneu/optim/edit_grid.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
 #include "progress.hpp"
@@ -32,7 +32,8 @@ struct Opts {
   float threshold = 0.f;
   bool force = false, full = false, colors = false;
   int views = 32;
-  int octree_depth = 0, octree_k = 8, octree_band = 1;
+  int octree_depth = 0, octree_k = optim::EditGridOptions{}.octree_k, octree_band = optim::EditGridOptions{}.band;
+  std::int64_t max_nodes = optim::EditGridOptions{}.max_nodes;
   std::vector<std::string> octree_from;
   std::string dataset, space = "world", up = "z";
   float eps = 0.2f;
@@ -93,6 +94,45 @@ void parse_bounds(const std::string& s, Eigen::Vector3f& lo, Eigen::Vector3f& hi
   if (!(lo.array() < hi.array()).all()) throw UsageError("--bounds: each min must be below its max");
 }
 
+// The octree the paper describes (optim/edit_grid.hpp): refined by dense samples of the given surfaces,
+// the first the source and the second (if given) the edited mesh, whose changes are refined first; SDF
+// only at its nodes.
+MarchingTetsResult octree_extraction(const Opts& o, const NeusModel& model, const Eigen::Vector3f& lo,
+                                     const Eigen::Vector3f& hi) {
+  if (o.octree_from.empty() || o.octree_from.size() > 2)
+    throw UsageError("--octree-depth needs --octree-from with one mesh (refined all over) or two (source, edited)");
+  std::vector<Mesh> meshes;
+  for (const auto& f : o.octree_from) {
+    meshes.push_back(read_mesh(f));
+    to_neus_space(meshes.back(), model.config().scale_mat, f);
+    validate_mesh(meshes.back(), f);
+  }
+  optim::EditGridOptions go;
+  go.octree_k = o.octree_k;
+  go.band = o.octree_band;
+  go.max_nodes = o.max_nodes;
+  // The root cube is the grid box (it must be a cube for the octree): the largest side, centred.
+  go.root_centre = (lo + hi) * 0.5f;
+  go.root_size = (hi - lo).maxCoeff();
+  const Mesh& source = meshes.front();
+  const Mesh& target = meshes.back();
+  const optim::EditGrid eg = meshes.size() == 1 ? optim::edit_grid(source, source, Tensorf(0, 3), o.octree_depth, go)
+                                                : optim::edit_grid(source, target, o.octree_depth, go);
+  const std::vector<float> ov = evaluate_nodes(model, eg.tm.nodes);
+  std::string per_level;
+  for (int l = 0; l <= o.octree_depth; ++l) per_level += " " + std::to_string(eg.stats.leaves_at_depth[std::size_t(l)]);
+  std::printf("octree depth %d (the rest of the surface at %d), K %d, band %d, budget %s: %lld leaves (per level 0..%d:%s), "
+              "%lld nodes, %lld tets from %lld + %lld surface samples (dense grid at this depth: %lld nodes)\n",
+              o.octree_depth, eg.rest_depth, o.octree_k, o.octree_band,
+              o.max_nodes > 0 ? (std::to_string(o.max_nodes) + " nodes").c_str() : "none", (long long)eg.stats.leaves,
+              o.octree_depth, per_level.c_str(), (long long)eg.stats.nodes, (long long)eg.stats.tets,
+              (long long)eg.region_samples, (long long)eg.rest_samples, (long long)std::pow((1LL << o.octree_depth) + 1, 3));
+  if (eg.over_budget)
+    std::fprintf(stderr, "mneu: warning: the edited region alone needs %lld nodes at depth %d, more than --max-nodes %lld\n",
+                 (long long)eg.stats.nodes, o.octree_depth, (long long)o.max_nodes);
+  return marching_tets(eg.tm, ov.data(), o.threshold);
+}
+
 int run(const Opts& o, const Globals& g) {
   if (o.model.empty() == o.grid.empty()) throw UsageError("give a MODEL or --grid sdf.npy (one of them)");
   std::vector<std::string> inputs{o.model, o.grid};
@@ -130,31 +170,8 @@ int run(const Opts& o, const Globals& g) {
   }
   MarchingTetsResult r;
   if (o.octree_depth > 0) {
-    // Octree grid refined where the given meshes' vertices are (paper Sec. 3.4); SDF only at its nodes.
     if (!model) throw UsageError("--octree-depth needs a MODEL");
-    if (o.octree_from.empty()) throw UsageError("--octree-depth needs --octree-from mesh.ply (one or more)");
-    std::vector<Mesh> meshes;
-    for (const auto& f : o.octree_from) {
-      meshes.push_back(read_mesh(f));
-      to_neus_space(meshes.back(), model->config().scale_mat, f);
-    }
-    std::vector<const Tensorf*> sets;
-    for (const auto& mm : meshes) sets.push_back(&mm.V);
-    OctreeOptions oo;
-    oo.max_depth = o.octree_depth;
-    oo.min_points = o.octree_k;
-    oo.band = o.octree_band;
-    // The root cube is the grid box (it must be a cube for the octree): the largest side, centred.
-    const Eigen::Vector3f c = (lo + hi) * 0.5f;
-    const float side = (hi - lo).maxCoeff();
-    const Octree tree = Octree::build(sets, oo, (c.array() - side * 0.5f).matrix().cast<double>(), double(side));
-    OctreeStats st;
-    const TetMesh tm = octree_tets(tree, &st);
-    const std::vector<float> ov = evaluate_nodes(*model, tm.nodes);
-    r = marching_tets(tm, ov.data(), o.threshold);
-    std::printf("octree depth %d, K %d, band %d: %lld leaves, %lld nodes, %lld tets (dense grid at this depth: %lld nodes)\n",
-                o.octree_depth, o.octree_k, o.octree_band, (long long)st.leaves, (long long)st.nodes, (long long)st.tets,
-                (long long)std::pow((1LL << o.octree_depth) + 1, 3));
+    r = octree_extraction(o, *model, lo, hi);
   } else if (model && !o.full) {
     // Without --full: extract/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
     // coarse step 4 (the default up to res 1024) the same mesh as the banded evaluation gave.
@@ -194,9 +211,13 @@ int run(const Opts& o, const Globals& g) {
   }
   m.comments.push_back("mneu extract: marching tetrahedra, " + (o.octree_depth > 0 ? "octree depth " + std::to_string(o.octree_depth) : "res " + std::to_string(grid.n)) + ", threshold " + std::to_string(o.threshold));
   if (o.colors) {
-    std::vector<Camera> cams;
-    if (!o.dataset.empty()) cams = read_nerf_synthetic(o.dataset, "train").cameras;
-    else cams = sphere_cameras(o.views, 2.5, 400, 400, 0.9);
+    // A dataset's cameras (NeRF-synthetic or NeuS/IDR; a pair counts only inside its camera's mask), else
+    // cameras on a sphere.
+    CameraSet cams;
+    if (!o.dataset.empty()) cams = read_cameras(o.dataset, "train");
+    else cams.cameras = sphere_cameras(o.views, 2.5, 400, 400, 0.9);
+    std::size_t masked = 0;
+    for (std::size_t i = 0; i < cams.cameras.size(); ++i) masked += cams.has_mask(i);
     Progress pr("colours", 1, g.quiet);
     ColourExtractionOptions copt;
     copt.eps = o.eps;
@@ -205,7 +226,9 @@ int run(const Opts& o, const Globals& g) {
     m.scalars.push_back({"views", ce.views});
     long unseen = 0;
     for (float v : ce.views) unseen += v == 0;
-    pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
+    pr.done("(" + std::to_string(cams.cameras.size()) + " cameras" +
+            (masked > 0 ? ", " + std::to_string(masked) + " with masks" : std::string()) + ", " + std::to_string(unseen) +
+            " vertices unseen, grey)");
   }
   // The comments record space, scale_mat and up (extract/space.hpp), so edit/motion/grad map it back.
   to_file_frame(m, o.space, S, up);
@@ -229,12 +252,16 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_flag("--force", o->force, "overwrite an existing output");
                sub.add_flag("--colors", o->colors, "colour vertices by volume rendering (normal and depth tests)");
                sub.add_option("--views", o->views, "--colors: cameras on a sphere of radius 2.5")->capture_default_str();
-               sub.add_option("--dataset", o->dataset, "--colors: use this NeRF-synthetic dataset's cameras");
+               sub.add_option("--dataset", o->dataset, "--colors: use this dataset's cameras, NeRF-synthetic or NeuS/IDR "
+                              "(cameras_sphere.npz); where a camera has a mask, only vertices inside it take its colour");
                sub.add_option("--eps", o->eps, "--colors: depth-test tolerance (NeuS units)")->capture_default_str();
                sub.add_option("--octree-depth", o->octree_depth, "extract on an octree of this depth L instead of a grid (0: grid)")->capture_default_str()->check(CLI::Range(0, 12));
-               sub.add_option("--octree-k", o->octree_k, "octree: a cell with at least K vertices splits")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--octree-band", o->octree_band, "octree: rings of full-depth cells around those holding vertices")->capture_default_str()->check(CLI::NonNegativeNumber);
-               sub.add_option("--octree-from", o->octree_from, "octree: meshes whose vertices refine it (source and edited)");
+               sub.add_option("--octree-k", o->octree_k, "octree: a cell with at least K surface samples splits")->capture_default_str()->check(CLI::PositiveNumber);
+               sub.add_option("--octree-band", o->octree_band, "octree: rings of cells around the surface at each depth")->capture_default_str()->check(CLI::NonNegativeNumber);
+               sub.add_option("--octree-from", o->octree_from, "octree: the mesh whose surface refines it, or two: source and "
+                              "edited (their changes at full depth first)");
+               sub.add_option("--max-nodes", o->max_nodes, "octree: node budget; the surface away from the edit is refined "
+                              "less until the tree fits (0: none)")->capture_default_str()->check(CLI::NonNegativeNumber);
                sub.add_option("--space", o->space, "coordinates of the written mesh: world (the model's scale_mat) or neus")
                    ->capture_default_str()->check(CLI::IsMember({"world", "neus"}));
                sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface (default: "
