@@ -130,6 +130,8 @@ Tensor<float> changed_points(const Mesh& source, const Mesh& target, const EditD
 EditGrid edit_grid(const Mesh& source, const Mesh& target, const Tensor<float>& changed, int depth,
                    const EditGridOptions& opt) {
   check_options(depth, opt);
+  // No source: the target's surface is all there is (sampled as the rest, nothing is "changed").
+  if (source.V.rows() == 0) return edit_grid(target, target, Tensor<float>(0, 3), depth, opt);
   validate_mesh(source, "source mesh");
   validate_mesh(target, "target mesh");
   check_inside(source, "source mesh", opt);
@@ -138,6 +140,7 @@ EditGrid edit_grid(const Mesh& source, const Mesh& target, const Tensor<float>& 
   EditGrid g;
   g.depth = depth;
   const double h = double(opt.root_size) / double(std::int64_t(1) << depth);
+  g.cell = float(h);
   g.region_margin = opt.region_margin >= 0
                         ? opt.region_margin
                         : float(2 * std::max(mean_edge_length(source), mean_edge_length(target)) + 2 * h);
@@ -178,6 +181,7 @@ EditGrid edit_grid(const Mesh& source, const Mesh& target, const Tensor<float>& 
 
 EditGrid edit_grid(const Mesh& source, const Mesh& target, int depth, const EditGridOptions& opt) {
   check_options(depth, opt);
+  if (source.V.rows() == 0) return edit_grid(source, target, Tensor<float>(0, 3), depth, opt);
   const EditDiff diff = classify_edit(source, target);
   return edit_grid(source, target, changed_points(source, target, diff), depth, opt);
 }

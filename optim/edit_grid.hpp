@@ -48,6 +48,7 @@ struct EditGrid {
   std::vector<std::int8_t> tet_level;  // #tets: the level of the leaf each tet lies in
   OctreeStats stats;             // leaves per level, nodes, tets
   int depth = 0;                 // L, the edited region's depth
+  float cell = 0;                // side of a cell of depth L, NeuS units
   int rest_depth = 0;            // the depth the rest of the surface is refined to (<= depth)
   bool over_budget = false;      // the tree has more than max_nodes nodes even at the lowest rest depth
   std::int64_t region_samples = 0, rest_samples = 0;
@@ -61,10 +62,11 @@ Tensor<float> changed_points(const Mesh& source, const Mesh& target, const EditD
 
 // The grid of an edit at depth L (1..16) refining first the surface near `changed` (#C x 3, may be
 // empty: then the whole source surface is the rest). source and target valid with faces, every face
-// inside the root cube (Error naming the mesh and the vertex otherwise).
+// inside the root cube (Error naming the mesh and the vertex otherwise); source may be empty (no
+// vertices): then the target's whole surface is the rest.
 EditGrid edit_grid(const Mesh& source, const Mesh& target, const Tensor<float>& changed, int depth,
                    const EditGridOptions& opt = {});
-// The same with the changed points of classify_edit(source, target).
+// The same with the changed points of classify_edit(source, target) (none when source is empty).
 EditGrid edit_grid(const Mesh& source, const Mesh& target, int depth, const EditGridOptions& opt = {});
 
 // ---- dense colour supervision ----

@@ -153,6 +153,11 @@ TEST_CASE("edit grid: the unchanged surface is sampled once, from the source") {
   CHECK(a.stats.nodes == b.stats.nodes);
   const double h = 2.0 / 32, area = mesh_area(source);
   CHECK(double(a.rest_samples) == doctest::Approx(std::ceil(4 * area / (h * h))));
+  CHECK(a.cell == float(h));
+  // No source at all: the target's surface refines it, as the source's would.
+  const optim::EditGrid c = optim::edit_grid(Mesh{}, source, 5, no_budget());
+  CHECK(c.stats.nodes == a.stats.nodes);
+  CHECK(c.rest_samples == a.rest_samples);
 }
 
 TEST_CASE("edit grid: the same bytes with 1 and 2 threads; bad options are Errors") {
