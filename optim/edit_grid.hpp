@@ -33,9 +33,11 @@ struct EditGridOptions {
   // Samples per h_d^2 of surface area (h_d the cell size at the samples' depth d): a flat surface through
   // a level-(d-1) cell (area ~ 4 h_d^2) then holds ~16 samples, twice K = 8, so the K rule splits it.
   float samples_per_cell = 4.f;
-  // Node budget of the tree (0: none). 2.5 M nodes, the top of the paper's 1.2-2.7 M at L = 9, evaluate
-  // in a few seconds per step on the reference network on 2 cores (README, "Octree").
-  std::int64_t max_nodes = 2'500'000;
+  // Node budget of the tree (0: none). A geometry step on the reference network costs about 0.4 s +
+  // 11 us per node on 2 cores (README, "The octree"): 1 M nodes is ~11 s a step, ~18 min for 100 steps
+  // of depth 9, in under 1 GB; the whole surface of the built-in scene at depth 9 (1.76 M nodes) would
+  // be ~19 s a step. The edited region keeps depth L whatever the budget.
+  std::int64_t max_nodes = 1'000'000;
   float region_margin = -1.f;    // NeuS units; < 0: 2 mean edge lengths of the meshes + 2 cells of depth L
   float root_size = 2.f;         // the root cube: side root_size (NeuS units) ...
   Eigen::Vector3f root_centre = Eigen::Vector3f::Zero();  // ... centred here (NeuS space): [-1, 1]^3
