@@ -3,6 +3,8 @@
 // vertices inside its mask.
 #include <mneu/extract/masked_colours.hpp>
 
+#include <functional>
+
 #include <mneu/core/error.hpp>
 
 namespace mneu {
@@ -32,9 +34,11 @@ Tensorf rows(const Tensorf& A, const std::vector<Index>& idx) {
   return B;
 }
 
-// f(V_g, N_g, cameras_g, vertex map or nullptr for the identity), for each group of cameras in order.
+// f(V_g, N_g, cameras_g, vertex map or nullptr for the identity), for each group of cameras in order;
+// progress (if any) after each group, in cameras.
 template <class F>
-void for_each_group(const CameraSet& cs, const Tensorf& V, const Tensorf& N, F&& f) {
+void for_each_group(const CameraSet& cs, const Tensorf& V, const Tensorf& N,
+                    const std::function<void(std::int64_t, std::int64_t)>& progress, F&& f) {
   if (cs.cameras.empty()) throw Error("colour extraction", "camera set" + (cs.dir.empty() ? "" : " " + cs.dir), "no cameras");
   if (V.cols() != 3 || N.rows() != V.rows() || N.cols() != 3) throw Error("colour_extraction: V and N must both be #V x 3");
   const std::size_t n = cs.cameras.size();
@@ -44,11 +48,12 @@ void for_each_group(const CameraSet& cs, const Tensorf& V, const Tensorf& N, F&&
       while (j < n && !cs.has_mask(j)) ++j;
       f(V, N, std::vector<Camera>(cs.cameras.begin() + std::ptrdiff_t(i), cs.cameras.begin() + std::ptrdiff_t(j)), nullptr);
       i = j;
-      continue;
+    } else {
+      const std::vector<Index> idx = in_mask(cs, i, V);
+      if (!idx.empty()) f(rows(V, idx), rows(N, idx), std::vector<Camera>{cs.cameras[i]}, &idx);
+      ++i;
     }
-    const std::vector<Index> idx = in_mask(cs, i, V);
-    if (!idx.empty()) f(rows(V, idx), rows(N, idx), std::vector<Camera>{cs.cameras[i]}, &idx);
-    ++i;
+    if (progress) progress(std::int64_t(i), std::int64_t(n));
   }
 }
 
@@ -66,8 +71,10 @@ VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tenso
   std::vector<VisiblePairs> parts;
   std::vector<std::vector<Index>> owned;  // per part: its vertex map, empty for the identity
   Index total = 0;
-  for_each_group(cs, V, N, [&](const Tensorf& Vg, const Tensorf& Ng, const std::vector<Camera>& cams, const std::vector<Index>* map) {
-    parts.push_back(visible_pairs(model, Vg, Ng, cams, opt));
+  ColourExtractionOptions inner = opt;
+  inner.render.progress = nullptr;
+  for_each_group(cs, V, N, opt.render.progress, [&](const Tensorf& Vg, const Tensorf& Ng, const std::vector<Camera>& cams, const std::vector<Index>* map) {
+    parts.push_back(visible_pairs(model, Vg, Ng, cams, inner));
     owned.push_back(map ? *map : std::vector<Index>{});
     total += Index(parts.back().vertex.size());
   });
@@ -94,8 +101,10 @@ ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, con
   Eigen::MatrixXd sum = Eigen::MatrixXd::Zero(nv, 3);
   ColourExtraction out;
   out.views.assign(std::size_t(nv), 0.f);
-  for_each_group(cs, V, N, [&](const Tensorf& Vg, const Tensorf& Ng, const std::vector<Camera>& cams, const std::vector<Index>* map) {
-    const ColourExtraction ce = colour_extraction(model, Vg, Ng, cams, opt);
+  ColourExtractionOptions inner = opt;
+  inner.render.progress = nullptr;
+  for_each_group(cs, V, N, opt.render.progress, [&](const Tensorf& Vg, const Tensorf& Ng, const std::vector<Camera>& cams, const std::vector<Index>* map) {
+    const ColourExtraction ce = colour_extraction(model, Vg, Ng, cams, inner);
     for (Index j = 0; j < Vg.rows(); ++j) {
       const float w = ce.views[std::size_t(j)];
       if (w == 0) continue;

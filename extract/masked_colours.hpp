@@ -6,7 +6,8 @@
 // counts only if the vertex projects inside it (the pixels the object was photographed in, the only ones
 // a masked NeuS scene was trained on), on top of colour extraction's normal, frustum and depth tests
 // (extract/colour_extraction.hpp). Cameras without a mask add no test: the results are then those of
-// the camera-list functions.
+// the camera-list functions. With masks, opt.render.progress is called after each camera, with
+// (cameras done, cameras), instead of per chunk of rays.
 #include <vector>
 
 #include <mneu/extract/colour_extraction.hpp>

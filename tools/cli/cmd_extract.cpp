@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include <mneu/core/npy.hpp>
+#include <mneu/core/sysinfo.hpp>
 #include <mneu/field/model.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/dataset.hpp>
@@ -22,6 +23,7 @@
 #include "common.hpp"
 #include "io_util.hpp"
 #include "progress.hpp"
+#include "render_util.hpp"
 
 namespace mneu::cli {
 namespace extract_cmd {  // named: the CLI is a unity build
@@ -41,6 +43,7 @@ struct Opts {
   std::string keep, crop;
   std::int64_t min_component = 0;
   int coarse_step = 0;  // 0: default_coarse_step(res)
+  std::string sampler = "fast";
 };
 
 std::vector<double> parse_six(const std::string& s, const std::string& opt) {
@@ -218,17 +221,23 @@ int run(const Opts& o, const Globals& g) {
     else cams.cameras = sphere_cameras(o.views, 2.5, 400, 400, 0.9);
     std::size_t masked = 0;
     for (std::size_t i = 0; i < cams.cameras.size(); ++i) masked += cams.has_mask(i);
-    Progress pr("colours", 1, g.quiet);
+    // With masks, colour extraction reports progress camera by camera (extract/masked_colours.hpp).
+    CountProgress pr("colours", masked > 0 ? "cameras" : "vertex-camera rays", g.quiet);
     ColourExtractionOptions copt;
     copt.eps = o.eps;
+    copt.render.sampler = sampler_of(o.sampler);
+    copt.render.progress = pr.callback();
+    const double t0 = now_seconds();
     const ColourExtraction ce = colour_extraction(*model, m.V, vertex_normals(m), cams, copt);
     m.C = ce.C;
     m.scalars.push_back({"views", ce.views});
     long unseen = 0;
     for (float v : ce.views) unseen += v == 0;
-    pr.done("(" + std::to_string(cams.cameras.size()) + " cameras" +
-            (masked > 0 ? ", " + std::to_string(masked) + " with masks" : std::string()) + ", " + std::to_string(unseen) +
-            " vertices unseen, grey)");
+    pr.finish("(" + std::to_string(cams.cameras.size()) + " cameras" +
+              (masked > 0 ? ", " + std::to_string(masked) + " with masks" : std::string()) + ", " +
+              std::to_string(unseen) + " vertices unseen, grey)");
+    if (!g.quiet)
+      std::printf("colours: %zu cameras, %lld vertices, %.1f s\n", cams.cameras.size(), (long long)m.V.rows(), now_seconds() - t0);
   }
   // The comments record space, scale_mat and up (extract/space.hpp), so edit/motion/grad map it back.
   to_file_frame(m, o.space, S, up);
@@ -255,6 +264,7 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                sub.add_option("--dataset", o->dataset, "--colors: use this dataset's cameras, NeRF-synthetic or NeuS/IDR "
                               "(cameras_sphere.npz); where a camera has a mask, only vertices inside it take its colour");
                sub.add_option("--eps", o->eps, "--colors: depth-test tolerance (NeuS units)")->capture_default_str();
+               add_sampler_option(sub, o->sampler);
                sub.add_option("--octree-depth", o->octree_depth, "extract on an octree of this depth L instead of a grid (0: grid)")->capture_default_str()->check(CLI::Range(0, 12));
                sub.add_option("--octree-k", o->octree_k, "octree: a cell with at least K surface samples splits")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--octree-band", o->octree_band, "octree: rings of cells around the surface at each depth")->capture_default_str()->check(CLI::NonNegativeNumber);
