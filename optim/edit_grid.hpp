@@ -4,8 +4,8 @@
 //
 // Refinement is driven by dense area-uniform samples of the surfaces (mesh/sample.hpp), not by the mesh
 // vertices: samples at a density tied to the finest cell size of their depth (samples_per_cell per h^2),
-// so the K rule reaches that depth along the whole surface whatever the mesh resolution (a res-64 and a
-// res-256 mesh of one shape give the same tree up to sampling noise). What is sampled:
+// so the K rule reaches that depth along the whole surface whatever the mesh resolution (res-64 and
+// res-128 meshes of the built-in scene: 1.69 M and 1.72 M nodes at depth 9; README). What is sampled:
 //  - the edited region: the faces of the source and the target with a vertex within region_margin of a
 //    changed vertex (moved, added or painted target vertices, moved or removed source vertices:
 //    mesh/edit_match.hpp), refined to the full depth L;
