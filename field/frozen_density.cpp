@@ -93,6 +93,7 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   if (opt_in.warp) throw Error("freeze_rays: a warped (bent) render cannot be cached; the colour edit works on the unwarped field");
   RenderOptions opt = opt_in;
   opt.perturb = false;
+  opt.grid_placement = false;  // the cache keeps NeuS's own samples (the claim below relies on them)
   const Index N = rays.rows();
   const int n_out = resolved_outside(model, opt);
   // The fast sampler drops only samples the cache would drop too: a provably empty one weighs at most

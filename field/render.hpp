@@ -24,9 +24,12 @@ namespace mneu {
 
 // The sampler: where the networks are evaluated along a ray (field/sampling.hpp, field/shading.hpp).
 //  - exact: NeuS's own, bit for bit (the PyTorch fixtures and comparisons use it);
-//  - fast: the same sample distances (bit for bit up to the last bits of the network's batched float
-//    evaluation), with the SDF evaluations a surface bound (field/surface_bound.hpp, built once per
-//    model and cached) proves unnecessary skipped; then in render_core, samples whose alpha is provably
+//  - fast: NeuS's placement procedure (64 uniform samples, four up-sampling steps) run on the surface
+//    bound's grid (field/surface_bound.hpp, built once per model and cached): the SDF values that place
+//    the samples are the grid's trilinear interpolation, so placement costs no network evaluation and
+//    the samples fall where NeuS's would on the interpolated field. With grid_placement = false, the
+//    same sample distances as exact (bit for bit), with only the SDF evaluations the bound proves
+//    unnecessary skipped. Then in render_core, samples whose alpha is provably
 //    the empty-space constant are not evaluated, a ray stops once its transmittance is below
 //    `termination`, the other samples get their alpha from the placement's SDF values along the ray,
 //    and per ray only the heaviest are evaluated by the SDF and colour networks, until the weight left
@@ -45,6 +48,7 @@ struct RenderOptions {
   float cos_anneal_ratio = 1.f;   // 1 for every render of a trained model
   int chunk_rays = 256;           // rays per task (fixed: results do not depend on threads)
   Sampler sampler = Sampler::fast;
+  bool grid_placement = true;   // fast: place samples on the bound's grid values (false: NeuS's distances)
   float termination = 1e-4f;    // fast: transmittance at which a ray stops
   float refine_budget = 1e-3f;  // fast: per ray, weight left without a network evaluation
   SurfaceBoundOptions bound;        // fast: the bound's grid

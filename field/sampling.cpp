@@ -28,8 +28,10 @@ constexpr int kPlacementWindow = 8;
 // One chunk's samples, per ray: distances, SDF values where known, bounds where not.
 class Placement {
  public:
-  Placement(const NeusModel& model, const Tensorf& rays, const SurfaceBound* bound, const PointWarp* warp, int cap)
-      : model_(model), rays_(rays), bound_(bound), warp_(warp), R_(rays.rows()), cap_(cap) {
+  Placement(const NeusModel& model, const Tensorf& rays, const SurfaceBound* bound, const PointWarp* warp, int cap,
+            bool grid_values)
+      : model_(model), rays_(rays), bound_(bound), warp_(warp), R_(rays.rows()), cap_(cap),
+        grid_values_(grid_values && bound) {
     z_.assign(std::size_t(R_ * cap), 0.f);
     s_ = lo_ = hi_ = z_;
     known_.assign(z_.size(), 0);
@@ -90,7 +92,7 @@ class Placement {
     for (Index r = 0; r < R_; ++r)
       for (int k = 0; k < n_; ++k) {
         rs.z(r, k) = z(r, k);
-        rs.sdf(r, k) = has(r, k) ? s_[at(r, k)] : std::numeric_limits<float>::quiet_NaN();
+        rs.sdf(r, k) = exact(r, k) ? s_[at(r, k)] : std::numeric_limits<float>::quiet_NaN();
       }
     rs.evaluated = evaluated_;
     return rs;
@@ -128,7 +130,8 @@ class Placement {
     return (s_[at(r, k + 1)] - s_[at(r, k)]) / (z(r, k + 1) - z(r, k) + 1e-5f);
   }
 
-  bool has(Index r, int k) const { return known_[at(r, k)] == 1; }
+  bool exact(Index r, int k) const { return known_[at(r, k)] == 1; }
+  bool has(Index r, int k) const { return known_[at(r, k)] == 1 || known_[at(r, k)] == 3; }
   bool deps_known(Index r, int k) const { return (k == 0 || has(r, k - 1)) && has(r, k) && has(r, k + 1); }
 
   // up_sample's alpha of interval k, with every value it reads known (the reference's expression).
@@ -140,8 +143,8 @@ class Placement {
     return neus::interval_alpha(mid - c * dist * 0.5f, mid + c * dist * 0.5f, inv_s);
   }
 
-  float lower(Index r, int k) const { return has(r, k) ? s_[at(r, k)] : lo_[at(r, k)]; }
-  float upper(Index r, int k) const { return has(r, k) ? s_[at(r, k)] : hi_[at(r, k)]; }
+  float lower(Index r, int k) const { return exact(r, k) ? s_[at(r, k)] : lo_[at(r, k)]; }
+  float upper(Index r, int k) const { return exact(r, k) ? s_[at(r, k)] : hi_[at(r, k)]; }
 
   // True when interval k's alpha is empty_alpha() for every value the bounds allow.
   bool provably_empty(Index r, int k, float inv_s) const {
@@ -194,7 +197,24 @@ class Placement {
     }
   }
 
-  void evaluate(const std::vector<std::pair<Index, int>>& want) {
+  // The requested values: the network's, or with grid values the bound's interpolation where the
+  // grid has one (marked 3: placement reads it, lower/upper bounds and the result do not).
+  void evaluate(std::vector<std::pair<Index, int>> want) {
+    if (grid_values_) {
+      std::size_t n = 0;
+      for (const auto& [r, k] : want) {
+        const std::size_t a = at(r, k);
+        const float g = bound_->interpolate(point(r, z(r, k)));
+        if (std::isnan(g)) {
+          want[n++] = {r, k};
+        } else {
+          s_[a] = g;
+          known_[a] = 3;
+        }
+      }
+      want.resize(n);
+      if (want.empty()) return;
+    }
     Tensorf P(Index(want.size()), 3);
     for (std::size_t i = 0; i < want.size(); ++i) {
       const Eigen::Vector3f p = point(want[i].first, z(want[i].first, want[i].second));
@@ -216,7 +236,8 @@ class Placement {
   Index R_;
   int cap_, n_ = 0;
   std::vector<float> z_, s_, lo_, hi_;
-  std::vector<std::uint8_t> known_;  // 0 unknown, 2 requested, 1 evaluated
+  bool grid_values_;
+  std::vector<std::uint8_t> known_;  // 0 unknown, 2 requested, 1 evaluated, 3 the grid's value
   std::int64_t evaluated_ = 0;
 };
 
@@ -335,7 +356,7 @@ RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOption
   const Tensorf z0 = uniform_samples(rays, S, opt.perturb, rng, far);
   Tensorf z_out = n_out > 0 ? background_samples(far, n_out, S, opt.perturb, rng) : Tensorf();
   const bool up = opt.n_importance > 0 && opt.up_sample_steps > 0;
-  Placement pl(model, rays, opt.warp ? nullptr : bound, opt.warp, S + (up ? opt.n_importance : 0));
+  Placement pl(model, rays, opt.warp ? nullptr : bound, opt.warp, S + (up ? opt.n_importance : 0), opt.grid_placement);
   pl.start(z0);
   if (up) {
     const int per = opt.n_importance / opt.up_sample_steps;

@@ -53,7 +53,9 @@ struct JitterStream {
 Tensorf sdf_at(const NeusModel& model, const Tensorf& points, const PointWarp* warp);
 
 // Places the samples of rays (R x 6) as NeuS does. `bound` may be null (every value evaluated); with a
-// warp it must be null (the bound is of the unwarped field). Deterministic; the jitter (opt.perturb)
+// warp it must be null (the bound is of the unwarped field). With a bound and opt.grid_placement, the
+// values placement reads are the bound's interpolated grid (the network only outside the grid), and
+// RaySamples::sdf holds only network values (NaN elsewhere). Deterministic; the jitter (opt.perturb)
 // of chunk `chunk_index` is seeded by (seed, chunk_index).
 RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_outside,
                  const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index);

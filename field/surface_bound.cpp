@@ -115,6 +115,20 @@ bool SurfaceBound::bounds(const Eigen::Vector3f& p, float* lo, float* hi, float*
   return std::isfinite(*lo) && std::isfinite(*hi);
 }
 
+float SurfaceBound::interpolate(const Eigen::Vector3f& p) const {
+  int c[3];
+  if (!cell_of(p, c)) return std::numeric_limits<float>::quiet_NaN();
+  float t[3];
+  for (int a = 0; a < 3; ++a) t[a] = std::clamp((p[a] + opt_.extent) / h_ - float(c[a]), 0.f, 1.f);
+  float v = 0;
+  for (int q = 0; q < 8; ++q) {
+    const int dx = q & 1, dy = (q >> 1) & 1, dz = q >> 2;
+    const float w = (dx ? t[0] : 1 - t[0]) * (dy ? t[1] : 1 - t[1]) * (dz ? t[2] : 1 - t[2]);
+    v += w * values_[node(c[0] + dx, c[1] + dy, c[2] + dz)];
+  }
+  return v;
+}
+
 namespace {
 
 // FNV-1a over the bytes of every SDF parameter, in registration order.

@@ -41,6 +41,8 @@ class SurfaceBound {
   // Bounds on the SDF at p and the Lipschitz bound of p's cell; false (lo = -inf, hi = +inf, L = +inf)
   // outside the grid.
   bool bounds(const Eigen::Vector3f& p, float* lo, float* hi, float* lipschitz) const;
+  // The grid's trilinear interpolation of the SDF at p (NaN outside the grid).
+  float interpolate(const Eigen::Vector3f& p) const;
   // The Lipschitz bound of p's cell (+inf outside the grid).
   float lipschitz(const Eigen::Vector3f& p) const;
 

@@ -339,10 +339,13 @@ Mesh model_mesh(const NeusModel& m) {
   return mesh;
 }
 
+// Warped renders place NeuS's own samples (the surface bound is of the unwarped field), so the
+// unwarped renders they are compared with do too.
 RenderOptions test_render_options() {
   RenderOptions ro;
   ro.n_samples = 32;
   ro.n_importance = 32;
+  ro.grid_placement = false;
   return ro;
 }
 

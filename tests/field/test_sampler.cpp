@@ -144,10 +144,27 @@ TEST_CASE("the surface bound holds at random points and near the surface of thre
   }
 }
 
-TEST_CASE("the fast sampler places the exact sampler's samples") {
+TEST_CASE("the grid's interpolation is the network at its nodes and trilinear between them") {
+  const NeusModel m = fixture();
+  SurfaceBoundOptions bo;
+  bo.resolution = 9;  // nodes at -1.5 + 0.375 k
+  const SurfaceBound b(m, bo);
+  Tensorf P(3, 3);
+  P << -0.375f, 0.75f, 0.f, 0.375f, -1.125f, 1.5f, -1.5f, 0.f, 0.375f;
+  const Tensorf f = m.sdf_infer(P, false, false).sdf;
+  for (Index i = 0; i < P.rows(); ++i) CHECK(b.interpolate(P.row(i).transpose()) == doctest::Approx(f(i, 0)).epsilon(1e-6));
+  // Along an edge between two nodes the interpolation is linear in the parameter.
+  const Eigen::Vector3f a(-0.375f, 0.75f, 0.f), c(0.f, 0.75f, 0.f);
+  const float fa = b.interpolate(a), fc = b.interpolate(c);
+  for (float t : {0.25f, 0.5f, 0.9f}) CHECK(b.interpolate(a + t * (c - a)) == doctest::Approx(fa + t * (fc - fa)).epsilon(1e-5));
+  CHECK(std::isnan(b.interpolate(Eigen::Vector3f(1.6f, 0.f, 0.f))));
+}
+
+TEST_CASE("with grid_placement off, the fast sampler places the exact sampler's samples") {
   const NeusModel m = fixture(2000);
   const Tensorf rays = test_rays(12);
   RenderOptions ro = small_opts(Sampler::exact);
+  ro.grid_placement = false;
   const RaySamples e = place_samples(m, rays, ro, 0, 0);
   ro.sampler = Sampler::fast;
   const RaySamples f = place_samples(m, rays, ro, 0, 0);
@@ -167,7 +184,38 @@ TEST_CASE("the fast sampler places the exact sampler's samples") {
   CHECK(f.evaluated < e.evaluated);
 }
 
-TEST_CASE("fast renders equal exact ones within each ray's dropped weight: soft, sharp, no background") {
+TEST_CASE("with NeuS's sample distances, fast renders equal exact ones within each ray's dropped weight: soft, sharp, no background") {
+  struct Case {
+    const char* name;
+    NeusModel model;
+  };
+  Case cases[] = {{"fixture soft (inv_s 22, background NeRF)", fixture()},
+                  {"fixture sharp (inv_s 2000, background NeRF)", fixture(2000)},
+                  {"scene_small (trained, no background)", scene_small()}};
+  const Tensorf rays = test_rays(16);
+  RenderOptions ro = small_opts(Sampler::exact);
+  ro.grid_placement = false;
+  for (Case& c : cases) {
+    const std::string name = c.name;
+    CAPTURE(name);
+    const Pair p = render_both(c.model, rays, ro);
+    MESSAGE(name << ": SDF evaluations per ray fast " << double(p.fast.stats.placement_sdf + p.fast.stats.shading_sdf) / rays.rows()
+                   << " exact " << double(p.exact.stats.placement_sdf + p.exact.stats.shading_sdf) / rays.rows()
+                   << "; colour " << double(p.fast.stats.colour) / rays.rows() << " vs " << double(p.exact.stats.colour) / rays.rows()
+                   << "; max dropped " << p.fast.stats.max_dropped);
+    CHECK(p.exact.stats.max_dropped == 0);
+    CHECK(p.exact.dropped.maxCoeff() == 0);
+    check_within_dropped(p, RenderOptions{}.termination, 100.f);
+    CHECK(p.fast.stats.shading_sdf < p.exact.stats.shading_sdf);
+    CHECK(p.fast.stats.colour < p.exact.stats.colour);
+  }
+}
+
+// The default fast sampler places its samples on the bound's interpolated grid: not NeuS's samples, so
+// the dropped weight no longer bounds the difference; what the user sees must hold: PSNR >= 45 dB
+// against the exact render (the rendering's accuracy target), per ray a small colour and weight-sum
+// difference, and depth within the colour extraction's depth-test tolerance (0.2) on every ray.
+TEST_CASE("grid placement renders like the exact sampler: PSNR >= 45 dB, every ray's depth within the depth test's tolerance") {
   struct Case {
     const char* name;
     NeusModel model;
@@ -179,16 +227,21 @@ TEST_CASE("fast renders equal exact ones within each ray's dropped weight: soft,
   for (Case& c : cases) {
     const std::string name = c.name;
     CAPTURE(name);
-    const Pair p = render_both(c.model, rays);
-    MESSAGE(name << ": SDF evaluations per ray fast " << double(p.fast.stats.placement_sdf + p.fast.stats.shading_sdf) / rays.rows()
-                   << " exact " << double(p.exact.stats.placement_sdf + p.exact.stats.shading_sdf) / rays.rows()
-                   << "; colour " << double(p.fast.stats.colour) / rays.rows() << " vs " << double(p.exact.stats.colour) / rays.rows()
-                   << "; max dropped " << p.fast.stats.max_dropped);
-    CHECK(p.exact.stats.max_dropped == 0);
-    CHECK(p.exact.dropped.maxCoeff() == 0);
-    check_within_dropped(p, RenderOptions{}.termination, 100.f);
-    CHECK(p.fast.stats.shading_sdf < p.exact.stats.shading_sdf);
-    CHECK(p.fast.stats.colour < p.exact.stats.colour);
+    RenderOptions ro;  // the default grid (64^3): the interpolation the samples are placed on
+    const Pair p = render_both(c.model, rays, ro);
+    const double mse = (p.fast.rgb - p.exact.rgb).squaredNorm() / double(p.exact.rgb.size());
+    const double psnr = 10 * std::log10(1.0 / mse);
+    const float worst_rgb = (p.fast.rgb - p.exact.rgb).cwiseAbs().maxCoeff();
+    const float worst_ws = (p.fast.weight_sum - p.exact.weight_sum).cwiseAbs().maxCoeff();
+    const float worst_depth = (p.fast.depth - p.exact.depth).cwiseAbs().maxCoeff();
+    MESSAGE(name << ": PSNR " << psnr << " dB; largest per-ray difference: colour " << worst_rgb << ", weight sum "
+                 << worst_ws << ", depth " << worst_depth << "; placement SDF per ray " << double(p.fast.stats.placement_sdf) / rays.rows()
+                 << " vs " << double(p.exact.stats.placement_sdf) / rays.rows());
+    CHECK(psnr >= 45);
+    CHECK(worst_rgb <= 0.05f);
+    CHECK(worst_ws <= 0.05f);
+    CHECK(worst_depth <= 0.2f);
+    CHECK(p.fast.stats.placement_sdf < p.exact.stats.placement_sdf);
   }
 }
 
