@@ -1,196 +1,24 @@
 #include <mneu/optim/colour_edit.hpp>
 
-#include <algorithm>
-
-#include <cmath>
-
-#include <mneu/autodiff/backward.hpp>
-#include <mneu/autodiff/ops.hpp>
-#include <mneu/core/error.hpp>
 #include <mneu/core/sysinfo.hpp>
-#include <mneu/extract/colour_extraction.hpp>
-#include <mneu/field/frozen_density.hpp>
-#include <mneu/optim/adam.hpp>
-#include <mneu/optim/train_only.hpp>
+#include <mneu/optim/colour_editor.hpp>
 
 namespace mneu::optim {
 
-using Eigen::Index;
-
-namespace {
-
-std::uint64_t mix(std::uint64_t z) {
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
-}
-
-struct Errors {
-  double painted = 0, unpainted = 0, painted_pair = 0;
-  std::int64_t painted_seen = 0;
-};
-
-// Errors of pair colours `rgb` against the target: per pair and per vertex (mean over its pairs).
-Errors errors(const Tensorf& rgb, const std::vector<Index>& vertex, const Mesh& target,
-              const std::vector<std::uint8_t>& painted) {
-  const Index nv = target.V.rows();
-  Tensorf sum = Tensorf::Zero(nv, 3);
-  std::vector<double> n(std::size_t(nv), 0);
-  double sp = 0, np = 0;
-  for (std::size_t k = 0; k < vertex.size(); ++k) {
-    const Index i = vertex[k];
-    sum.row(i) += rgb.row(Index(k));
-    n[std::size_t(i)] += 1;
-    if (painted[std::size_t(i)]) sp += (rgb.row(Index(k)) - target.C.row(i).head<3>()).cwiseAbs().mean(), np += 1;
-  }
-  Errors e;
-  e.painted_pair = np > 0 ? sp / np : 0;
-  double a = 0, b = 0, na = 0, nb = 0;
-  for (Index i = 0; i < nv; ++i) {
-    if (n[std::size_t(i)] == 0) continue;
-    const double err = (sum.row(i) / float(n[std::size_t(i)]) - target.C.row(i).head<3>()).cwiseAbs().mean();
-    if (painted[std::size_t(i)]) a += err, na += 1;
-    else b += err, nb += 1;
-  }
-  e.painted = na > 0 ? a / na : 0;
-  e.unpainted = nb > 0 ? b / nb : 0;
-  e.painted_seen = std::int64_t(na);
-  return e;
-}
-
-}  // namespace
-
-std::vector<Camera> augmentation_cameras(const Eigen::Vector3d& centre, int n, double radius, double min_distance,
-                                         int width, int height, std::uint64_t seed) {
-  std::vector<Camera> cams;
-  for (int k = 0; k < n; ++k) {
-    const std::uint64_t s = mix(seed * 1315423911ull + std::uint64_t(k) + 1);
-    const double u = double(s >> 11) * 0x1.0p-53, v = double(mix(s) >> 11) * 0x1.0p-53;
-    const double z = 2 * u - 1, phi = 2 * M_PI * v, r = std::sqrt(std::max(0.0, 1 - z * z));
-    const Eigen::Vector3d dir(r * std::cos(phi), r * std::sin(phi), z);
-    Eigen::Vector3d eye = centre + radius * dir;
-    // Outside the bounding sphere of the object: slide along the ray from the centre if needed.
-    for (int t = 0; t < 64 && eye.norm() < min_distance; ++t) eye += 0.25 * dir;
-    const Eigen::Vector3d up = std::abs(dir.z()) > 0.9 ? Eigen::Vector3d::UnitY() : Eigen::Vector3d::UnitZ();
-    cams.push_back(look_at(eye, centre, up, width, height, 0.9));
-  }
-  return cams;
-}
-
+// Sec. 3.4, colour editing: the density frozen, iterate {render a batch of the supervising pairs from
+// the cache, compare with the target colours (L2), update the colour network}.
 ColourEditReport colour_edit(NeusModel& model, const Mesh& target, const std::vector<std::uint8_t>& painted,
                              const std::vector<Camera>& cameras, const ColourEditOptions& opt,
                              const std::function<void(const ColourEditProgress&)>& progress) {
-  using namespace ad;
-  validate_mesh(target, "target mesh");
-  if (!target.has_colors()) throw Error("target mesh", "", "has no vertex colours: a colour edit needs a painted mesh");
-  if (painted.size() != std::size_t(target.V.rows())) throw Error("colour edit: one painted flag per vertex expected");
-  if (opt.batch < 1 || opt.iters < 0 || !(opt.edited_fraction >= 0 && opt.edited_fraction <= 1))
-    throw Error("colour edit: batch >= 1, iters >= 0 and edited_fraction in [0, 1] expected");
-  // Camera augmentation: random cameras outside the object, facing the centre of the painted vertices.
-  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
-  double n = 0;
-  for (Index i = 0; i < target.V.rows(); ++i)
-    if (painted[std::size_t(i)]) centre += target.V.row(i).transpose().cast<double>(), n += 1;
-  std::vector<Camera> cams = cameras;
-  if (n > 0) {
-    const int w = cams.empty() ? 256 : cams[0].width, h = cams.empty() ? 256 : cams[0].height;
-    const auto aug = augmentation_cameras(centre / n, opt.aug_cameras, opt.aug_radius, opt.aug_min_distance, w, h, opt.seed);
-    cams.insert(cams.end(), aug.begin(), aug.end());
-  }
-  if (cams.empty()) throw Error("colour edit: no cameras");
-  RenderOptions ro = opt.render;
-  ro.perturb = false;
-  ColourExtractionOptions co;
-  co.eps = opt.eps;
-  co.render = ro;
-  const Tensorf N = vertex_normals(target);
+  ColourEditor editor(model, target, painted, cameras, opt);
   const double t0 = now_seconds();
-  const VisiblePairs vp = visible_pairs(model, target.V, N, cams, co);
-  if (vp.vertex.empty()) throw Error("colour edit: no camera sees any vertex of the target mesh");
-  if (opt.max_pairs < 1) throw Error("colour edit: max_pairs must be >= 1");
-  // The supervising pairs: every visible pair, or an evenly strided subset of at most max_pairs.
-  std::vector<Index> sel;
-  {
-    std::vector<Index> pe, po;
-    for (std::size_t k = 0; k < vp.vertex.size(); ++k) (painted[std::size_t(vp.vertex[k])] ? pe : po).push_back(Index(k));
-    const std::size_t cap = std::size_t(opt.max_pairs);
-    auto take = [&](const std::vector<Index>& from, std::size_t m) {
-      if (m >= from.size()) { sel.insert(sel.end(), from.begin(), from.end()); return; }
-      for (std::size_t j = 0; j < m; ++j) sel.push_back(from[j * from.size() / m]);
-    };
-    const std::size_t ne = std::min(pe.size(), std::max(cap / 2, cap > po.size() ? cap - po.size() : std::size_t(0)));
-    take(pe, ne);
-    take(po, std::min(po.size(), cap - std::min(cap, ne)));
-    std::sort(sel.begin(), sel.end());
+  for (int it = 0; it < opt.iters; ++it) {
+    const ColourStep s = editor.step();
+    if (progress) progress({it + 1, opt.iters, s.loss});
   }
-  Tensorf sel_rays(Index(sel.size()), 6);
-  std::vector<Index> sel_vertex(sel.size());
-  for (std::size_t j = 0; j < sel.size(); ++j) {
-    sel_rays.row(Index(j)) = vp.rays.row(sel[j]);
-    sel_vertex[j] = vp.vertex[std::size_t(sel[j])];
-  }
-  std::vector<Index> edited, other;
-  for (std::size_t k = 0; k < sel.size(); ++k) (painted[std::size_t(sel_vertex[k])] ? edited : other).push_back(Index(k));
-  const FrozenRays fr = freeze_rays(model, sel_rays, ro, opt.min_weight);
-  ColourEditReport rep;
-  rep.seconds_cache = now_seconds() - t0;
-  rep.pairs = std::int64_t(vp.vertex.size());
-  rep.supervised_pairs = std::int64_t(sel.size());
-  rep.painted_pairs = std::int64_t(edited.size());
-  rep.cameras = std::int64_t(cams.size());
-  rep.cached_samples = fr.kept();
-  rep.total_samples = fr.total_samples;
-  rep.max_dropped = fr.dropped.rows() ? fr.dropped.maxCoeff() : 0.f;
-  const Errors before = errors(vp.rgb, vp.vertex, target, painted);
-  rep.painted_error_before = before.painted;
-  rep.unpainted_error_before = before.unpainted;
-  rep.painted_pair_error_before = before.painted_pair;
-  rep.painted_vertices_seen = before.painted_seen;
-  Tensorf target_rgb(Index(sel.size()), 3);
-  for (std::size_t k = 0; k < sel.size(); ++k) target_rgb.row(Index(k)) = target.C.row(sel_vertex[k]).head<3>();
-  if (opt.keep_unpainted_renders && !other.empty()) {
-    // Unpainted pairs keep what the source model renders for them (view-dependent), not the view-averaged
-    // vertex colour: supervising them with the average would flatten every view's shading, away from the
-    // paint as much as near it.
-    const Tensorf own = frozen_colour_infer(model, fr);
-    for (const Index k : other) target_rgb.row(k) = own.row(k);
-  }
-  {
-    TrainOnly only(model, NeusModel::kColor);  // only the colour network trains
-    Adam adam(model.group(NeusModel::kColor), AdamOptions{.lr = opt.lr});
-    const int n_edit = edited.empty() ? 0 : std::max(int(std::ceil(opt.edited_fraction * float(opt.batch))), 1);
-    const double t1 = now_seconds();
-    std::vector<Index> ids(std::size_t(opt.batch));
-    Tensorf tc(opt.batch, 3);
-    for (int it = 0; it < opt.iters; ++it) {
-      for (int b = 0; b < opt.batch; ++b) {
-        const std::uint64_t s = mix(mix(opt.seed + 17) + std::uint64_t(it) * 1000003ull + std::uint64_t(b));
-        // The first n_edit draws come from the painted pairs; the rest from all pairs (so painted pairs make
-        // up at least edited_fraction of the batch, more where they are common).
-        const bool from_edited = (b < n_edit || other.empty()) && !edited.empty();
-        const Index k = from_edited ? edited[std::size_t(s % edited.size())] : Index(s % sel.size());
-        ids[std::size_t(b)] = k;
-        tc.row(b) = target_rgb.row(k);
-      }
-      adam.zero_grad();
-      const Var<float> rgb = frozen_colour(model, fr, ids);
-      const Var<float> loss = scale(mean(square(sub(rgb, constant(tc)))), opt.loss_weight);
-      if (!std::isfinite(loss.item()))
-        throw Error("colour edit: the loss became " + std::string(std::isnan(loss.item()) ? "NaN" : "Inf") +
-                    " at iteration " + std::to_string(it) + "; nothing is written");
-      backward(loss);
-      adam.step();
-      if (progress) progress({it + 1, opt.iters, loss.item()});
-    }
-    rep.seconds_per_iter = opt.iters > 0 ? (now_seconds() - t1) / opt.iters : 0;
-  }
-  for (const auto& p : model.group(NeusModel::kColor))
-    if (!p.value().allFinite()) throw Error("colour edit: the colour network's parameters became NaN or Inf; nothing is written");
-  // After: the same pairs rendered again with the full renderer.
-  const Errors after = errors(render_rays(model, vp.rays, ro).rgb, vp.vertex, target, painted);
-  rep.painted_error_after = after.painted;
-  rep.unpainted_error_after = after.unpainted;
-  rep.painted_pair_error_after = after.painted_pair;
+  const double per_iter = opt.iters > 0 ? (now_seconds() - t0) / opt.iters : 0;
+  ColourEditReport rep = editor.finish();
+  rep.seconds_per_iter = per_iter;
   return rep;
 }
 

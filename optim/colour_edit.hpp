@@ -14,6 +14,7 @@
 // on the frozen-density fast path (field/frozen_density.hpp): the rays of all pairs are cached once
 // (samples with weight < min_weight dropped) and only the colour network runs per step.
 // The errors of the report are measured with the full renderer (render_rays), not the cache.
+// One step at a time: optim/colour_editor.hpp.
 #include <cstdint>
 #include <functional>
 #include <vector>

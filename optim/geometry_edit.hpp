@@ -7,7 +7,7 @@
 // see refresh_every), extracts the mesh by marching tets, and minimises
 //   L = Chamfer_mean(extracted vertices, target samples) + eikonal_weight * mean((|grad f| - 1)^2)
 // (Eikonal at target samples), with Adam (lr 1e-3). dL/dV reaches the network through the node values of
-// crossing edges only (extract/extract.hpp).
+// crossing edges only (extract/extract.hpp). One step at a time: optim/geometry_editor.hpp.
 #include <cstdint>
 #include <functional>
 #include <vector>

@@ -4,6 +4,7 @@
 #include <mneu/extract/colour_extraction.hpp>
 #include <mneu/extract/extract.hpp>
 #include <mneu/optim/colour_edit.hpp>
+#include <mneu/optim/colour_editor.hpp>
 #include <mneu/autodiff/var.hpp>
 #include <mneu/field/render.hpp>
 
@@ -132,6 +133,40 @@ TEST_CASE("unpainted pairs keep the source model's own renders; vertex-colour ta
   MESSAGE("rms change of a render: vertex-colour targets " << change[0] << ", own renders " << change[1]);
   CHECK(change[0] > 0.001);  // measured 0.0031: the flattening this test would catch
   CHECK(change[1] < 0.1 * change[0]);  // measured 0.00011
+}
+
+TEST_CASE("a dry colour step changes nothing: the next step is the same step, with the same gradients") {
+  NeusModel model(ModelConfig::small(), 2);
+  Mesh m = model_surface(model);
+  m.C = Tensorf::Constant(m.V.rows(), 4, 0.5f);
+  std::vector<std::uint8_t> painted(std::size_t(m.V.rows()), 0);
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i)
+    if (m.V(i, 2) > 0.25f) painted[std::size_t(i)] = 1, m.C.row(i) << 0.9f, 0.1f, 0.1f, 1.f;
+  optim::ColourEditOptions o;
+  o.batch = 64;
+  o.aug_cameras = 4;
+  o.render = test_render();
+  optim::ColourEditor editor(model, m, painted, sphere_cameras(4, 2.5, 24, 24, 0.9), o);
+  const Tensorf w_before = model.params().at("color.lin0.weight_v").value();
+  const optim::ColourStep dry = editor.step(false);
+  CHECK((model.params().at("color.lin0.weight_v").value().array() == w_before.array()).all());
+  const optim::ColourStep real = editor.step();
+  CHECK(real.iter == dry.iter);
+  CHECK(real.loss == dry.loss);
+  CHECK(real.batch == dry.batch);
+  CHECK((real.d_rgb.array() == dry.d_rgb.array()).all());
+  REQUIRE(real.grads.size() == dry.grads.size());
+  double g = 0;
+  for (std::size_t k = 0; k < real.grads.size(); ++k) {
+    CHECK((real.grads[k].array() == dry.grads[k].array()).all());
+    g += real.grads[k].norm();
+  }
+  CHECK(g > 0);
+  CHECK((model.params().at("color.lin0.weight_v").value().array() != w_before.array()).any());  // updated
+  // dL/d(rendered colour): one row per batch entry, finite, not all zero.
+  CHECK(real.d_rgb.rows() == o.batch);
+  CHECK(real.d_rgb.allFinite());
+  CHECK(real.d_rgb.cwiseAbs().maxCoeff() > 0);
 }
 
 }  // namespace test_colour_edit

@@ -4,6 +4,7 @@
 #include <mneu/mesh/grid.hpp>
 #include <mneu/mesh/marching_tets.hpp>
 #include <mneu/optim/geometry_edit.hpp>
+#include <mneu/optim/geometry_editor.hpp>
 
 namespace test_geometry_edit {  // each test file in its own namespace: the suites are unity builds
 
@@ -161,6 +162,36 @@ TEST_CASE("the preservation term holds the SDF network's output on the unedited 
   CHECK(anchors < source.V.rows());  // the bump's neighbourhood is left free
   CHECK(drift[1] < 0.25 * drift[0]);
   CHECK(ratio[1] > 5);
+}
+
+TEST_CASE("a dry geometry step changes nothing: the next step is the same step, with the same gradients") {
+  const Mesh source = sphere(0.45f, Eigen::Vector3f::Zero(), 24);
+  const Mesh target = sphere(0.5f, Eigen::Vector3f(0.05f, 0.f, 0.f), 24);
+  NeusModel model(ModelConfig::small(), 1);
+  const Tensorf w_before = model.params().at("sdf.lin0.weight_v").value();
+  optim::GeometryEditOptions o;
+  o.depths = {5};
+  o.target_samples = 5000;
+  o.eikonal_points = 256;
+  o.preserve_points = 256;
+  optim::GeometryEditor editor(model, source, target, o);
+  editor.set_depth(5);
+  const optim::GeometryStep dry = editor.step(false);
+  CHECK((model.params().at("sdf.lin0.weight_v").value().array() == w_before.array()).all());
+  const optim::GeometryStep real = editor.step();
+  CHECK(real.iter == dry.iter);
+  CHECK(real.chamfer == dry.chamfer);
+  CHECK(real.loss == dry.loss);
+  CHECK((real.dV.array() == dry.dV.array()).all());
+  REQUIRE(real.grads.size() == dry.grads.size());
+  double g = 0;
+  for (std::size_t k = 0; k < real.grads.size(); ++k) {
+    CHECK((real.grads[k].array() == dry.grads[k].array()).all());
+    g += real.grads[k].norm();
+  }
+  CHECK(g > 0);
+  CHECK((model.params().at("sdf.lin0.weight_v").value().array() != w_before.array()).any());  // updated
+  CHECK(editor.step().iter == 1);
 }
 
 }  // namespace test_geometry_edit

@@ -10,7 +10,12 @@
 
 #include "cli_util.hpp"
 #include <mneu/core/atomic_file.hpp>
+#include <mneu/field/camera.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/mesh/edit_match.hpp>
 #include <mneu/mesh/ply.hpp>
+#include <mneu/optim/colour_editor.hpp>
+#include <mneu/optim/geometry_editor.hpp>
 
 namespace test_cli_grad {  // each test file in its own namespace: the suites are unity builds
 
@@ -187,6 +192,64 @@ TEST_CASE("mneu grad --mode color: dL/dcolour on seen vertices only, colour-netw
   CHECK(r.status == 1);
   CHECK(r.out.find("no vertex colours") != std::string::npos);
   CHECK(!fs::exists(d / "x.ply"));
+}
+
+TEST_CASE("mneu grad shows the edit's own first step: its gradients are those of the editors' first step") {
+  // The same inputs to `mneu grad` and to the library's editors (what `mneu edit` runs): a source sphere
+  // and a target with its top pushed out and painted. Every parameter's gradient norm must agree.
+  const fs::path d = fresh("edit_step");
+  const std::string model = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
+  mneu::Mesh s = uv_sphere(0.45f, 24, 12, true), t = s;
+  for (Eigen::Index i = 0; i < t.V.rows(); ++i)
+    if (t.V(i, 2) > 0.3f) {
+      t.V(i, 2) += 0.05f;
+      t.C.row(i) << 0.1f, 0.9f, 0.1f, 1.f;
+    }
+  mneu::write_ply((d / "s.ply").string(), s);
+  mneu::write_ply((d / "t.ply").string(), t);
+  s = mneu::read_ply((d / "s.ply").string());  // as the CLI reads them (colours through uchar)
+  t = mneu::read_ply((d / "t.ply").string());
+  auto norms_of = [](const json& rep) {
+    std::vector<double> n;
+    for (const auto& p : rep["params"]) n.push_back(p["grad_norm"].get<double>());
+    return n;
+  };
+  auto check_same = [](const std::vector<double>& cli, const std::vector<mneu::Tensorf>& lib) {
+    REQUIRE(cli.size() == lib.size());
+    double total = 0;
+    for (std::size_t k = 0; k < cli.size(); ++k) {
+      CHECK(cli[k] == doctest::Approx(double(lib[k].norm())).epsilon(1e-6));
+      total += cli[k];
+    }
+    CHECK(total > 0);
+  };
+  const std::string io = " --source " + (d / "s.ply").string() + " --target " + (d / "t.ply").string() + " --space neus --json";
+  {
+    auto r = run_cli("grad " + model + io + " -o " + (d / "g.ply").string() + " --octree-depth 5 --samples 2000 --eikonal-points 64");
+    REQUIRE(r.status == 0);
+    mneu::NeusModel m = mneu::load_model(model);
+    mneu::optim::GeometryEditOptions eo;
+    eo.depths = {5};
+    eo.target_samples = 2000;
+    eo.eikonal_points = 64;
+    mneu::optim::GeometryEditor editor(m, s, t, eo);
+    editor.set_depth(5);
+    check_same(norms_of(json::parse(r.out.substr(r.out.find('{'), r.out.rfind('}') - r.out.find('{') + 1))),
+               editor.step(false).grads);
+  }
+  {
+    auto r = run_cli("grad " + model + io + " -o " + (d / "c.ply").string() +
+                     " --mode color --views 4 --pairs 200 --color-batch 128 --aug-cameras 4");
+    REQUIRE(r.status == 0);
+    mneu::NeusModel m = mneu::load_model(model);
+    mneu::optim::ColourEditOptions co;
+    co.max_pairs = 200;
+    co.batch = 128;
+    co.aug_cameras = 4;
+    mneu::optim::ColourEditor editor(m, t, mneu::classify_edit(s, t).painted, mneu::sphere_cameras(4, 2.5, 256, 256, 0.9), co);
+    check_same(norms_of(json::parse(r.out.substr(r.out.find('{'), r.out.rfind('}') - r.out.find('{') + 1))),
+               editor.step(false).grads);
+  }
 }
 
 }  // namespace test_cli_grad

@@ -1,20 +1,21 @@
 // mneu grad: the gradient of ONE editing step, as per-vertex data on a mesh and per-parameter norms.
+// Both modes run the edit's own step (optim/geometry_editor.hpp, optim/colour_editor.hpp) with the
+// network left as it was, so what is shown IS the first step of `mneu edit` with the same options and seed.
 //
-// --mode geometry (optim/geometry_edit.hpp, first step at --octree-depth): an octree built from the
-// source and target vertices, marching tets on the SDF at its nodes, and
-//   L = Chamfer_mean(extracted vertices V, target samples) + eikonal * mean((|grad f| - 1)^2)
-// (Eikonal at --eikonal-points target samples, as the edit's first iteration draws them). The edit's
-// preservation term (--preserve) is zero with zero gradient at the first step, so this is its gradient.
+// --mode geometry (first step at --octree-depth): an octree built from the source and target vertices,
+// marching tets on the SDF at its nodes, and
+//   L = Chamfer_mean(extracted vertices V, target samples) + eikonal * Eikonal + preserve * preservation
+// The preservation term (with --source) is zero with zero gradient at the first step.
 // The output is the extracted mesh with per-vertex scalars gx gy gz = dL/dV (in the coordinates of the
 // written file: NeuS space with --space neus; world: A^-T dL/dV_neus for scale_mat's 3x3 part A) and
 // grad_mag = |dL/dV|. The parameter table is that of the SDF network (the only one the edit trains).
 //
-// --mode color (optim/colour_edit.hpp): the visible (vertex, camera) pairs of colour extraction over
-// --views cameras (at most --pairs of them, evenly spaced over the list), rendered with the tape; the
-// extracted colour c_v of a vertex is the mean of its pairs' colours and
-//   L = color_weight * mean over seen vertices and channels of (c_v - target colour_v)^2.
-// The output is the target mesh with gr gg gb = dL/dc_v (zero for vertices no selected pair sees),
-// grad_mag = |dL/dc_v| and views (pairs per vertex); the table is that of the colour network.
+// --mode color: the colour edit's supervising pairs (visible (vertex, camera) pairs over --views sphere
+// cameras and --aug-cameras augmentation cameras, at most --pairs of them), painted vertices as the
+// edit finds them against --source (every vertex without one), and the first step's batch of
+// --color-batch pairs with the edit's loss. The output is the target mesh with gr gg gb = dL/d(rendered
+// colour) summed over the batch's pairs of each vertex (zero for vertices not in the batch), grad_mag
+// and views (the vertex's pairs in the batch); the table is that of the colour network.
 //
 // Colour ramp (vertex colours of the output): viridis through 5 stops (dark purple 0, blue, green,
 // light green, yellow 1) of t = min(grad_mag / scale, 1); scale = --ramp-scale, or by default the 99th
@@ -28,24 +29,15 @@
 #include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
-#include <mneu/autodiff/backward.hpp>
-#include <mneu/autodiff/ops.hpp>
 #include <mneu/autodiff/trace.hpp>
 #include <mneu/core/atomic_file.hpp>
+#include <mneu/extract/space.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/model.hpp>
-#include <mneu/field/render.hpp>
-#include <mneu/mesh/chamfer.hpp>
-#include <mneu/extract/colour_extraction.hpp>
-#include <mneu/extract/extract.hpp>
-#include <mneu/mesh/kdtree.hpp>
-#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/edit_match.hpp>
 #include <mneu/mesh/ply.hpp>
-#include <mneu/mesh/sample.hpp>
-#include <mneu/extract/space.hpp>
-#include <mneu/optim/train_only.hpp>
-#include <mneu/octree/octree.hpp>
-#include <mneu/octree/octree_tets.hpp>
+#include <mneu/optim/colour_editor.hpp>
+#include <mneu/optim/geometry_editor.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
 
@@ -61,11 +53,17 @@ struct Opts {
   long samples = 100000;
   int eikonal_points = 4096;
   float eikonal = 1e-4f;
-  int views = 32, pairs = 512;
-  float color_weight = 0.2f;
+  float preserve = optim::GeometryEditOptions{}.preserve_weight;
+  int views = 32, pairs = int(optim::ColourEditOptions{}.max_pairs), color_batch = optim::ColourEditOptions{}.batch;
+  int aug_cameras = optim::ColourEditOptions{}.aug_cameras;
+  float color_weight = optim::ColourEditOptions{}.loss_weight;
+  UpAxis up_out = UpAxis::Z;  // resolved in run()
   double ramp_scale = 0;
   bool json = false, force = false;
 };
+
+const char* kGeometryNames[3] = {"gx", "gy", "gz"};
+const char* kColourNames[3] = {"gr", "gg", "gb"};
 
 Eigen::Vector3f viridis(double t) {
   static const float stops[5][3] = {{0.267f, 0.005f, 0.329f}, {0.229f, 0.322f, 0.546f}, {0.128f, 0.567f, 0.551f},
@@ -89,7 +87,7 @@ double ramp_scale(const std::vector<float>& mag, double given) {
 }
 
 // Adds the vector, its magnitude and the ramp colours to m.
-double attach(Mesh& m, const Tensorf& G, const char* names[3], double given_scale) {
+double attach(Mesh& m, const Tensorf& G, const char* const names[3], double given_scale) {
   std::vector<float> mag(std::size_t(G.rows()));
   for (int c = 0; c < 3; ++c) {
     std::vector<float> v(std::size_t(G.rows()));
@@ -137,7 +135,136 @@ void print_table(const json& rows) {
   std::printf("%-34s %11s %12s %12.4e\n", "total", "", "", std::sqrt(total));
 }
 
-int run(const Opts& o, const Globals& g) {
+// Rotates positions and per-vertex vectors into the written axes and records them.
+void to_up(Mesh& m, Tensorf& G, UpAxis up) {
+  if (up == UpAxis::Y) {
+    const Eigen::Matrix3f R = up_rotation(UpAxis::Y).topLeftCorner<3, 3>().cast<float>();
+    m.V = (m.V * R.transpose()).eval();
+    G = (G * R.transpose()).eval();
+  }
+  tag_up(m, up);
+}
+
+// The world or NeuS frame of the written mesh.
+void to_space(Mesh& m, const std::string& space, const Eigen::Matrix4d& S) {
+  if (space == "world") {
+    transform_mesh(m, S);
+    tag_space(m, "world", S);
+  } else {
+    tag_space(m, "neus", S);
+  }
+}
+
+std::vector<Tensorf> collect(const std::vector<ad::Var<float>>& params) {
+  std::vector<Tensorf> grads;
+  for (const auto& p : params)
+    grads.push_back(p.grad().defined() ? p.grad().value() : Tensorf(Tensorf::Zero(p.rows(), p.cols())));
+  return grads;
+}
+
+// The geometry edit's first step (optim/geometry_editor.hpp) at --octree-depth.
+Mesh geometry_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh& source, const Mesh& target,
+                   ad::Trace& trace, json& report, json& table) {
+  for (Index i = 0; i < target.V.rows(); ++i)
+    if ((target.V.row(i).array().abs() > 1.f).any())
+      throw Error(o.target, "vertex " + std::to_string(i), "lies outside the editable box [-1, 1]^3 (NeuS space)");
+  optim::GeometryEditOptions eo;
+  eo.depths = {o.octree_depth};
+  eo.octree_k = o.octree_k;
+  eo.band = o.octree_band;
+  eo.target_samples = o.samples;
+  eo.eikonal_points = o.eikonal_points;
+  eo.eikonal_weight = o.eikonal;
+  eo.preserve_weight = o.preserve;
+  eo.seed = g.seed;
+  optim::GeometryEditor editor(model, source, target, eo);
+  editor.set_depth(o.octree_depth);
+  optim::GeometryStep st;
+  {
+    ad::TraceScope ts(trace);
+    st = editor.step(false);
+  }
+  table = param_table(model, editor.params(), st.grads);
+  Mesh out;
+  out.V = st.mesh.V;
+  out.F = st.mesh.F;
+  to_space(out, o.space, model.config().scale_mat);
+  Tensorf G = st.dV;
+  if (o.space == "world") {
+    const Eigen::Matrix3d A = model.config().scale_mat.topLeftCorner<3, 3>();
+    const Eigen::Matrix3f AinvT = A.inverse().transpose().cast<float>();
+    for (Index i = 0; i < G.rows(); ++i) G.row(i) = (AinvT * st.dV.row(i).transpose()).transpose();
+  }
+  to_up(out, G, o.up_out);
+  report["ramp_scale"] = attach(out, G, kGeometryNames, o.ramp_scale);
+  out.comments.push_back("mneu grad mode geometry: gx gy gz = dL/dvertex in this file's coordinates, L = Chamfer_mean + " +
+                         std::to_string(o.eikonal) + " Eikonal");
+  report["loss"] = {{"chamfer", st.chamfer}, {"eikonal", st.eikonal}, {"preserve", st.preserve}, {"total", st.loss}};
+  report["octree"] = {{"depth", o.octree_depth}, {"nodes", editor.grid().stats.nodes}, {"tets", editor.grid().stats.tets}};
+  report["vertices"] = st.mesh.V.rows();
+  report["max_grad_mag"] = st.dV.rows() ? double(st.dV.rowwise().norm().maxCoeff()) : 0.0;
+  return out;
+}
+
+// The colour edit's first step (optim/colour_editor.hpp): painted vertices as `mneu edit` finds them
+// against --source, or every vertex without one.
+Mesh colour_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh& source, const Mesh& target,
+                 ad::Trace& trace, json& report, json& table) {
+  if (!target.has_colors()) throw Error(o.target, "", "has no vertex colours: --mode color needs a painted mesh");
+  std::vector<std::uint8_t> painted(std::size_t(target.V.rows()), 1);
+  if (source.V.rows() > 0) painted = classify_edit(source, target).painted;
+  optim::ColourEditOptions co;
+  co.max_pairs = o.pairs;
+  co.batch = o.color_batch;
+  co.loss_weight = o.color_weight;
+  co.aug_cameras = o.aug_cameras;
+  co.seed = g.seed;
+  optim::ColourEditor editor(model, target, painted, sphere_cameras(o.views, 2.5, 256, 256, 0.9), co);
+  optim::ColourStep st;
+  {
+    ad::TraceScope ts(trace);
+    st = editor.step(false);
+  }
+  table = param_table(model, editor.params(), st.grads);
+  // dL/d(colour) per vertex: the sum over the batch's pairs of that vertex.
+  Tensorf G = Tensorf::Zero(target.V.rows(), 3);
+  std::vector<float> views(std::size_t(target.V.rows()), 0.f);
+  for (std::size_t b = 0; b < st.batch.size(); ++b) {
+    const Index v = editor.pair_vertex(st.batch[b]);
+    G.row(v) += st.d_rgb.row(Index(b));
+    views[std::size_t(v)] += 1;
+  }
+  Mesh out;
+  out.V = target.V;
+  out.F = target.F;
+  to_space(out, o.space, model.config().scale_mat);
+  to_up(out, G, o.up_out);
+  report["ramp_scale"] = attach(out, G, kColourNames, o.ramp_scale);
+  out.scalars.emplace_back("views", views);
+  out.comments.push_back("mneu grad mode color: gr gg gb = dL/d(rendered colour) summed over the step's pairs, L = " +
+                         std::to_string(o.color_weight) + " mean over the batch (colour - target)^2");
+  const auto seen = std::count_if(views.begin(), views.end(), [](float v) { return v > 0; });
+  report["loss"] = {{"color", st.loss}};
+  report["pairs"] = {{"visible", editor.report().pairs}, {"used", editor.report().supervised_pairs},
+                     {"batch", st.batch.size()}, {"vertices_seen", seen}};
+  report["vertices"] = target.V.rows();
+  report["max_grad_mag"] = G.rows() ? double(G.rowwise().norm().maxCoeff()) : 0.0;
+  return out;
+}
+
+void print_summary(const Opts& o, const json& report) {
+  if (o.mode == "geometry")
+    std::printf("one geometry step: Chamfer %.6e, Eikonal %.6e (weight %g), preservation %.6e; %lld vertices, max |dL/dV| %.4e\n",
+                report["loss"]["chamfer"].get<double>(), report["loss"]["eikonal"].get<double>(), double(o.eikonal),
+                report["loss"]["preserve"].get<double>(), (long long)report["vertices"].get<long long>(),
+                report["max_grad_mag"].get<double>());
+  else
+    std::printf("one colour step: L %.6e over %lld seen vertices (%zu pairs in the batch); max |dL/dc| %.4e\n",
+                report["loss"]["color"].get<double>(), (long long)report["pairs"]["vertices_seen"].get<long long>(),
+                report["pairs"]["batch"].get<std::size_t>(), report["max_grad_mag"].get<double>());
+}
+
+int run(Opts o, const Globals& g) {
   if (o.mode != "geometry" && o.mode != "color") throw UsageError("--mode must be geometry or color");
   if (o.space != "world" && o.space != "neus") throw UsageError("--space must be world or neus");
   check_output(o.out, {o.model, o.target, o.source}, o.force);
@@ -154,163 +281,16 @@ int run(const Opts& o, const Globals& g) {
     validate_mesh(source, o.source);
   }
   // The written mesh's axes: --up, else the target's own (its comment, else the source's).
-  const UpAxis up_out = up_arg != UpAxis::FromFile ? up_arg : mesh_up(target, o.target);
+  o.up_out = up_arg != UpAxis::FromFile ? up_arg : mesh_up(target, o.target);
   to_neus_space(target, S, o.target, up_arg);
   validate_mesh(target, o.target);
-  // Rotates positions and per-vertex vectors into the written axes and records them.
-  auto to_up = [&](Mesh& m, Tensorf& G) {
-    if (up_out == UpAxis::Y) {
-      const Eigen::Matrix3f R = up_rotation(UpAxis::Y).topLeftCorner<3, 3>().cast<float>();
-      m.V = (m.V * R.transpose()).eval();
-      G = (G * R.transpose()).eval();
-    }
-    tag_up(m, up_out);
-  };
   ad::Trace trace;
   json report{{"mode", o.mode}, {"model", o.model}, {"target", o.target}};
-  Mesh out;
-  const char* gnames[3] = {"gx", "gy", "gz"};
-  const char* cnames[3] = {"gr", "gg", "gb"};
   json table;
-  double scale_used = 0;
-  if (o.mode == "geometry") {
-    for (Index i = 0; i < target.V.rows(); ++i)
-      if ((target.V.row(i).array().abs() > 1.f).any())
-        throw Error(o.target, "vertex " + std::to_string(i), "lies outside the editable box [-1, 1]^3 (NeuS space)");
-    OctreeOptions oo;
-    oo.max_depth = o.octree_depth;
-    oo.min_points = o.octree_k;
-    oo.band = o.octree_band;
-    std::vector<const Tensorf*> sets{&target.V};
-    if (!o.source.empty()) sets.insert(sets.begin(), &source.V);
-    const Octree tree = Octree::build(sets, oo, Eigen::Vector3d::Constant(-1.0), 2.0);
-    OctreeStats st;
-    const TetMesh tm = octree_tets(tree, &st);
-    const std::vector<float> values = evaluate_nodes(model, tm.nodes);
-    const MarchingTetsResult r = marching_tets(tm, values.data(), 0.f);
-    if (r.V.rows() == 0) throw Error(o.model, "", "the field has no surface inside the octree of depth " + std::to_string(o.octree_depth));
-    const Tensorf samples = o.samples > 0 ? sample_surface(target, o.samples, g.seed + 1) : target.V;
-    const KdTree<float> kd(samples, "target samples");
-    optim::TrainOnly only(model, NeusModel::kSdf);
-    model.params().zero_grad();
-    Tensorf dV;
-    float chamfer_v = 0, eik_v = 0;
-    {
-      ad::TraceScope ts(trace);
-      const ad::Var<float> V = ad::param(Tensorf(r.V), "vertices");
-      const ad::Var<float> L = chamfer(V, ad::constant(samples), kd, ChamferReduction::Mean);
-      chamfer_v = L.item();
-      dV = ad::grad(std::vector<ad::Var<float>>{L}, std::vector<ad::Var<float>>{V})[0].value();
-      const SparseNodeGrad ng = marching_tets_backward(tm, values.data(), 0.f, r, dV);
-      backprop_nodes(model, ng, [&](std::int64_t i) { return Eigen::Vector3f(tm.nodes.row(i).transpose()); });
-      // The Eikonal points of the edit's first iteration (optim/geometry_edit.cpp, it = 0).
-      Tensorf P(o.eikonal_points, 3);
-      std::uint64_t s = g.seed * 0x9E3779B97F4A7C15ull + 1;
-      for (int i = 0; i < o.eikonal_points; ++i) {
-        s ^= s >> 31;
-        s *= 0x94D049BB133111EBull;
-        s ^= s >> 29;
-        P.row(i) = samples.row(Index(s % std::uint64_t(samples.rows())));
-      }
-      const SdfOutput so = model.sdf_forward(ad::constant(P), true);
-      const ad::Var<float> eik = eikonal_loss(so.gradient);
-      eik_v = eik.item();
-      ad::backward(ad::scale(eik, o.eikonal));
-    }
-    const std::vector<ad::Var<float>> params = model.group(NeusModel::kSdf);
-    std::vector<Tensorf> grads;
-    for (const auto& p : params)
-      grads.push_back(p.grad().defined() ? p.grad().value() : Tensorf(Tensorf::Zero(p.rows(), p.cols())));
-    table = param_table(model, params, grads);
-    out.V = r.V;
-    out.F = r.F;
-    Tensorf G = dV;
-    if (o.space == "world") {
-      transform_mesh(out, S);
-      tag_space(out, "world", S);
-      const Eigen::Matrix3d A = S.topLeftCorner<3, 3>();
-      const Eigen::Matrix3f AinvT = A.inverse().transpose().cast<float>();
-      for (Index i = 0; i < G.rows(); ++i) G.row(i) = (AinvT * dV.row(i).transpose()).transpose();
-    } else {
-      tag_space(out, "neus", S);
-    }
-    to_up(out, G);
-    scale_used = attach(out, G, gnames, o.ramp_scale);
-    out.comments.push_back("mneu grad mode geometry: gx gy gz = dL/dvertex in this file's coordinates, L = Chamfer_mean + " +
-                           std::to_string(o.eikonal) + " Eikonal");
-    report["loss"] = {{"chamfer", chamfer_v}, {"eikonal", eik_v}, {"total", chamfer_v + o.eikonal * eik_v}};
-    report["octree"] = {{"depth", o.octree_depth}, {"nodes", st.nodes}, {"tets", st.tets}};
-    report["vertices"] = r.V.rows();
-    report["max_grad_mag"] = dV.rows() ? double(dV.rowwise().norm().maxCoeff()) : 0.0;
-  } else {
-    if (!target.has_colors()) throw Error(o.target, "", "has no vertex colours: --mode color needs a painted mesh");
-    const std::vector<Camera> cams = sphere_cameras(o.views, 2.5, 256, 256, 0.9);
-    ColourExtractionOptions co;
-    co.render.perturb = false;
-    const Tensorf N = vertex_normals(target);
-    const VisiblePairs vp = visible_pairs(model, target.V, N, cams, co);
-    if (vp.vertex.empty()) throw Error(o.target, "", "no camera sees any vertex (normal, frustum and depth tests)");
-    const std::size_t np = std::min<std::size_t>(vp.vertex.size(), std::size_t(std::max(o.pairs, 1)));
-    Tensorf rays(Index(np), 6);
-    std::vector<Index> slot_of_pair(np), vertex_of_slot;
-    std::vector<Index> slot(std::size_t(target.V.rows()), -1);
-    for (std::size_t k = 0; k < np; ++k) {
-      const std::size_t src = k * vp.vertex.size() / np;  // evenly spaced over the pairs
-      rays.row(Index(k)) = vp.rays.row(Index(src));
-      const Index v = vp.vertex[src];
-      if (slot[std::size_t(v)] < 0) {
-        slot[std::size_t(v)] = Index(vertex_of_slot.size());
-        vertex_of_slot.push_back(v);
-      }
-      slot_of_pair[k] = slot[std::size_t(v)];
-    }
-    const Index ns = Index(vertex_of_slot.size());
-    Tensorf inv_count(ns, 3), T(ns, 3);
-    std::vector<float> views(std::size_t(target.V.rows()), 0.f);
-    for (std::size_t k = 0; k < np; ++k) views[std::size_t(vertex_of_slot[std::size_t(slot_of_pair[k])])] += 1;
-    for (Index s = 0; s < ns; ++s) {
-      inv_count.row(s).setConstant(1.f / views[std::size_t(vertex_of_slot[std::size_t(s)])]);
-      T.row(s) = target.C.row(vertex_of_slot[std::size_t(s)]).head<3>();
-    }
-    optim::TrainOnly only(model, NeusModel::kColor);
-    const std::vector<ad::Var<float>> params = model.group(NeusModel::kColor);
-    std::vector<Tensorf> grads;
-    Tensorf dC;
-    float loss_v = 0;
-    {
-      ad::TraceScope ts(trace);
-      const TrainRender tr = render_rays_train(model, rays, co.render, g.seed);
-      const ad::Var<float> C = ad::mul(ad::scatter_add_rows(tr.rgb, slot_of_pair, ns), ad::constant(inv_count));
-      const ad::Var<float> L = ad::scale(ad::mean(ad::square(ad::sub(C, ad::constant(T)))), o.color_weight);
-      loss_v = L.item();
-      std::vector<ad::Var<float>> wrt{C};
-      wrt.insert(wrt.end(), params.begin(), params.end());
-      const auto gr = ad::grad(std::vector<ad::Var<float>>{L}, wrt);
-      dC = gr[0].value();
-      for (std::size_t k = 0; k < params.size(); ++k) grads.push_back(gr[k + 1].value());
-    }
-    table = param_table(model, params, grads);
-    Tensorf G(target.V.rows(), 3);
-    G.setZero();
-    for (Index s = 0; s < ns; ++s) G.row(vertex_of_slot[std::size_t(s)]) = dC.row(s);
-    out.V = target.V;
-    out.F = target.F;
-    if (o.space == "world") {
-      transform_mesh(out, S);
-      tag_space(out, "world", S);
-    } else {
-      tag_space(out, "neus", S);
-    }
-    to_up(out, G);
-    scale_used = attach(out, G, cnames, o.ramp_scale);
-    out.scalars.emplace_back("views", views);
-    out.comments.push_back("mneu grad mode color: gr gg gb = dL/d(extracted colour), L = " + std::to_string(o.color_weight) +
-                           " mean (colour - target)^2 over seen vertices");
-    report["loss"] = {{"color", loss_v}};
-    report["pairs"] = {{"visible", vp.vertex.size()}, {"used", np}, {"vertices_seen", ns}};
-    report["vertices"] = target.V.rows();
-    report["max_grad_mag"] = G.rows() ? double(G.rowwise().norm().maxCoeff()) : 0.0;
-  }
+  const Mesh out = o.mode == "geometry" ? geometry_step(o, g, model, source, target, trace, report, table)
+                                        : colour_step(o, g, model, source, target, trace, report, table);
+  const double scale_used = report["ramp_scale"].get<double>();
+  report.erase("ramp_scale");
   report["ramp"] = {{"name", "viridis"}, {"scale", scale_used}};
   report["params"] = table;
   report["trace"] = {{"passes", trace.passes}, {"entries", trace.entries.size()}, {"first_nonfinite_adjoint", trace.first_nonfinite_adjoint()}};
@@ -319,14 +299,7 @@ int run(const Opts& o, const Globals& g) {
   if (o.json) {
     std::printf("%s\n", report.dump(2).c_str());
   } else {
-    if (o.mode == "geometry")
-      std::printf("one geometry step: Chamfer %.6e, Eikonal %.6e (weight %g); %lld vertices, max |dL/dV| %.4e\n",
-                  report["loss"]["chamfer"].get<double>(), report["loss"]["eikonal"].get<double>(), double(o.eikonal),
-                  (long long)report["vertices"].get<long long>(), report["max_grad_mag"].get<double>());
-    else
-      std::printf("one colour step: L %.6e over %lld seen vertices (%zu pairs); max |dL/dc| %.4e\n",
-                  report["loss"]["color"].get<double>(), (long long)report["pairs"]["vertices_seen"].get<long long>(),
-                  report["pairs"]["used"].get<std::size_t>(), report["max_grad_mag"].get<double>());
+    print_summary(o, report);
     print_table(table);
     std::printf("colour ramp: viridis of grad_mag / %.4e (clamped at 1)\n", scale_used);
     if (trace.first_nonfinite_adjoint() >= 0) std::printf("warning: non-finite adjoint in the trace (entry %ld)\n", trace.first_nonfinite_adjoint());
@@ -342,7 +315,7 @@ Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/
                sub.add_option("--target", o->target, "the edited mesh (.ply or .obj)")->required();
                sub.add_option("--source", o->source, "the mesh before the edit (refines the octree as in mneu edit)");
                sub.add_option("-o,--output", o->out, "PLY to write: the mesh with gradient scalars and ramp colours")->required();
-               sub.add_option("--mode", o->mode, "geometry (Chamfer + Eikonal) | color (vertex colour L2)");
+               sub.add_option("--mode", o->mode, "geometry (the geometry edit's step) | color (the colour edit's step)");
                sub.add_option("--octree-depth", o->octree_depth, "geometry: octree depth of the extraction")->check(CLI::Range(1, 11));
                sub.add_option("--octree-k", o->octree_k, "geometry: a cell with at least K vertices splits")->check(CLI::PositiveNumber);
                sub.add_option("--octree-band", o->octree_band, "geometry: rings of full-depth cells around vertex cells")->check(CLI::NonNegativeNumber);
@@ -350,7 +323,8 @@ Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/
                sub.add_option("--eikonal", o->eikonal, "geometry: Eikonal weight");
                sub.add_option("--eikonal-points", o->eikonal_points, "geometry: Eikonal points")->check(CLI::PositiveNumber);
                sub.add_option("--views", o->views, "color: cameras on a sphere of radius 2.5")->check(CLI::PositiveNumber);
-               sub.add_option("--pairs", o->pairs, "color: at most this many visible (vertex, camera) pairs, rendered with the tape")->check(CLI::PositiveNumber);
+               sub.add_option("--pairs", o->pairs, "color: at most this many visible (vertex, camera) pairs supervise the "
+                              "edit (its cache)")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--color-weight", o->color_weight, "color: loss weight");
                sub.add_option("--up", o->up, "axes of the target (read) and of the written mesh: file (the target's mneu "
                               "comment, else the source's), z, or y")->capture_default_str()->check(CLI::IsMember({"file", "z", "y"}));
@@ -359,6 +333,11 @@ Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/
                sub.add_option("--trace", o->trace, "write the tape trace of the step's backward passes here");
                sub.add_flag("--json", o->json, "print the report (losses, parameter table) as JSON");
                sub.add_flag("--force", o->force, "overwrite existing outputs");
+               sub.add_option("--preserve", o->preserve, "geometry, with --source: the edit's preservation weight (zero "
+                              "gradient at the first step)")->capture_default_str();
+               sub.add_option("--color-batch", o->color_batch, "color: (vertex, camera) pairs of the step")->capture_default_str()->check(CLI::PositiveNumber);
+               sub.add_option("--aug-cameras", o->aug_cameras, "color: the edit's augmentation cameras around the painted "
+                              "vertices")->capture_default_str()->check(CLI::NonNegativeNumber);
                return [o, &g] { return run(*o, g); };
              });
 
