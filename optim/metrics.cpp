@@ -87,7 +87,9 @@ PreservationReport preservation_psnr(const NeusModel& source, const NeusModel& e
   rep.views = opt.views;
   rep.width = opt.width;
   rep.height = opt.height;
+  rep.radius = opt.radius;
   rep.margin = opt.margin;
+  rep.region_points = region.rows();
   double se = 0, se_obj = 0;
   for (const Camera& cam : sphere_cameras(opt.views, opt.radius, opt.width, opt.height, opt.fov_x, 0.3)) {
     const Tensorf rays(camera_rays(cam));

@@ -57,7 +57,9 @@ struct PreservationReport {
   double object_psnr = 0;
   std::int64_t object_pixels_kept = 0;
   int views = 0, width = 0, height = 0;
+  double radius = 0;
   float margin = 0;
+  std::int64_t region_points = 0;  // the edited region's points (set by the caller that chose them)
 };
 
 PreservationReport preservation_psnr(const NeusModel& source, const NeusModel& edited, const Tensorf& region,

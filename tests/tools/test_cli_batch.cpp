@@ -145,4 +145,29 @@ TEST_CASE("mneu batch: a malformed manifest line is an error naming the line, an
   CHECK(!fs::exists(d / "out" / "a"));
 }
 
+TEST_CASE("mneu batch reads an edit job's metrics back: its result in one line in the summary") {
+  const fs::path d = fresh("edit");
+  const std::string model = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
+  const std::string src = (d / "src.ply").string();
+  REQUIRE(run_cli("-q extract " + model + " -o " + src + " --res 16").status == 0);
+  {
+    std::ofstream m(d / "m.jsonl");
+    m << json{{"id", "e"}, {"cmd", "edit"},
+              {"args", {{"model", model}, {"source", src}, {"target", src}, {"output", "edited.safetensors"},
+                        {"depths", json::array({4})}, {"iters", 2}, {"metrics", "m.json"}, {"metrics-views", 1}, {"metrics-size", 8}}}}
+             .dump()
+      << "\n";
+  }
+  auto r = run_cli("batch " + (d / "m.jsonl").string() + " -o " + (d / "out").string());
+  CAPTURE(r.out);
+  REQUIRE(r.status == 0);
+  REQUIRE(fs::exists(d / "out" / "e" / "m.json"));
+  const json s = read_json(d / "out" / "summary.json");
+  REQUIRE(s["jobs"].size() == 1);
+  const std::string result = s["jobs"][0].value("result", "");
+  CHECK(result.find("surface Chamfer") != std::string::npos);
+  CHECK(result.find("preservation") != std::string::npos);
+  CHECK(r.out.find(result) != std::string::npos);
+}
+
 }  // namespace test_cli_batch

@@ -120,7 +120,8 @@ TEST_CASE("mneu edit --metrics writes Chamfer before/after, colour errors and th
   CHECK(fs::exists(out));
   std::ifstream f(met);
   const nlohmann::json j = nlohmann::json::parse(f);
-  for (const char* k : {"chamfer_before", "chamfer_after", "painted_error_before", "painted_error_after", "preservation_psnr"}) {
+  for (const char* k : {"chamfer_before", "chamfer_after", "octree_nodes_per_depth", "node_evaluations_fraction",
+                        "painted_error_before", "painted_error_after", "preservation_psnr"}) {
     CAPTURE(k);
     CHECK(j.contains(k));
   }

@@ -28,10 +28,9 @@
 #include <mneu/mesh/grid.hpp>
 #include <mneu/mesh/marching_tets.hpp>
 #include <mneu/mesh/ply.hpp>
-#include <mneu/optim/colour_edit.hpp>
+#include <mneu/optim/edit.hpp>
 #include <mneu/optim/fit_scene.hpp>
 #include <mneu/optim/geometry_edit.hpp>
-#include <mneu/optim/metrics.hpp>
 #include <mneu/optim/scripted_edits.hpp>
 #include "../cli/common.hpp"
 
@@ -114,8 +113,8 @@ nlohmann::json bench_reference(const Opts& o, const Globals& g) {
       if (refresh != 1) std::printf("   %.2fx faster", full_per / per);
       std::printf("\n");
       std::fflush(stdout);
-      out.push_back({{"depth", d}, {"refresh_every", refresh}, {"nodes", rep.nodes_per_depth[0]}, {"seconds_per_iter", per},
-                     {"evaluated_fraction", frac}, {"missed_sign_changes", rep.missed_sign_changes},
+      out.push_back({{"depth", d}, {"refresh_every", refresh}, {"octree_nodes", rep.nodes_per_depth[0]}, {"seconds_per_iter", per},
+                     {"node_evaluations_fraction", frac}, {"missed_sign_changes", rep.missed_sign_changes},
                      {"vertices", verts}, {"vertex_chamfer_after", rep.vertex_chamfer_after},
                      {"peak_rss_mb", mb(peak_rss_bytes())}});
     }
@@ -177,53 +176,42 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
     e.target = through_ply(e.target, std::string("edit_") + optim::to_string(kind) + ".ply");
     std::printf("%s\n", e.description.c_str());
     NeusModel model = base.clone();
-    nlohmann::json j{{"edit", optim::to_string(kind)}, {"description", e.description}};
-    const double t1 = now_seconds();
-    if (e.geometry) {
-      optim::GeometryEditOptions go;
-      go.depths = o.depths;
-      go.iters_per_depth = o.iters;
-      go.lr = o.lr;
-      go.seed = g.seed;
-      const auto rep = optim::geometry_edit(model, src, e.target, go);
-      const double frac = double(rep.nodes_evaluated) / double(std::max<std::int64_t>(rep.nodes_stepped, 1));
+    optim::EditOptions eo;
+    eo.mode = e.geometry ? optim::EditMode::Geometry : optim::EditMode::Colour;
+    eo.painted = e.painted;
+    eo.region = e.region;
+    eo.geometry.depths = o.depths;
+    eo.geometry.iters_per_depth = o.iters;
+    eo.geometry.lr = o.lr;
+    eo.geometry.seed = g.seed;
+    eo.colour.iters = o.color_iters;
+    eo.colour.seed = g.seed;
+    eo.cameras = cams;
+    eo.preservation = po;
+    const optim::EditReport rep = optim::edit(model, src, e.target, eo);
+    nlohmann::json j = rep.to_json(true);
+    j["name"] = optim::to_string(kind);
+    j["description"] = e.description;
+    if (rep.geometry) {
+      const auto& r = *rep.geometry;
       std::printf("  surface Chamfer %.4e -> %.4e (%.1fx cut); vertex Chamfer %.4e -> %.4e; %.1f%% of node evaluations, "
-                  "%lld missed sign changes\n", rep.chamfer_before, rep.chamfer_after,
-                  rep.chamfer_before / std::max(rep.chamfer_after, 1e-30), rep.vertex_chamfer_before,
-                  rep.vertex_chamfer_after, 100 * frac, (long long)rep.missed_sign_changes);
-      j["evaluated_fraction"] = frac;
-      j["missed_sign_changes"] = rep.missed_sign_changes;
-      j["vertex_chamfer_before"] = rep.vertex_chamfer_before;
-      j["vertex_chamfer_after"] = rep.vertex_chamfer_after;
-      j["chamfer_before"] = rep.chamfer_before;
-      j["chamfer_after"] = rep.chamfer_after;
-      j["nodes_per_depth"] = rep.nodes_per_depth;
-    } else {
-      optim::ColourEditOptions co;
-      co.iters = o.color_iters;
-      co.seed = g.seed;
-      const auto rep = optim::colour_edit(model, e.target, e.painted, cams, co);
-      std::printf("  painted error %.4f -> %.4f (per pair %.4f -> %.4f), unpainted %.4f -> %.4f; %lld pairs, cache %lld of "
-                  "%lld samples, %.1f s cache, %.1f ms/iter\n",
-                  rep.painted_error_before, rep.painted_error_after, rep.painted_pair_error_before,
-                  rep.painted_pair_error_after, rep.unpainted_error_before, rep.unpainted_error_after,
-                  (long long)rep.pairs, (long long)rep.cached_samples, (long long)rep.total_samples, rep.seconds_cache,
-                  rep.seconds_per_iter * 1e3);
-      j["painted_error_before"] = rep.painted_error_before;
-      j["painted_error_after"] = rep.painted_error_after;
-      j["unpainted_error_before"] = rep.unpainted_error_before;
-      j["unpainted_error_after"] = rep.unpainted_error_after;
-      j["colour_seconds_per_iter"] = rep.seconds_per_iter;
+                  "%lld missed sign changes; %.1f s\n", r.chamfer_before, r.chamfer_after,
+                  j["chamfer_ratio"].get<double>(), r.vertex_chamfer_before, r.vertex_chamfer_after,
+                  100 * j["node_evaluations_fraction"].get<double>(), (long long)r.missed_sign_changes, rep.seconds_geometry);
     }
-    const double secs = now_seconds() - t1;
-    const auto pr = optim::preservation_psnr(base, model, e.region, po);
-    std::printf("  preservation PSNR %.2f dB (%lld of %lld pixels, %d views %dx%d), on the object's pixels %.2f dB (%lld); "
-                "%.1f s\n", pr.psnr, (long long)pr.pixels_kept, (long long)pr.pixels_total, pr.views, pr.width, pr.height,
-                pr.object_psnr, (long long)pr.object_pixels_kept, secs);
+    if (rep.colour) {
+      const auto& r = *rep.colour;
+      std::printf("  painted error %.4f -> %.4f (per pair %.4f -> %.4f), unpainted %.4f -> %.4f; %lld pairs, cache %lld of "
+                  "%lld samples, %.1f s cache, %.1f ms/iter; %.1f s\n",
+                  r.painted_error_before, r.painted_error_after, r.painted_pair_error_before, r.painted_pair_error_after,
+                  r.unpainted_error_before, r.unpainted_error_after, (long long)r.pairs, (long long)r.cached_samples,
+                  (long long)r.total_samples, r.seconds_cache, r.seconds_per_iter * 1e3, rep.seconds_colour);
+    }
+    const auto& pr = *rep.preservation;
+    std::printf("  preservation PSNR %.2f dB (%lld of %lld pixels, %d views %dx%d), on the object's pixels %.2f dB (%lld)\n",
+                pr.psnr, (long long)pr.pixels_kept, (long long)pr.pixels_total, pr.views, pr.width, pr.height,
+                pr.object_psnr, (long long)pr.object_pixels_kept);
     std::fflush(stdout);
-    j["preservation_psnr"] = pr.psnr;
-    j["preservation_object_psnr"] = pr.object_psnr;
-    j["seconds"] = secs;
     out.push_back(j);
   }
   return out;

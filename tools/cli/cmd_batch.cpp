@@ -17,6 +17,7 @@
 // or was interrupted is run again from an emptied DIR/<id>/.
 // --shard i/n takes the jobs with j % n == i (0 <= i < n), so `mneu batch m.jsonl --shard $SLURM_ARRAY_TASK_ID/N`
 // or `parallel mneu batch m.jsonl --shard {}/4 ::: 0 1 2 3` spreads a manifest; shards may share DIR.
+// An edit job that wrote --metrics gets its result in one line in the summary ("result").
 // The summary is printed and written to DIR/summary.json (DIR/summary-<i>-of-<n>.json with --shard);
 // exit status 0 when every job of the shard is done, 1 when one failed.
 #include <sys/wait.h>
@@ -33,6 +34,7 @@
 
 #include <mneu/core/atomic_file.hpp>
 #include <mneu/core/error.hpp>
+#include <mneu/optim/edit.hpp>
 #include "common.hpp"
 
 namespace mneu::cli {
@@ -156,6 +158,33 @@ bool has_word(const std::vector<std::string>& v, const std::string& w) {
   return false;
 }
 
+// The metrics file an edit job writes (its --metrics, relative to the job's run directory), or "".
+std::string edit_metrics_path(const Job& job, const fs::path& dir) {
+  if (job.argv.front() != "edit") return "";
+  std::string m;
+  for (std::size_t k = 1; k < job.argv.size(); ++k) {
+    const std::string& a = job.argv[k];
+    if (a == "--metrics" && k + 1 < job.argv.size()) m = job.argv[k + 1];
+    if (a.rfind("--metrics=", 0) == 0) m = a.substr(10);
+  }
+  if (m.empty() && job.has_args && job.args.contains("metrics") && job.args["metrics"].is_string())
+    m = job.args["metrics"].get<std::string>();
+  if (m.empty()) return "";
+  return fs::path(m).is_absolute() ? m : (dir / m).string();
+}
+
+// An edit job's result in one line, read back from its metrics (optim/edit.hpp's schema).
+void add_edit_result(const Job& job, const fs::path& dir, json& rec) {
+  const std::string m = edit_metrics_path(job, dir);
+  if (m.empty() || !fs::exists(m)) return;
+  try {
+    const json r = json::parse(read_file(m));
+    rec["result"] = optim::edit_summary_line(r);
+    std::printf("[%zu] %s: %s\n", job.index, job.id.c_str(), rec["result"].get<std::string>().c_str());
+  } catch (const std::exception&) {
+  }
+}
+
 // Runs argv as a child process; returns the wait status.
 int run_child(const std::string& exe, const std::vector<std::string>& argv) {
   std::vector<char*> cargv;
@@ -253,6 +282,7 @@ int run(const Opts& o, const Globals& g) {
                 WIFEXITED(st) ? ("exit " + std::to_string(WEXITSTATUS(st))).c_str()
                               : ("signal " + std::to_string(WIFSIGNALED(st) ? WTERMSIG(st) : 0)).c_str(),
                 secs);
+    if (ok) add_edit_result(job, dir, rec);
     summary["jobs"].push_back(rec);
   }
   summary["done"] = n_done;

@@ -33,9 +33,7 @@
 #include <mneu/extract/raster.hpp>
 #include <mneu/extract/space.hpp>
 #include <mneu/mesh/topology.hpp>
-#include <mneu/optim/colour_edit.hpp>
-#include <mneu/optim/geometry_edit.hpp>
-#include <mneu/optim/metrics.hpp>
+#include <mneu/optim/edit.hpp>
 #include <mneu/optim/scripted_edits.hpp>
 #include <mneu/optim/train.hpp>
 #include "common.hpp"
@@ -185,58 +183,37 @@ int run(const Opts& o, const Globals& g) {
     const std::string name = optim::to_string(kind);
     write_mesh_neus(path("edit_" + name + ".ply"), se.target, S);
     NeusModel edited = model->clone();
-    nlohmann::json e{{"edit", name}, {"description", se.description}};
-    if (se.geometry) {
-      optim::GeometryEditOptions eo;
-      eo.depths = o.depths;
-      eo.iters_per_depth = o.iters;
-      eo.seed = g.seed;
-      Progress pr("[4/5] " + name, long(o.depths.size()) * o.iters, g.quiet);
-      const auto rep = optim::geometry_edit(edited, source, se.target, eo, [&](const optim::GeometryEditProgress& p) {
-        char d[96];
-        std::snprintf(d, sizeof d, "depth %d chamfer %.2e", p.depth, p.chamfer);
-        pr.update(p.iter, d);
-      });
-      pr.done();
-      e["chamfer_before"] = rep.chamfer_before;
-      e["chamfer_after"] = rep.chamfer_after;
-      e["chamfer_ratio"] = rep.chamfer_before / std::max(rep.chamfer_after, 1e-30);
-      e["vertex_chamfer_before"] = rep.vertex_chamfer_before;
-      e["vertex_chamfer_after"] = rep.vertex_chamfer_after;
-      e["depths"] = o.depths;
-      e["iters_per_depth"] = o.iters;
-    } else {
-      optim::ColourEditOptions co;
-      co.iters = o.color_iters;
-      co.lr = o.color_lr;
-      co.seed = g.seed;
-      Progress pr("[4/5] " + name, o.color_iters, g.quiet);
-      const auto rep = optim::colour_edit(edited, se.target, se.painted, sphere_cameras(o.views, 2.5, o.size, o.size, 0.9),
-                                          co, [&](const optim::ColourEditProgress& p) {
-                                            char d[64];
-                                            std::snprintf(d, sizeof d, "loss %.2e", p.loss);
-                                            pr.update(p.iter, d);
-                                          });
-      pr.done();
-      e["painted_error_before"] = rep.painted_error_before;
-      e["painted_error_after"] = rep.painted_error_after;
-      e["unpainted_error_before"] = rep.unpainted_error_before;
-      e["unpainted_error_after"] = rep.unpainted_error_after;
-      e["color_iters"] = o.color_iters;
-      e["color_lr"] = o.color_lr;
-      e["visible_pairs"] = rep.pairs;
-      e["supervised_pairs"] = rep.supervised_pairs;
-      e["cameras"] = rep.cameras;
-    }
+    optim::EditOptions eo;
+    eo.mode = se.geometry ? optim::EditMode::Geometry : optim::EditMode::Colour;
+    eo.painted = se.painted;
+    eo.region = se.region;
+    eo.geometry.depths = o.depths;
+    eo.geometry.iters_per_depth = o.iters;
+    eo.geometry.seed = g.seed;
+    eo.colour.iters = o.color_iters;
+    eo.colour.lr = o.color_lr;
+    eo.colour.seed = g.seed;
+    eo.cameras = sphere_cameras(o.views, 2.5, o.size, o.size, 0.9);
+    Progress pr("[4/5] " + name, se.geometry ? long(o.depths.size()) * o.iters : long(o.color_iters), g.quiet);
+    optim::EditCallbacks cb;
+    cb.geometry = [&](const optim::GeometryEditProgress& p) {
+      char d[96];
+      std::snprintf(d, sizeof d, "depth %d chamfer %.2e", p.depth, p.chamfer);
+      pr.update(p.iter, d);
+    };
+    cb.colour = [&](const optim::ColourEditProgress& p) {
+      char d[64];
+      std::snprintf(d, sizeof d, "loss %.2e", p.loss);
+      pr.update(p.iter, d);
+    };
+    cb.stage = [&](const std::string& stage, const optim::EditReport&) {
+      if (stage == "geometry" || stage == "colour") pr.done();
+    };
+    const optim::EditReport rep = optim::edit(edited, source, se.target, eo, cb);
     save_model(edited, path("edit_" + name + ".safetensors"));
-    optim::PreservationOptions po;
-    const optim::PreservationReport pres = optim::preservation_psnr(*model, edited, se.region, po);
-    e["preservation_psnr"] = pres.psnr;
-    e["preservation_object_psnr"] = pres.object_psnr;
-    e["preservation"] = {{"views", pres.views},         {"width", pres.width},
-                         {"height", pres.height},       {"margin", pres.margin},
-                         {"pixels_kept", pres.pixels_kept}, {"pixels_total", pres.pixels_total},
-                         {"object_pixels_kept", pres.object_pixels_kept}};
+    nlohmann::json e = rep.to_json(true);
+    e["name"] = name;
+    e["description"] = se.description;
     // The same view before and after, and the two meshes from it.
     const Camera cam = view_of(se.region, o.size);
     const Image8 before = render_view(*model, cam), after = render_view(edited, cam);
@@ -244,19 +221,10 @@ int run(const Opts& o, const Globals& g) {
     write_png(path("render_" + name + "_after.png"), after);
     rows.push_back({rasterize_mesh(source, cam), rasterize_mesh(se.target, cam), before, after});
     labels.push_back(name);
-    e["seconds"] = now_seconds() - t0;
-    if (!g.quiet) {
-      std::printf("[4/5] %d/4 %s: %s\n      ", k, name.c_str(), se.description.c_str());
-      if (se.geometry)
-        std::printf("surface Chamfer %.3e -> %.3e (%.1fx)", e["chamfer_before"].get<double>(),
-                    e["chamfer_after"].get<double>(), e["chamfer_ratio"].get<double>());
-      else
-        std::printf("painted colour error %.3f -> %.3f (unpainted vertices %.3f -> %.3f)",
-                    e["painted_error_before"].get<double>(), e["painted_error_after"].get<double>(),
-                    e["unpainted_error_before"].get<double>(), e["unpainted_error_after"].get<double>());
-      std::printf(", unedited region %.1f dB (its object pixels %.1f dB), %.0f s\n", pres.psnr, pres.object_psnr,
-                  e["seconds"].get<double>());
-    }
+    e["seconds"] = now_seconds() - t0;  // the edit, its metrics and the renders
+    if (!g.quiet)
+      std::printf("[4/5] %d/4 %s: %s\n      %s, %.0f s\n", k, name.c_str(), se.description.c_str(),
+                  optim::edit_summary_line(e).c_str(), e["seconds"].get<double>());
     edits.push_back(e);
   }
   metrics["edits"] = edits;

@@ -2,9 +2,8 @@
 // octree grids, SDF network only), then colour (painted vertex colours, colour network only, on the
 // frozen-density cache). All checks of the inputs run before any optimisation; nothing is written unless
 // every stage succeeds.
-#include <cmath>
+#include <algorithm>
 #include <cstdio>
-#include <optional>
 
 #include <nlohmann/json.hpp>
 
@@ -12,12 +11,9 @@
 #include <mneu/field/camera.hpp>
 #include <mneu/field/dataset.hpp>
 #include <mneu/field/model.hpp>
-#include <mneu/mesh/edit_match.hpp>
 #include <mneu/mesh/ply.hpp>
 #include <mneu/extract/space.hpp>
-#include <mneu/optim/colour_edit.hpp>
-#include <mneu/optim/geometry_edit.hpp>
-#include <mneu/optim/metrics.hpp>
+#include <mneu/optim/edit.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
 #include "progress.hpp"
@@ -61,6 +57,62 @@ void check_inside(const Mesh& m, const std::string& name) {
   }
 }
 
+optim::EditOptions edit_options(const Opts& o, const Globals& g) {
+  optim::EditOptions eo;
+  eo.mode = optim::edit_mode(o.mode);
+  optim::GeometryEditOptions& go = eo.geometry;
+  go.depths = o.depths;
+  go.iters_per_depth = o.iters;
+  go.lr = o.lr;
+  go.eikonal_weight = o.eikonal;
+  go.preserve_weight = o.preserve;
+  go.preserve_clearance = o.preserve_clearance;
+  go.octree_k = o.k;
+  go.band = o.band;
+  go.refresh_every = o.refresh_every;
+  go.seed = g.seed;
+  optim::ColourEditOptions& co = eo.colour;
+  co.iters = o.color_iters;
+  co.batch = o.color_batch;
+  co.lr = o.color_lr;
+  co.seed = g.seed;
+  if (eo.mode != optim::EditMode::Geometry)
+    eo.cameras = o.dataset.empty() ? sphere_cameras(o.views, 2.5, 256, 256, 0.9) : read_dataset(o.dataset).cameras;
+  eo.measure_preservation = !o.metrics.empty();
+  eo.preservation.views = o.metrics_views;
+  eo.preservation.width = eo.preservation.height = o.metrics_size;
+  eo.preservation.margin = o.metrics_margin;
+  return eo;
+}
+
+// What each finished stage prints.
+void print_stage(const std::string& stage, const optim::EditReport& r, bool quiet) {
+  if (stage == "match" && !quiet) std::printf("%s\n", r.summary.c_str());
+  if (stage == "geometry") {
+    const auto& g = *r.geometry;
+    std::printf("surface Chamfer to the target: %.4e before, %.4e after (%.1fx); loss form (vertices to target "
+                "samples) %.4e -> %.4e\n",
+                g.chamfer_before, g.chamfer_after, g.chamfer_before / std::max(g.chamfer_after, 1e-30),
+                g.vertex_chamfer_before, g.vertex_chamfer_after);
+  }
+  if (stage == "colour") {
+    const auto& c = *r.colour;
+    std::printf("colour: %lld pairs from %lld cameras (%lld painted), cache %lld of %lld samples\n", (long long)c.pairs,
+                (long long)c.cameras, (long long)c.painted_pairs, (long long)c.cached_samples, (long long)c.total_samples);
+    std::printf("mean colour error on painted vertices: %.4f before, %.4f after; elsewhere %.4f -> %.4f\n",
+                c.painted_error_before, c.painted_error_after, c.unpainted_error_before, c.unpainted_error_after);
+  }
+  if (stage == "metrics") {
+    const auto& p = *r.preservation;
+    std::printf("preservation: PSNR %.2f dB between the source and edited models on %lld of %lld pixels whose rays stay "
+                "%.3g from the edit (%d views on a sphere of radius %.2g, %dx%d)\n",
+                p.psnr, (long long)p.pixels_kept, (long long)p.pixels_total, double(p.margin), p.views, p.radius, p.width,
+                p.height);
+    std::printf("preservation on the object's pixels alone (opacity > 0.5): %.2f dB on %lld pixels\n", p.object_psnr,
+                (long long)p.object_pixels_kept);
+  }
+}
+
 int run(const Opts& o, const Globals& g) {
   if (o.mode != "geometry" && o.mode != "color" && o.mode != "both")
     throw UsageError("--mode must be geometry, color or both");
@@ -78,107 +130,40 @@ int run(const Opts& o, const Globals& g) {
   to_neus_space(source, model.config().scale_mat, o.source);
   to_neus_space(target, model.config().scale_mat, o.target, up, space);
   // Every check of the inputs before any work (an empty mesh, NaN vertices, bad faces, a target outside
-  // the box, a colour edit without colours): Error, exit 1, nothing written.
+  // the box, a colour edit without colours): Error naming the file, exit 1, nothing written.
   validate_mesh(source, o.source);
   validate_mesh(target, o.target);
   check_inside(target, o.target);
-  const bool geometry = o.mode != "color", colour = o.mode != "geometry";
-  if (colour && !target.has_colors())
+  if (o.mode != "geometry" && !target.has_colors())
     throw Error(o.target, "", "has no vertex colours: a colour edit (--mode " + o.mode + ") needs a painted mesh");
-  const EditDiff diff = classify_edit(source, target);
-  if (!g.quiet) std::printf("%s\n", diff.summary().c_str());
-  if (diff.empty()) std::fprintf(stderr, "mneu: warning: no change detected between %s and %s\n", o.source.c_str(), o.target.c_str());
-  if (geometry && diff.moved + diff.added + diff.removed == 0)
-    std::fprintf(stderr, "mneu: warning: no geometry change detected; the geometry stage will only refit the surface\n");
-  if (colour && diff.n_painted == 0) std::fprintf(stderr, "mneu: warning: no painted vertices detected\n");
-  std::optional<NeusModel> before;
-  if (!o.metrics.empty()) before = model.clone();
-  nlohmann::json metrics{{"mode", o.mode}, {"edit", diff.summary()}};
-  if (geometry) {
-    optim::GeometryEditOptions eo;
-    eo.depths = o.depths;
-    eo.iters_per_depth = o.iters;
-    eo.lr = o.lr;
-    eo.eikonal_weight = o.eikonal;
-    eo.preserve_weight = o.preserve;
-    eo.preserve_clearance = o.preserve_clearance;
-    eo.octree_k = o.k;
-    eo.band = o.band;
-    eo.refresh_every = o.refresh_every;
-    eo.seed = g.seed;
-    Progress pr("geometry", long(o.depths.size()) * o.iters, g.quiet);
-    const auto rep = optim::geometry_edit(model, source, target, eo, [&](const optim::GeometryEditProgress& p) {
-      char d[160];
-      std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld (%lld evaluated)", p.depth,
-                    p.chamfer, p.eikonal, p.preserve, (long long)p.nodes, (long long)p.evaluated);
-      pr.update(p.iter, d);
-    });
-    pr.done();
-    std::printf("surface Chamfer to the target: %.4e before, %.4e after (%.1fx); loss form (vertices to target "
-                "samples) %.4e -> %.4e\n",
-                rep.chamfer_before, rep.chamfer_after, rep.chamfer_before / std::max(rep.chamfer_after, 1e-30),
-                rep.vertex_chamfer_before, rep.vertex_chamfer_after);
-    metrics["chamfer_before"] = rep.chamfer_before;
-    metrics["chamfer_after"] = rep.chamfer_after;
-    metrics["vertex_chamfer_before"] = rep.vertex_chamfer_before;
-    metrics["vertex_chamfer_after"] = rep.vertex_chamfer_after;
-    metrics["octree_nodes_per_depth"] = rep.nodes_per_depth;
-    metrics["node_evaluations_fraction"] = double(rep.nodes_evaluated) / double(std::max<std::int64_t>(rep.nodes_stepped, 1));
-    metrics["missed_sign_changes"] = rep.missed_sign_changes;
-    metrics["depths"] = o.depths;
-  }
-  if (colour) {
-    const std::vector<Camera> cams = o.dataset.empty() ? sphere_cameras(o.views, 2.5, 256, 256, 0.9)
-                                                       : read_dataset(o.dataset).cameras;
-    optim::ColourEditOptions co;
-    co.iters = o.color_iters;
-    co.batch = o.color_batch;
-    co.lr = o.color_lr;
-    co.seed = g.seed;
-    Progress pr("colour", o.color_iters, g.quiet);
-    const auto rep = optim::colour_edit(model, target, diff.painted, cams, co, [&](const optim::ColourEditProgress& p) {
-      char d[64];
-      std::snprintf(d, sizeof d, "loss %.3e", p.loss);
-      pr.update(p.iter, d);
-    });
-    pr.done();
-    std::printf("colour: %lld pairs from %lld cameras (%lld painted), cache %lld of %lld samples\n", (long long)rep.pairs,
-                (long long)rep.cameras, (long long)rep.painted_pairs, (long long)rep.cached_samples,
-                (long long)rep.total_samples);
-    std::printf("mean colour error on painted vertices: %.4f before, %.4f after; elsewhere %.4f -> %.4f\n",
-                rep.painted_error_before, rep.painted_error_after, rep.unpainted_error_before, rep.unpainted_error_after);
-    metrics["painted_error_before"] = rep.painted_error_before;
-    metrics["painted_error_after"] = rep.painted_error_after;
-    metrics["unpainted_error_before"] = rep.unpainted_error_before;
-    metrics["unpainted_error_after"] = rep.unpainted_error_after;
-    metrics["painted_vertices_seen"] = rep.painted_vertices_seen;
-    metrics["colour_pairs"] = rep.pairs;
-  }
-  if (before) {
-    optim::PreservationOptions po;
-    po.views = o.metrics_views;
-    po.width = po.height = o.metrics_size;
-    po.margin = o.metrics_margin;
-    const Tensorf region = optim::edit_region_points(source, target, diff);
-    const auto pr = optim::preservation_psnr(*before, model, region, po);
-    std::printf("preservation: PSNR %.2f dB between the source and edited models on %lld of %lld pixels whose rays stay "
-                "%.3g from the edit (%d views on a sphere of radius %.2g, %dx%d)\n",
-                pr.psnr, (long long)pr.pixels_kept, (long long)pr.pixels_total, double(pr.margin), pr.views, po.radius,
-                pr.width, pr.height);
-    std::printf("preservation on the object's pixels alone (opacity > 0.5): %.2f dB on %lld pixels\n", pr.object_psnr,
-                (long long)pr.object_pixels_kept);
-    metrics["preservation_psnr"] = pr.psnr;
-    metrics["preservation_object_psnr"] = pr.object_psnr;
-    metrics["preservation"] = {{"views", pr.views},           {"width", pr.width},
-                               {"height", pr.height},         {"radius", po.radius},
-                               {"margin", pr.margin},         {"pixels_kept", pr.pixels_kept},
-                               {"pixels_total", pr.pixels_total}, {"object_pixels_kept", pr.object_pixels_kept},
-                               {"region_points", region.rows()}};
-  }
+  const optim::EditOptions eo = edit_options(o, g);
+  Progress geo("geometry", long(o.depths.size()) * o.iters, g.quiet), col("colour", o.color_iters, g.quiet);
+  optim::EditCallbacks cb;
+  cb.geometry = [&](const optim::GeometryEditProgress& p) {
+    char d[160];
+    std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld (%lld evaluated)", p.depth,
+                  p.chamfer, p.eikonal, p.preserve, (long long)p.nodes, (long long)p.evaluated);
+    geo.update(p.iter, d);
+  };
+  cb.colour = [&](const optim::ColourEditProgress& p) {
+    char d[64];
+    std::snprintf(d, sizeof d, "loss %.3e", p.loss);
+    col.update(p.iter, d);
+  };
+  cb.stage = [&](const std::string& stage, const optim::EditReport& r) {
+    if (stage == "geometry") geo.done();
+    if (stage == "colour") col.done();
+    print_stage(stage, r, g.quiet);
+  };
+  cb.warning = [](const std::string& w) { std::fprintf(stderr, "mneu: warning: %s\n", w.c_str()); };
+  const optim::EditReport rep = optim::edit(model, source, target, eo, cb);
+  if (!g.quiet)
+    std::printf("edit: %.1f s (geometry %.1f s, colour %.1f s, metrics %.1f s)\n", rep.seconds, rep.seconds_geometry,
+                rep.seconds_colour, rep.seconds_metrics);
   save_model(model, o.out);
   std::printf("wrote %s\n", o.out.c_str());
   if (!o.metrics.empty()) {
-    write_file_atomic(o.metrics, metrics.dump(2) + "\n");
+    write_file_atomic(o.metrics, rep.to_json().dump(2) + "\n");
     std::printf("wrote %s\n", o.metrics.c_str());
   }
   return 0;
