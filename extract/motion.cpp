@@ -13,6 +13,7 @@
 
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
+#include <mneu/mesh/closest_point.hpp>
 #include <mneu/mesh/kdtree.hpp>
 
 namespace mneu {
@@ -28,38 +29,6 @@ std::string face_str(const FaceMat& F, Index f) {
 }
 
 Vector3d row3(const Tensorf& V, Index i) { return Vector3d(V(i, 0), V(i, 1), V(i, 2)); }
-
-// Closest point of the triangle (a, b, c) to p, by the Voronoi regions of its vertices, edges and
-// interior. feature: 0 interior, 1 edge ab, 2 edge bc, 3 edge ca, 4 vertex a, 5 vertex b, 6 vertex c.
-Vector3d closest_on_triangle(const Vector3d& p, const Vector3d& a, const Vector3d& b, const Vector3d& c, int* feature) {
-  const Vector3d ab = b - a, ac = c - a, ap = p - a;
-  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
-  if (d1 <= 0 && d2 <= 0) return *feature = 4, a;
-  const Vector3d bp = p - b;
-  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
-  if (d3 >= 0 && d4 <= d3) return *feature = 5, b;
-  const double vc = d1 * d4 - d3 * d2;
-  if (vc <= 0 && d1 >= 0 && d3 <= 0) return *feature = 1, Vector3d(a + ab * (d1 / (d1 - d3)));
-  const Vector3d cp = p - c;
-  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
-  if (d6 >= 0 && d5 <= d6) return *feature = 6, c;
-  const double vb = d5 * d2 - d1 * d6;
-  if (vb <= 0 && d2 >= 0 && d6 <= 0) return *feature = 3, Vector3d(a + ac * (d2 / (d2 - d6)));
-  const double va = d3 * d6 - d5 * d4;
-  if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0)
-    return *feature = 2, Vector3d(b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))));
-  const double den = va + vb + vc;
-  if (!(std::abs(den) > 0)) return *feature = 4, a;  // zero-area triangle: its vertex
-  *feature = 0;
-  return a + ab * (vb / den) + ac * (vc / den);
-}
-
-double mean_edge_length(const Mesh& m) {
-  double s = 0;
-  for (Index f = 0; f < m.F.rows(); ++f)
-    for (int e = 0; e < 3; ++e) s += (row3(m.V, m.F(f, e)) - row3(m.V, m.F(f, (e + 1) % 3))).norm();
-  return m.F.rows() > 0 ? s / double(3 * m.F.rows()) : 0.0;
-}
 
 // Unit area-weighted vertex normals in double (rotate with the mesh; zero where faces cancel).
 std::vector<Vector3d> unit_vertex_normals(const Mesh& m) {
@@ -164,8 +133,10 @@ double MeshDistance::signed_distance(const Vector3d& x, Vector3d* grad) const {
   Vector3d q = x, pn = Vector3d::UnitZ();
   for (int c = 0; c < nc; ++c) {
     const std::int32_t f = cand[c];
-    int feat = 0;
-    const Vector3d qc = closest_on_triangle(x, d.V.row(d.F(f, 0)), d.V.row(d.F(f, 1)), d.V.row(d.F(f, 2)), &feat);
+    const Vector3d a = d.V.row(d.F(f, 0)), b = d.V.row(d.F(f, 1)), c3 = d.V.row(d.F(f, 2));
+    const TrianglePoint tp = closest_point_on_triangle(x, a, b, c3);
+    const Vector3d qc = tp.point(a, b, c3);
+    const int feat = tp.feature;
     const double dist2 = (x - qc).squaredNorm();
     if (dist2 < best) {
       best = dist2;

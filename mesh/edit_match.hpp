@@ -4,7 +4,7 @@
 //
 // Meshes are matched by position, never by index (Blender reorders vertices on export), and against the
 // other mesh's SURFACE rather than its vertices: each vertex is compared with the closest point on the
-// other mesh's triangles (an AABB tree, exact point-to-triangle distance), so a re-triangulated or
+// other mesh's triangles (mesh/closest_point.hpp), so a re-triangulated or
 // subdivided but unmoved surface reads as unchanged, and a colour is compared with the source colour
 // interpolated barycentrically at that closest point.
 //
@@ -32,22 +32,10 @@
 #include <Eigen/Geometry>
 
 #include <mneu/core/tensor.hpp>
+#include <mneu/mesh/closest_point.hpp>
 #include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
-
-// The closest point of a query on a triangle mesh.
-struct SurfacePoint {
-  std::int32_t face = -1;     // the face holding it
-  float bary[3] = {0, 0, 0};  // its barycentric weights on m.F.row(face)
-  float d2 = 0;               // squared distance query -> point
-  bool on_boundary = false;   // it lies on a boundary edge (an edge of exactly one face) or boundary vertex
-};
-
-// Closest points on m's triangles (m valid, with faces) of every row of P (#P x 3, finite). Exact
-// point-to-triangle distances through an AABB tree, computed in double; parallel over fixed chunks,
-// deterministic. Ties keep the first face found in the tree's fixed order.
-std::vector<SurfacePoint> closest_surface_points(const Mesh& m, const Tensor<float>& P);
 
 struct EditMatchOptions {
   double tol = -1;           // distance up to which a vertex is unchanged; < 0: tol_edges x mean edge
@@ -85,8 +73,5 @@ struct EditDiff {
 
 // source: the extracted mesh; target: the edited one. Both valid with faces (Error(name, ...) otherwise).
 EditDiff classify_edit(const Mesh& source, const Mesh& target, const EditMatchOptions& opt = {});
-
-// Mean length of the face edges of m (each face contributes its three edges), in the units of m.V.
-double mean_edge_length(const Mesh& m);
 
 }  // namespace mneu

@@ -121,6 +121,15 @@ double mesh_area(const Mesh& m) {
   return a;
 }
 
+double mean_edge_length(const Mesh& m) {
+  if (m.F.rows() == 0) return 0;
+  double s = 0;
+  for (Eigen::Index f = 0; f < m.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k)
+      s += (m.V.row(m.F(f, k)).cast<double>() - m.V.row(m.F(f, (k + 1) % 3)).cast<double>()).norm();
+  return s / double(3 * m.F.rows());
+}
+
 Mesh read_mesh(const std::string& path) {
   const std::string ext = lower_extension(path);
   if (ext == ".ply") return read_ply(path);

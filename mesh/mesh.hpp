@@ -47,6 +47,8 @@ Tensor<float> face_normals(const Mesh& m);
 Tensor<float> vertex_normals(const Mesh& m);
 // Total surface area (sum of triangle areas, accumulated in double), in the units of V.
 double mesh_area(const Mesh& m);
+// Mean length of the face edges of m (each face contributes its three edges; 0 without faces).
+double mean_edge_length(const Mesh& m);
 
 // Reads/writes by extension, case-insensitive: .ply (mesh/ply.hpp) or .obj (mesh/obj.hpp).
 // Any other extension throws Error(path, "", ...). Writes are atomic (core/atomic_file.hpp).

@@ -9,6 +9,7 @@
 
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
+#include <mneu/core/random.hpp>
 
 namespace mneu {
 
@@ -16,14 +17,7 @@ namespace {
 
 constexpr std::size_t kChunk = 4096;
 
-std::uint64_t splitmix64(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
-// Uniform in [0, 1) from 53 random bits.
-double unit(std::uint64_t x) { return double(x >> 11) * 0x1.0p-53; }
+constexpr std::uint64_t kSampleStage = random_stage("surface samples");
 
 }  // namespace
 
@@ -48,12 +42,11 @@ Tensor<float> sample_surface(const Mesh& m, std::int64_t n, std::uint64_t seed, 
   Tensor<float> P(n, 3);
   Tensor<float> C(colors ? n : 0, 4);
   Eigen::VectorXi F(face_out ? n : 0);
-  const std::uint64_t key = splitmix64(seed);
   parallel_chunks(std::size_t(n), kChunk, [&](std::size_t b, std::size_t e, std::size_t) {
     for (std::size_t i = b; i < e; ++i) {
-      const std::uint64_t base = key ^ (0xD1B54A32D192ED03ull * (std::uint64_t(i) + 1));
-      const double t = unit(splitmix64(base)) * total;
-      const double u1 = unit(splitmix64(base + 1)), u2 = unit(splitmix64(base + 2));
+      Random rng(seed, kSampleStage, 0, i);  // sample i's own stream
+      const double t = rng.uniform() * total;
+      const double u1 = rng.uniform(), u2 = rng.uniform();
       const auto it = std::upper_bound(cdf.begin(), cdf.end(), t);
       const Eigen::Index f = std::min<Eigen::Index>(Eigen::Index(it - cdf.begin()), nf - 1);
       const double r = std::sqrt(u1);

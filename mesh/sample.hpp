@@ -3,9 +3,9 @@
 // that the Chamfer distance of Sec. 3.4 compares with the extracted vertices).
 //
 // Each sample picks a face with probability area_f / total area, then a point uniform on that face:
-// barycentric (1 - sqrt(u1), sqrt(u1) (1 - u2), sqrt(u1) u2). The random numbers of sample i are a hash
-// of (seed, i) alone (splitmix64, counter-based), so the result is the same for a seed whatever the number
-// of threads or the chunking.
+// barycentric (1 - sqrt(u1), sqrt(u1) (1 - u2), sqrt(u1) u2). The random numbers of sample i are its own
+// stream Random(seed, "surface samples", 0, i) (core/random.hpp), so the result is the same for a seed
+// whatever the number of threads or the chunking.
 #include <cstdint>
 
 #include <Eigen/Core>

@@ -7,6 +7,7 @@
 #include <mneu/autodiff/backward.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
+#include <mneu/core/random.hpp>
 #include <mneu/core/sysinfo.hpp>
 #include <mneu/extract/colour_extraction.hpp>
 #include <mneu/field/frozen_density.hpp>
@@ -19,11 +20,8 @@ using Eigen::Index;
 
 namespace {
 
-std::uint64_t mix(std::uint64_t z) {
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
-}
+constexpr std::uint64_t kCameraStage = random_stage("augmentation cameras");
+constexpr std::uint64_t kBatchStage = random_stage("colour batch");
 
 struct Errors {
   double painted = 0, unpainted = 0, painted_pair = 0;
@@ -111,8 +109,8 @@ std::vector<Camera> augmentation_cameras(const Eigen::Vector3d& centre, int n, d
                                          int width, int height, std::uint64_t seed) {
   std::vector<Camera> cams;
   for (int k = 0; k < n; ++k) {
-    const std::uint64_t s = mix(seed * 1315423911ull + std::uint64_t(k) + 1);
-    const double u = double(s >> 11) * 0x1.0p-53, v = double(mix(s) >> 11) * 0x1.0p-53;
+    Random rng(seed, kCameraStage, 0, std::uint64_t(k));
+    const double u = rng.uniform(), v = rng.uniform();
     const double z = 2 * u - 1, phi = 2 * M_PI * v, r = std::sqrt(std::max(0.0, 1 - z * z));
     const Eigen::Vector3d dir(r * std::cos(phi), r * std::sin(phi), z);
     Eigen::Vector3d eye = centre + radius * dir;
@@ -196,10 +194,10 @@ struct ColourEditor::Impl {
     const int n_edit = edited.empty() ? 0 : std::max(int(std::ceil(opt.edited_fraction * float(opt.batch))), 1);
     std::vector<Index> ids(std::size_t(opt.batch));
     tc.resize(opt.batch, 3);
+    Random rng(opt.seed, kBatchStage, std::uint64_t(it));
     for (int b = 0; b < opt.batch; ++b) {
-      const std::uint64_t s = mix(mix(opt.seed + 17) + std::uint64_t(it) * 1000003ull + std::uint64_t(b));
       const bool from_edited = (b < n_edit || other.empty()) && !edited.empty();
-      const Index k = from_edited ? edited[std::size_t(s % edited.size())] : Index(s % sel_vertex.size());
+      const Index k = from_edited ? edited[std::size_t(rng.below(edited.size()))] : Index(rng.below(sel_vertex.size()));
       ids[std::size_t(b)] = k;
       tc.row(b) = target_rgb.row(k);
     }

@@ -7,6 +7,7 @@
 #include <mneu/autodiff/backward.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
+#include <mneu/core/random.hpp>
 #include <mneu/extract/extract.hpp>
 #include <mneu/mesh/chamfer.hpp>
 #include <mneu/mesh/kdtree.hpp>
@@ -43,20 +44,8 @@ void check_inputs(const Mesh& source, const Mesh& target, const GeometryEditOpti
                   "lies outside the editable box [-" + std::to_string(half) + ", " + std::to_string(half) + "]^3 (NeuS space)");
 }
 
-// The step's random draws (Eikonal points, then the preservation term's), one stream per iteration.
-class StepStream {
- public:
-  StepStream(std::uint64_t seed, long it) : s_(seed * 0x9E3779B97F4A7C15ull + std::uint64_t(it) * 0xBF58476D1CE4E5B9ull + 1) {}
-  std::uint64_t operator()() {
-    s_ ^= s_ >> 31;
-    s_ *= 0x94D049BB133111EBull;
-    s_ ^= s_ >> 29;
-    return s_;
-  }
-
- private:
-  std::uint64_t s_;
-};
+// The step's random draws (Eikonal points, then the preservation term's): one stream per iteration.
+constexpr std::uint64_t kStepStage = random_stage("geometry edit step");
 
 }  // namespace
 
@@ -129,16 +118,16 @@ struct GeometryEditor::Impl {
   // drawn from the step's stream, in that order. Returns their weighted sum.
   ad::Var<float> regularisers(GeometryStep& st) {
     using namespace ad;
-    StepStream next(opt.seed, it);
+    Random rng(opt.seed, kStepStage, std::uint64_t(it));
     Tensorf P(opt.eikonal_points, 3);
-    for (int i = 0; i < opt.eikonal_points; ++i) P.row(i) = samples.row(Index(next() % std::uint64_t(samples.rows())));
+    for (int i = 0; i < opt.eikonal_points; ++i) P.row(i) = samples.row(Index(rng.below(std::uint64_t(samples.rows()))));
     const SdfOutput so = model.sdf_forward(constant(P), true);
     const Var<float> eik = eikonal_loss(so.gradient);
     st.eikonal = eik.item();
     check_finite(st.eikonal, "Eikonal", it);
     Var<float> total = scale(eik, opt.eikonal_weight);
     if (preserve.enabled()) {
-      const Var<float> lp = preserve.loss(model, std::ref(next));
+      const Var<float> lp = preserve.loss(model, rng);
       st.preserve = lp.item();
       check_finite(st.preserve, "preservation", it);
       total = add(total, scale(lp, opt.preserve_weight));

@@ -14,8 +14,6 @@ using Eigen::Index;
 
 namespace {
 
-double unit(std::uint64_t r) { return double(r >> 11) * 0x1.0p-53; }
-
 // The changed points: source vertices off the target surface, target vertices off the source surface.
 Tensorf changed_points(const Mesh& source, const Mesh& target, const std::vector<SurfacePoint>& cp, double tol2) {
   const auto tp = closest_surface_points(source, target.V);  // target vertex -> source surface
@@ -55,25 +53,24 @@ PreservationTerm::PreservationTerm(const NeusModel& model, const Mesh& source, c
   original_.emplace(model.clone());
 }
 
-Tensorf PreservationTerm::anchor_points(const std::function<std::uint64_t()>& next) const {
+Tensorf PreservationTerm::anchor_points(Random& rng) const {
   Tensorf A(anchors_.empty() ? 0 : points_, 3);
   for (Index i = 0; i < A.rows(); ++i) {
-    const std::uint64_t r = next();
-    const Index v = anchors_[std::size_t(r % std::uint64_t(anchors_.size()))];
-    const float t = (float(unit(r)) * 2 - 1) * band_;
+    const Index v = anchors_[std::size_t(rng.below(anchors_.size()))];
+    const float t = float(rng.uniform(-band_, band_));
     A.row(i) = source_V_.row(v) + t * source_normals_.row(v);
   }
   return A;
 }
 
 // Uniform in the root cube, outside the box (at most 8 tries each).
-Tensorf PreservationTerm::free_points(const std::function<std::uint64_t()>& next) const {
+Tensorf PreservationTerm::free_points(Random& rng) const {
   const int n_free = std::max(1, points_ / 4);
   std::vector<Eigen::Vector3f> fp;
   for (int i = 0; i < n_free; ++i)
     for (int t = 0; t < 8; ++t) {
       Eigen::Vector3f x;
-      for (int c = 0; c < 3; ++c) x[c] = (float(unit(next())) * 2 - 1) * half_;
+      for (int c = 0; c < 3; ++c) x[c] = float(rng.uniform(-half_, half_));
       if (!box_.contains(x)) {
         fp.push_back(x);
         break;
@@ -84,9 +81,9 @@ Tensorf PreservationTerm::free_points(const std::function<std::uint64_t()>& next
   return F;
 }
 
-ad::Var<float> PreservationTerm::loss(const NeusModel& model, const std::function<std::uint64_t()>& next) const {
+ad::Var<float> PreservationTerm::loss(const NeusModel& model, Random& rng) const {
   using namespace ad;
-  const Tensorf A = anchor_points(next), F = free_points(next);
+  const Tensorf A = anchor_points(rng), F = free_points(rng);
   Var<float> lp = constant(Tensorf(Tensorf::Zero(1, 1)));
   if (A.rows() > 0) {
     SdfOutput ref;

@@ -10,13 +10,13 @@
 // the clearance), where the target has no surface, mean relu(min(f0, clearance) - f)^2: the field may not
 // grow a floater there.
 #include <cstdint>
-#include <functional>
 #include <optional>
 #include <vector>
 
 #include <Eigen/Geometry>
 
 #include <mneu/autodiff/var.hpp>
+#include <mneu/core/random.hpp>
 #include <mneu/field/model.hpp>
 #include <mneu/mesh/mesh.hpp>
 
@@ -31,12 +31,12 @@ class PreservationTerm {
 
   bool enabled() const { return original_.has_value(); }
   std::int64_t anchors() const { return std::int64_t(anchors_.size()); }
-  // The term (1 x 1, unweighted) for `model`, its points drawn from `next` (64 random bits per call).
-  ad::Var<float> loss(const NeusModel& model, const std::function<std::uint64_t()>& next) const;
+  // The term (1 x 1, unweighted) for `model`, its points drawn from rng.
+  ad::Var<float> loss(const NeusModel& model, Random& rng) const;
 
  private:
-  Tensorf anchor_points(const std::function<std::uint64_t()>& next) const;
-  Tensorf free_points(const std::function<std::uint64_t()>& next) const;
+  Tensorf anchor_points(Random& rng) const;
+  Tensorf free_points(Random& rng) const;
 
   std::vector<Eigen::Index> anchors_;
   Tensorf source_V_, source_normals_;
