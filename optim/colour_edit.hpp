@@ -7,16 +7,23 @@
 // augmentation: on a sphere of radius aug_radius around the painted vertices' centre, at least
 // aug_min_distance from the origin, i.e. outside the unit sphere that bounds the object). Each step draws
 // `batch` pairs of which at least `edited_fraction` belong to painted vertices (vertex augmentation) and
-// minimises
-//   loss_weight * mean((rendered colour - target colour)^2)      (paper: weight 0.2, L2, Adam 1e-3)
+// minimises, with loss = Pair (mneu's default),
+//   loss_weight * mean over the pairs of (rendered colour - target colour)^2   (weight 0.2, Adam 1e-3)
 // with target colour = the painted vertex colour on painted pairs, and on the others the source model's
-// own render of that pair (keep_unpainted_renders; the paper uses the vertex colour there too).
+// own render of that pair (keep_unpainted_renders; the paper uses the vertex colour there too); or, with
+// loss = Vertex (the paper's L2 on vertex colours), draws vertices (at least edited_fraction of the
+// batch's pairs from painted ones) and their supervising pairs, up to `batch` pairs, and minimises
+//   loss_weight * mean over the vertices of (mean of its rendered pairs - target colour)^2
+// with the target of an unpainted vertex its colour or (keep_unpainted_renders) the mean of the source
+// model's renders of its pairs. painted flags: 0 unpainted, 1 painted, 2 painted new geometry (an added
+// or reshaped part: reported apart as well).
 // on the frozen-density fast path (field/frozen_density.hpp): the rays of all pairs are cached once
 // (samples with weight < min_weight dropped) and only the colour network runs per step.
 // The errors of the report are measured with the full renderer (render_rays), not the cache.
 // One step at a time: optim/colour_editor.hpp.
 #include <cstdint>
 #include <functional>
+#include <string>
 #include <vector>
 
 #include <mneu/field/camera.hpp>
@@ -26,7 +33,12 @@
 
 namespace mneu::optim {
 
+enum class ColourLoss { Pair, Vertex };
+const char* to_string(ColourLoss l);              // "pair", "vertex"
+ColourLoss colour_loss(const std::string& name);  // the inverse; Error on anything else
+
 struct ColourEditOptions {
+  ColourLoss loss = ColourLoss::Pair;
   int iters = 1000;              // not given by the paper; chosen so that painted vertices converge (README)
   int batch = 1024;              // pairs per step
   double lr = 1e-3;              // paper: Adam, fixed 1e-3
@@ -61,6 +73,9 @@ struct ColourEditReport {
   double unpainted_error_before = 0, unpainted_error_after = 0;
   // The same per (vertex, camera) pair instead of per vertex.
   double painted_pair_error_before = 0, painted_pair_error_after = 0;
+  // The same per vertex over the vertices of new geometry (flag 2) alone.
+  double new_geometry_error_before = 0, new_geometry_error_after = 0;
+  std::int64_t new_geometry_vertices_seen = 0;
   std::int64_t supervised_pairs = 0;  // pairs cached and trained on (<= max_pairs)
   std::int64_t pairs = 0, painted_pairs = 0, painted_vertices_seen = 0, cameras = 0;
   std::int64_t cached_samples = 0, total_samples = 0;  // frozen-density cache: kept / before pruning

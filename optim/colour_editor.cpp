@@ -24,11 +24,12 @@ constexpr std::uint64_t kCameraStage = random_stage("augmentation cameras");
 constexpr std::uint64_t kBatchStage = random_stage("colour batch");
 
 struct Errors {
-  double painted = 0, unpainted = 0, painted_pair = 0;
-  std::int64_t painted_seen = 0;
+  double painted = 0, unpainted = 0, painted_pair = 0, added = 0;
+  std::int64_t painted_seen = 0, added_seen = 0;
 };
 
-// Errors of pair colours `rgb` against the target: per pair and per vertex (mean over its pairs).
+// Errors of pair colours `rgb` against the target: per pair and per vertex (mean over its pairs), over
+// the painted (flag 1 or 2), unpainted (0) and added (2) vertices.
 Errors errors(const Tensorf& rgb, const std::vector<Index>& vertex, const Mesh& target,
               const std::vector<std::uint8_t>& painted) {
   const Index nv = target.V.rows();
@@ -43,16 +44,19 @@ Errors errors(const Tensorf& rgb, const std::vector<Index>& vertex, const Mesh& 
   }
   Errors e;
   e.painted_pair = np > 0 ? sp / np : 0;
-  double a = 0, b = 0, na = 0, nb = 0;
+  double sum_err[3] = {0, 0, 0}, count[3] = {0, 0, 0};  // unpainted, painted, added
   for (Index i = 0; i < nv; ++i) {
     if (n[std::size_t(i)] == 0) continue;
     const double err = (sum.row(i) / float(n[std::size_t(i)]) - target.C.row(i).head<3>()).cwiseAbs().mean();
-    if (painted[std::size_t(i)]) a += err, na += 1;
-    else b += err, nb += 1;
+    const int f = painted[std::size_t(i)];
+    sum_err[f != 0] += err, count[f != 0] += 1;
+    if (f == 2) sum_err[2] += err, count[2] += 1;
   }
-  e.painted = na > 0 ? a / na : 0;
-  e.unpainted = nb > 0 ? b / nb : 0;
-  e.painted_seen = std::int64_t(na);
+  e.unpainted = count[0] > 0 ? sum_err[0] / count[0] : 0;
+  e.painted = count[1] > 0 ? sum_err[1] / count[1] : 0;
+  e.added = count[2] > 0 ? sum_err[2] / count[2] : 0;
+  e.painted_seen = std::int64_t(count[1]);
+  e.added_seen = std::int64_t(count[2]);
   return e;
 }
 
@@ -105,6 +109,14 @@ std::vector<Index> select_pairs(const std::vector<Index>& vertex, const std::vec
 
 }  // namespace
 
+const char* to_string(ColourLoss l) { return l == ColourLoss::Pair ? "pair" : "vertex"; }
+
+ColourLoss colour_loss(const std::string& name) {
+  if (name == "pair") return ColourLoss::Pair;
+  if (name == "vertex") return ColourLoss::Vertex;
+  throw Error("colour loss", name, "unknown (expected pair or vertex)");
+}
+
 std::vector<Camera> augmentation_cameras(const Eigen::Vector3d& centre, int n, double radius, double min_distance,
                                          int width, int height, std::uint64_t seed) {
   std::vector<Camera> cams;
@@ -133,6 +145,10 @@ struct ColourEditor::Impl {
   std::vector<Index> edited, other;  // supervising pairs of painted / other vertices
   FrozenRays fr;
   Tensorf target_rgb;              // per supervising pair
+  // The vertex loss: the supervising pairs of each target vertex (CSR), the vertices with some (painted
+  // ones apart) and the target colour of each vertex.
+  std::vector<Index> first, pairs_by_vertex, seen_vertices, painted_vertices;
+  Tensorf vertex_rgb;
   ColourEditReport rep;
   std::vector<ad::Var<float>> params;
   std::optional<TrainOnly> only;
@@ -173,7 +189,25 @@ struct ColourEditor::Impl {
     rep.painted_error_before = before.painted;
     rep.unpainted_error_before = before.unpainted;
     rep.painted_pair_error_before = before.painted_pair;
+    rep.new_geometry_error_before = before.added;
     rep.painted_vertices_seen = before.painted_seen;
+    rep.new_geometry_vertices_seen = before.added_seen;
+  }
+
+  // The supervising pairs grouped by vertex, for the vertex loss.
+  void group_by_vertex() {
+    const Index nv = target.V.rows();
+    first.assign(std::size_t(nv) + 1, 0);
+    for (const Index v : sel_vertex) ++first[std::size_t(v) + 1];
+    for (Index v = 0; v < nv; ++v) first[std::size_t(v) + 1] += first[std::size_t(v)];
+    pairs_by_vertex.resize(sel_vertex.size());
+    std::vector<Index> fill(first.begin(), first.end() - 1);
+    for (std::size_t k = 0; k < sel_vertex.size(); ++k) pairs_by_vertex[std::size_t(fill[std::size_t(sel_vertex[k])]++)] = Index(k);
+    for (Index v = 0; v < nv; ++v)
+      if (first[std::size_t(v) + 1] > first[std::size_t(v)]) {
+        seen_vertices.push_back(v);
+        if (painted[std::size_t(v)]) painted_vertices.push_back(v);
+      }
   }
 
   // The target colour of each supervising pair: the painted vertex colour; on the others the vertex
@@ -183,13 +217,48 @@ struct ColourEditor::Impl {
   void set_targets() {
     target_rgb.resize(Index(sel_vertex.size()), 3);
     for (std::size_t k = 0; k < sel_vertex.size(); ++k) target_rgb.row(Index(k)) = target.C.row(sel_vertex[k]).head<3>();
-    if (!opt.keep_unpainted_renders || other.empty()) return;
-    const Tensorf own = frozen_colour_infer(model, fr);
-    for (const Index k : other) target_rgb.row(k) = own.row(k);
+    if (opt.keep_unpainted_renders && !other.empty()) {
+      const Tensorf own = frozen_colour_infer(model, fr);
+      for (const Index k : other) target_rgb.row(k) = own.row(k);
+    }
+    // Per vertex: the mean of its pairs' targets (the vertex colour, or the mean of the model's renders).
+    vertex_rgb = Tensorf::Zero(target.V.rows(), 3);
+    for (const Index v : seen_vertices) {
+      for (Index j = first[std::size_t(v)]; j < first[std::size_t(v) + 1]; ++j)
+        vertex_rgb.row(v) += target_rgb.row(pairs_by_vertex[std::size_t(j)]);
+      vertex_rgb.row(v) /= float(first[std::size_t(v) + 1] - first[std::size_t(v)]);
+    }
   }
 
   // The pairs of iteration it: the first n_edit draws from the painted pairs, the rest from all pairs (so
   // painted pairs make up at least edited_fraction of the batch, more where they are common).
+  // The vertex loss's batch of iteration it: vertices and all their supervising pairs, the first
+  // edited_fraction of the pairs from painted vertices, up to `batch` pairs. slot: each pair's vertex
+  // draw; tc: each draw's target; inv: 1 / its pair count.
+  std::vector<Index> draw_vertices(std::vector<Index>& slot, Tensorf& tc, Tensorf& inv) const {
+    Random rng(opt.seed, kBatchStage, std::uint64_t(it));
+    const std::size_t n_edit = painted_vertices.empty() ? 0 : std::size_t(std::ceil(opt.edited_fraction * float(opt.batch)));
+    std::vector<Index> ids, drawn;
+    slot.clear();
+    while (ids.size() < std::size_t(opt.batch)) {
+      const bool from_painted = !painted_vertices.empty() && (ids.size() < n_edit || painted_vertices.size() == seen_vertices.size());
+      const auto& from = from_painted ? painted_vertices : seen_vertices;
+      const Index v = from[std::size_t(rng.below(from.size()))];
+      for (Index j = first[std::size_t(v)]; j < first[std::size_t(v) + 1]; ++j) {
+        ids.push_back(pairs_by_vertex[std::size_t(j)]);
+        slot.push_back(Index(drawn.size()));
+      }
+      drawn.push_back(v);
+    }
+    tc.resize(Index(drawn.size()), 3);
+    inv.resize(Index(drawn.size()), 3);
+    for (std::size_t d = 0; d < drawn.size(); ++d) {
+      tc.row(Index(d)) = vertex_rgb.row(drawn[d]);
+      inv.row(Index(d)).setConstant(1.f / float(first[std::size_t(drawn[d]) + 1] - first[std::size_t(drawn[d])]));
+    }
+    return ids;
+  }
+
   std::vector<Index> draw(Tensorf& tc) const {
     const int n_edit = edited.empty() ? 0 : std::max(int(std::ceil(opt.edited_fraction * float(opt.batch))), 1);
     std::vector<Index> ids(std::size_t(opt.batch));
@@ -210,6 +279,7 @@ ColourEditor::ColourEditor(NeusModel& model, const Mesh& target, const std::vect
   check_inputs(target, painted, opt);
   impl_ = std::make_unique<Impl>(model, target, painted, opt);
   impl_->build(edit_cameras(target, painted, cameras, opt));
+  impl_->group_by_vertex();
   impl_->set_targets();
   impl_->params = model.group(NeusModel::kColor);
   impl_->only.emplace(model, NeusModel::kColor);
@@ -223,14 +293,18 @@ ColourStep ColourEditor::step(bool update) {
   Impl& s = *impl_;
   ColourStep st;
   st.iter = s.it;
-  Tensorf tc;
-  st.batch = s.draw(tc);
+  Tensorf tc, inv;
+  std::vector<Index> slot;
+  const bool per_vertex = s.opt.loss == ColourLoss::Vertex;
+  st.batch = per_vertex ? s.draw_vertices(slot, tc, inv) : s.draw(tc);
   s.adam->zero_grad();
   // The loss on a detached copy of the rendered colours gives dL/drgb; backward from the render with
   // that seed gives the parameters' gradients (the chain rule split in two, as the geometry step does).
   const Var<float> rgb = frozen_colour(s.model, s.fr, st.batch);
   const Var<float> R = param(Tensorf(rgb.value()), "colours");
-  const Var<float> loss = scale(mean(square(sub(R, constant(tc)))), s.opt.loss_weight);
+  // Per vertex: the mean of its pairs' colours (scatter the pairs onto their draws, times 1 / count).
+  const Var<float> C = per_vertex ? mul(scatter_add_rows(R, slot, tc.rows()), constant(inv)) : R;
+  const Var<float> loss = scale(mean(square(sub(C, constant(tc)))), s.opt.loss_weight);
   st.loss = loss.item();
   if (!std::isfinite(st.loss))
     throw Error("colour edit: the loss became " + std::string(std::isnan(st.loss) ? "NaN" : "Inf") + " at iteration " +
@@ -259,6 +333,7 @@ ColourEditReport ColourEditor::finish() {
   s.rep.painted_error_after = after.painted;
   s.rep.unpainted_error_after = after.unpainted;
   s.rep.painted_pair_error_after = after.painted_pair;
+  s.rep.new_geometry_error_after = after.added;
   return s.rep;
 }
 

@@ -1,9 +1,13 @@
 #include <mneu/optim/edit.hpp>
 
 #include <algorithm>
+#include <cstdio>
 
 #include <mneu/core/error.hpp>
 #include <mneu/core/sysinfo.hpp>
+#include <mneu/extract/extract.hpp>
+#include <mneu/mesh/marching_tets.hpp>
+#include <mneu/optim/geometry_editor.hpp>
 
 namespace mneu::optim {
 
@@ -54,7 +58,88 @@ EditDiff match(const Mesh& source, const Mesh& target, const EditOptions& opt, E
   return diff;
 }
 
+// Edited target vertices outside the unit sphere of a model with a background NeRF: that network
+// renders the space there, so the edit would not show. A warning, or with opt.strict an Error.
+void check_visible(const NeusModel& model, const Mesh& target, const EditDiff& diff, const EditOptions& opt,
+                   const EditCallbacks& cb) {
+  if (!model.config().nerf.enabled) return;
+  std::int64_t n = 0, edited = 0;
+  double r_max = 0;
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (Eigen::Index i = 0; i < target.V.rows(); ++i) {
+    const bool changed = diff.target[std::size_t(i)] != TargetLabel::Unchanged || diff.painted[std::size_t(i)] ||
+                         (!opt.painted.empty() && opt.painted[std::size_t(i)]);
+    if (!changed) continue;
+    ++edited;
+    const double r = target.V.row(i).cast<double>().norm();
+    if (r <= 1.0) continue;
+    ++n;
+    r_max = std::max(r_max, r);
+    c += target.V.row(i).cast<double>().transpose();
+  }
+  if (n == 0) return;
+  c /= double(n);
+  char m[400];
+  std::snprintf(m, sizeof m,
+                "%lld of %lld edited target vertices lie outside the unit sphere (NeuS space: up to radius %.3g, around "
+                "(%.3g, %.3g, %.3g)); this model has a background NeRF, which renders everything outside the sphere, so "
+                "the edit will not show there",
+                (long long)n, (long long)edited, r_max, c.x(), c.y(), c.z());
+  if (opt.strict) throw Error("target mesh", std::to_string(n) + " vertices", std::string(m) + " (strict)");
+  if (cb.warning) cb.warning(m);
+}
+
+// Per target vertex: 2 new geometry (moved or added: an added part, a reshaped one; its colours are
+// targets too once the geometry stage made it), 1 painted (its colour changed), 0 otherwise.
+std::vector<std::uint8_t> target_flags(const EditDiff& diff, const EditOptions& opt, bool new_geometry) {
+  std::vector<std::uint8_t> f = opt.painted.empty() ? diff.painted : opt.painted;
+  for (std::size_t i = 0; i < f.size(); ++i) {
+    f[i] = f[i] ? 1 : 0;
+    if (new_geometry && diff.target[i] != TargetLabel::Unchanged) f[i] = 2;
+  }
+  return f;
+}
+
+// The colour stage's mesh after a geometry stage (the paper's two steps: the colours go onto the edited
+// field's surface): the field's mesh on the finest octree grid, each vertex with the target's colour at
+// its closest point there and the flag of the nearest corner of that target face (0 where the field's
+// surface stayed farther than two finest cells from the target).
+Mesh edited_field_mesh(const NeusModel& model, const Mesh& source, const Mesh& target,
+                       const std::vector<std::uint8_t>& tflags, const GeometryEditOptions& go,
+                       std::vector<std::uint8_t>& flags) {
+  const EditGrid g = edit_grid(source, target, go.depths.back(), go);
+  const std::vector<float> values = evaluate_nodes(model, g.tm.nodes);
+  const MarchingTetsResult r = marching_tets(g.tm, values.data(), 0.f);
+  if (r.F.rows() == 0) throw Error("edit: the edited field has no surface for the colour stage");
+  Mesh m;
+  m.V = r.V;
+  m.F = r.F;
+  m.C.resize(m.V.rows(), 4);
+  flags.assign(std::size_t(m.V.rows()), 0);
+  const std::vector<SurfacePoint> cp = closest_surface_points(target, m.V);
+  const float far2 = 4 * g.cell * g.cell;
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i) {
+    const SurfacePoint& s = cp[std::size_t(i)];
+    m.C.row(i).setZero();
+    int corner = 0;
+    for (int k = 0; k < 3; ++k) {
+      m.C.row(i) += s.bary[k] * target.C.row(target.F(s.face, k));
+      if (s.bary[k] > s.bary[corner]) corner = k;
+    }
+    m.C(i, 3) = 1;
+    if (s.d2 <= far2) flags[std::size_t(i)] = tflags[std::size_t(target.F(s.face, corner))];
+  }
+  return m;
+}
+
 }  // namespace
+
+void paper_choices(EditOptions& opt) {
+  opt.geometry.preserve_weight = 0;
+  opt.geometry.refresh_every = 1;
+  opt.colour.loss = ColourLoss::Vertex;
+  opt.colour.keep_unpainted_renders = false;
+}
 
 EditReport edit(NeusModel& model, const Mesh& source, const Mesh& target, const EditOptions& opt, const EditCallbacks& cb) {
   const double t0 = now_seconds();
@@ -64,6 +149,7 @@ EditReport edit(NeusModel& model, const Mesh& source, const Mesh& target, const 
   rep.geometry_options = opt.geometry;
   rep.colour_options = opt.colour;
   const EditDiff diff = match(source, target, opt, rep, cb);
+  check_visible(model, target, diff, opt, cb);
   auto stage = [&](const char* name) {
     if (cb.stage) cb.stage(name, rep);
   };
@@ -79,7 +165,12 @@ EditReport edit(NeusModel& model, const Mesh& source, const Mesh& target, const 
   if (opt.mode != EditMode::Geometry) {
     const double t = now_seconds();
     const std::vector<Camera> cams = opt.cameras.empty() ? sphere_cameras(32, 2.5, 256, 256, 0.9) : opt.cameras;
-    rep.colour = colour_edit(model, target, opt.painted.empty() ? diff.painted : opt.painted, cams, opt.colour, cb.colour);
+    const bool after_geometry = opt.mode == EditMode::Both;
+    const std::vector<std::uint8_t> tflags = target_flags(diff, opt, after_geometry);
+    std::vector<std::uint8_t> flags = tflags;
+    const Mesh coloured = after_geometry ? edited_field_mesh(model, source, target, tflags, opt.geometry, flags) : target;
+    rep.colour_vertices = coloured.V.rows();
+    rep.colour = colour_edit(model, coloured, flags, cams, opt.colour, cb.colour);
     rep.seconds_colour = now_seconds() - t;
     stage("colour");
   }

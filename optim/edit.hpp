@@ -6,7 +6,11 @@
 //   1. match: what changed between the source mesh and the target (mesh/edit_match.hpp), or the painted
 //      flags and region a scripted edit gives;
 //   2. geometry (mode geometry or both): the SDF network to the target's surface (geometry_edit.hpp);
-//   3. colour (mode color or both): the colour network to the painted colours (colour_edit.hpp);
+//   3. colour (mode color or both): the colour network to the painted colours (colour_edit.hpp); after a
+//      geometry stage (mode both, the paper's two steps) on the edited field's mesh (the finest octree
+//      grid's), its colours and painted flags taken from the target at each vertex's closest point, the
+//      colours of new geometry (moved or added target vertices) included (add-then-paint); on the
+//      target mesh itself otherwise;
 //   4. metrics: preservation PSNR of the source and edited models' renders away from the edit
 //      (metrics.hpp), unless opt.measure_preservation is off.
 // Checks every input before any optimisation; throws Error (the model then partly trained: do not
@@ -47,6 +51,9 @@ struct EditOptions {
   // classify_edit finds) and the edited region's points (M x 3; 0 rows: edit_region_points of the match).
   std::vector<std::uint8_t> painted;
   Tensorf region;
+  // Edited target vertices outside the unit sphere of a model with a background NeRF (rendered by that
+  // network, so the edit would not show): a warning, or with strict an Error before any work.
+  bool strict = false;
 };
 
 struct EditReport {
@@ -55,6 +62,7 @@ struct EditReport {
   std::int64_t unchanged = 0, moved = 0, added = 0, removed = 0, painted = 0;
   std::optional<GeometryEditReport> geometry;
   std::optional<ColourEditReport> colour;
+  std::int64_t colour_vertices = 0;  // of the mesh the colour stage supervised
   std::optional<PreservationReport> preservation;
   // The options the stages ran with (recorded in the JSON).
   GeometryEditOptions geometry_options;
@@ -64,11 +72,13 @@ struct EditReport {
   // The schema (keys present only for the stages that ran):
   //   mode, edit (the summary), diff {unchanged, moved, added, removed, painted};
   //   geometry: chamfer_before, chamfer_after, chamfer_ratio, vertex_chamfer_before, vertex_chamfer_after,
-  //     depths, iters_per_depth, lr, octree_nodes_per_depth, node_evaluations, node_evaluations_fraction,
-  //     missed_sign_changes, preserve_anchors;
+  //     depths, iters_per_depth, lr, preserve_weight, refresh_every, octree_nodes_per_depth, node_evaluations, node_evaluations_fraction,
+  //     missed_sign_changes, preserve_anchors, full_passes, steps, lr_final, step_backs [{depth, iter,
+  //     back_to, reason, lr_before, lr_after}];
   //   colour: painted_error_before, painted_error_after, unpainted_error_before, unpainted_error_after,
   //     painted_pair_error_before, painted_pair_error_after, painted_vertices_seen, colour_pairs,
-  //     supervised_pairs, cameras, color_iters, color_lr;
+  //     supervised_pairs, cameras, color_iters, color_lr, color_loss, unpainted_targets, colour_vertices,
+  //     new_geometry_error_before, new_geometry_error_after, new_geometry_vertices_seen;
   //   preservation: preservation_psnr, preservation_object_psnr, preservation {views, width, height,
   //     radius, margin, pixels_kept, pixels_total, object_pixels_kept, region_points};
   //   with timings (wall time, so not the same from run to run): seconds, geometry_seconds,
@@ -89,6 +99,11 @@ struct EditCallbacks {
   // A warning about the inputs (no change detected, ...), one line.
   std::function<void(const std::string&)> warning;
 };
+
+// The paper's choices where mneu's defaults differ (README, "mneu and the paper"): no preservation term,
+// every octree node evaluated at every step, the colour loss on vertex colours, unpainted vertices held
+// to their vertex colours.
+void paper_choices(EditOptions& opt);
 
 // source, target: valid meshes in NeuS space (the target with colours for a colour stage).
 EditReport edit(NeusModel& model, const Mesh& source, const Mesh& target, const EditOptions& opt,

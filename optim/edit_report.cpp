@@ -19,11 +19,21 @@ void geometry_json(json& j, const GeometryEditReport& g, const GeometryEditOptio
   j["depths"] = o.depths;
   j["iters_per_depth"] = o.iters_per_depth;
   j["lr"] = o.lr;
+  j["preserve_weight"] = o.preserve_weight;
+  j["refresh_every"] = o.refresh_every;
   j["octree_nodes_per_depth"] = g.nodes_per_depth;
   j["node_evaluations"] = g.nodes_evaluated;
   j["node_evaluations_fraction"] = double(g.nodes_evaluated) / double(std::max<std::int64_t>(g.nodes_stepped, 1));
   j["missed_sign_changes"] = g.missed_sign_changes;
   j["preserve_anchors"] = g.preserve_anchors;
+  j["full_passes"] = g.full_passes;
+  j["steps"] = g.steps;
+  j["lr_final"] = g.lr_final;
+  json backs = json::array();
+  for (const StepBack& b : g.step_backs)
+    backs.push_back({{"depth", b.depth}, {"iter", b.iter}, {"back_to", b.back_to}, {"reason", b.reason},
+                     {"lr_before", b.lr_before}, {"lr_after", b.lr_after}});
+  j["step_backs"] = backs;
 }
 
 void colour_json(json& j, const ColourEditReport& c, const ColourEditOptions& o) {
@@ -39,6 +49,11 @@ void colour_json(json& j, const ColourEditReport& c, const ColourEditOptions& o)
   j["cameras"] = c.cameras;
   j["color_iters"] = o.iters;
   j["color_lr"] = o.lr;
+  j["color_loss"] = to_string(o.loss);
+  j["unpainted_targets"] = o.keep_unpainted_renders ? "render" : "vertex";
+  j["new_geometry_error_before"] = c.new_geometry_error_before;
+  j["new_geometry_error_after"] = c.new_geometry_error_after;
+  j["new_geometry_vertices_seen"] = c.new_geometry_vertices_seen;
 }
 
 void preservation_json(json& j, const PreservationReport& p) {
@@ -58,7 +73,10 @@ json EditReport::to_json(bool timings) const {
          {"edit", summary},
          {"diff", {{"unchanged", unchanged}, {"moved", moved}, {"added", added}, {"removed", removed}, {"painted", painted}}}};
   if (geometry) geometry_json(j, *geometry, geometry_options);
-  if (colour) colour_json(j, *colour, colour_options);
+  if (colour) {
+    colour_json(j, *colour, colour_options);
+    j["colour_vertices"] = colour_vertices;
+  }
   if (preservation) preservation_json(j, *preservation);
   if (!timings) return j;
   j["seconds"] = seconds;
@@ -85,6 +103,11 @@ std::string edit_summary_line(const json& r) {
     std::snprintf(b, sizeof b, "%spainted colour error %.3f -> %.3f (unpainted %.3f -> %.3f)", s.empty() ? "" : "; ",
                   num("painted_error_before"), num("painted_error_after"), num("unpainted_error_before"),
                   num("unpainted_error_after"));
+    s += b;
+  }
+  if (r.contains("new_geometry_vertices_seen") && num("new_geometry_vertices_seen") > 0) {
+    std::snprintf(b, sizeof b, "%snew geometry's colour error %.3f -> %.3f", s.empty() ? "" : "; ", num("new_geometry_error_before"),
+                  num("new_geometry_error_after"));
     s += b;
   }
   if (r.contains("preservation_psnr")) {

@@ -7,7 +7,8 @@
 namespace mneu::optim {
 
 // Sec. 3.4: for each octree depth, coarse to fine, iterate {extract the mesh of the field on the octree
-// grid, compare it with the target (Chamfer), update the SDF network}.
+// grid, compare it with the target (Chamfer), update the SDF network}; a step that diverges is undone
+// by the editor's step control and done again with a smaller step.
 GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mesh& target,
                                  const GeometryEditOptions& opt,
                                  const std::function<void(const GeometryEditProgress&)>& progress) {
@@ -17,10 +18,10 @@ GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mes
   const long total = long(opt.depths.size()) * opt.iters_per_depth;
   for (int depth : opt.depths) {
     editor.set_depth(depth);
-    for (int k = 0; k < opt.iters_per_depth; ++k) {
+    while (editor.depth_step() < opt.iters_per_depth) {
       const GeometryStep s = editor.step();
       if (progress)
-        progress({depth, s.iter + 1, total, s.chamfer, s.eikonal, s.preserve, s.nodes, s.evaluated, s.mesh.V.rows()});
+        progress({depth, s.iter + 1, total, s.chamfer, s.eikonal, s.preserve, s.nodes, s.evaluated, s.mesh.V.rows(), s.event});
     }
   }
   editor.check_parameters();

@@ -10,6 +10,7 @@
 // crossing edges only (extract/extract.hpp). One step at a time: optim/geometry_editor.hpp.
 #include <cstdint>
 #include <functional>
+#include <string>
 #include <vector>
 
 #include <mneu/field/model.hpp>
@@ -44,19 +45,31 @@ struct GeometryEditOptions {
   int preserve_points = 4096;
   float preserve_band = 0.02f;
   float preserve_clearance = 0.05f;
-  // Incremental evaluation (DESIGN.md: most nodes keep their sign from step to step). Every
-  // refresh_every-th step of a depth (and its first) evaluates the SDF at every octree node; the steps
-  // between re-evaluate only the active nodes: those within active_band finest cells of the target
-  // samples, those whose last value is within active_band cells of 0, and the nodes of the last step's
-  // crossing edges; the rest keep their last value. Each full pass counts the nodes whose sign it
-  // changed although they were not re-evaluated in the step before (GeometryEditReport::
-  // missed_sign_changes): a surface the partial steps did not see. refresh_every = 1 evaluates every
-  // node at every step (the paper's).
+  // Incremental evaluation (DESIGN.md: most nodes keep their sign from step to step; optim/node_cache.hpp).
+  // Between full passes a step re-evaluates only the active nodes: those within active_band finest cells
+  // of the target samples, those whose last value is within active_band cells of 0, and the nodes of the
+  // last step's crossing edges; the rest keep their last value. A step becomes a full pass when the
+  // field's measured motion (the largest change of the re-evaluated nodes, summed since the last full
+  // pass, and the change at `probes` kept nodes) reaches drift_fraction of the band, or a probe changed
+  // sign (drift_fraction 0 and probes 0: no such guard), and at least every refresh_every-th step.
+  // missed_sign_changes (GeometryEditReport) counts the nodes found with a changed sign although the
+  // step before had not re-evaluated them. refresh_every = 1 evaluates every node at every step (the
+  // paper's).
   int refresh_every = 10;
-  // A Chamfer loss above divergence_factor x the first step's for 5 steps in a row stops the edit with
-  // an Error, as does a field that loses its surface (0: only the latter).
-  float divergence_factor = 20.f;
   float active_band = 3.f;
+  float drift_fraction = 0.5f;
+  int probes = 256;
+  // Step control. A step whose Chamfer loss is above step_back_factor x the lowest of its depth so far
+  // for step_back_patience steps in a row, whose loss is not finite, or whose field lost its surface,
+  // sends the edit back to its last healthy state (the SDF network and Adam's moments at the last step
+  // whose Chamfer was within healthy_factor of that lowest value, or at the depth's start), with the
+  // learning rate times lr_factor; the steps since are done again. Each such step back is reported
+  // (GeometryEditReport::step_backs); after max_step_backs the edit stops with an Error.
+  float step_back_factor = 4.f;
+  int step_back_patience = 2;
+  float healthy_factor = 1.5f;
+  double lr_factor = 0.3;
+  int max_step_backs = 8;
   std::uint64_t seed = 0;
 };
 
@@ -65,6 +78,16 @@ struct GeometryEditProgress {
   long iter = 0, iters = 0;  // over all depths
   float chamfer = 0, eikonal = 0, preserve = 0;
   std::int64_t nodes = 0, evaluated = 0, vertices = 0;  // evaluated: nodes whose SDF this step computed
+  std::string event;  // non-empty when the step control acted at this step: what it did
+};
+
+// One step back of the step control.
+struct StepBack {
+  int depth = 0;
+  long iter = 0;     // the step that diverged (over all depths)
+  long back_to = 0;  // the step the edit went back to
+  std::string reason;
+  double lr_before = 0, lr_after = 0;
 };
 
 struct GeometryEditReport {
@@ -79,6 +102,9 @@ struct GeometryEditReport {
   // Incremental evaluation: node evaluations over all steps, nodes x steps, and sign changes a full pass
   // found at nodes the step before had not re-evaluated.
   std::int64_t nodes_evaluated = 0, nodes_stepped = 0, missed_sign_changes = 0;
+  std::int64_t full_passes = 0, steps = 0;  // steps: all steps taken, those done again included
+  std::vector<StepBack> step_backs;
+  double lr_final = 0;  // the learning rate at the end (lr, times lr_factor per step back)
 };
 
 GeometryEditReport geometry_edit(NeusModel& model, const Mesh& source, const Mesh& target,

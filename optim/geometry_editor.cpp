@@ -17,6 +17,7 @@
 #include <mneu/optim/metrics.hpp>
 #include <mneu/optim/node_cache.hpp>
 #include <mneu/optim/preserve_term.hpp>
+#include <mneu/optim/step_control.hpp>
 #include <mneu/optim/train_only.hpp>
 
 namespace mneu::optim {
@@ -25,12 +26,10 @@ using Eigen::Index;
 
 namespace {
 
-constexpr int kDivergenceSteps = 5;
-
-void check_finite(float v, const char* what, long it) {
-  if (!std::isfinite(v))
-    throw Error(std::string("geometry edit: the ") + what + " loss became " + (std::isnan(v) ? "NaN" : "Inf") +
-                " at iteration " + std::to_string(it) + "; nothing is written");
+std::string fmt(const char* f, double a, double b = 0) {
+  char m[200];
+  std::snprintf(m, sizeof m, f, a, b);
+  return m;
 }
 
 void check_inputs(const Mesh& source, const Mesh& target, const GeometryEditOptions& opt) {
@@ -74,44 +73,30 @@ struct GeometryEditor::Impl {
   std::vector<ad::Var<float>> params;
   TrainOnly only;
   Adam adam;
+  StepControl control;
   PreservationTerm preserve;
   EditGrid finest, current;
   std::optional<NodeCache> cache;
   GeometryEditReport rep;
+  std::int64_t missed_done = 0, full_done = 0;  // of the depths before the current one
   long it = 0;
   int k = 0;  // step within the current depth
-  float first_chamfer = 0;
-  int over = 0;
 
   Impl(NeusModel& m, const Mesh& s, const Mesh& t, const GeometryEditOptions& o)
       : model(m), source(s), target(t), opt(o),
         samples(o.target_samples > 0 ? sample_surface(t, o.target_samples, o.seed + 1) : t.V),
         tree(samples, "target samples"), Q(ad::constant(samples)), params(m.group("sdf.")), only(m, NeusModel::kSdf),
-        adam(params, AdamOptions{.lr = o.lr}), preserve(m, s, t, o) {}
+        adam(params, AdamOptions{.lr = o.lr}),
+        control(params, adam, o.lr,
+                StepControlOptions{o.step_back_factor, o.step_back_patience, o.healthy_factor, o.lr_factor, o.max_step_backs}),
+        preserve(m, s, t, o) {}
 
   // Chamfer_mean(V, samples) and dChamfer/dV of the extracted vertices.
   void chamfer_term(GeometryStep& st) {
     const ad::Var<float> V = ad::param(Tensorf(st.mesh.V), "vertices");
     const ad::Var<float> L = chamfer(V, Q, tree, ChamferReduction::Mean);
     st.chamfer = L.item();
-    check_finite(st.chamfer, "Chamfer", it);
-    st.dV = ad::grad(std::vector<ad::Var<float>>{L}, std::vector<ad::Var<float>>{V})[0].value();
-  }
-
-  // A rise of the Chamfer loss far above its first value that lasts kDivergenceSteps steps (Adam's first
-  // steps may jump and recover) is a divergence: an edit lowers it (seen with a step too large for the
-  // network, e.g. lr 1e-3 on a reference-width network near its initialisation).
-  void check_divergence(float chamfer) {
-    if (it == 0) first_chamfer = chamfer;
-    over = opt.divergence_factor > 0 && chamfer > opt.divergence_factor * first_chamfer ? over + 1 : 0;
-    if (over < kDivergenceSteps) return;
-    char m[320];
-    std::snprintf(m, sizeof m,
-                  "geometry edit: diverging: the Chamfer loss rose from %.3g to %.3g and stayed above %g x its first value "
-                  "for %d steps (iteration %ld; a learning rate too large for this network? try a smaller --lr, e.g. "
-                  "1e-4); nothing is written",
-                  double(first_chamfer), double(chamfer), double(opt.divergence_factor), kDivergenceSteps, it);
-    throw Error(m);
+    if (std::isfinite(st.chamfer)) st.dV = ad::grad(std::vector<ad::Var<float>>{L}, std::vector<ad::Var<float>>{V})[0].value();
   }
 
   // Eikonal at a fixed-size, per-step subset of the target samples, and the preservation term; both
@@ -124,15 +109,34 @@ struct GeometryEditor::Impl {
     const SdfOutput so = model.sdf_forward(constant(P), true);
     const Var<float> eik = eikonal_loss(so.gradient);
     st.eikonal = eik.item();
-    check_finite(st.eikonal, "Eikonal", it);
     Var<float> total = scale(eik, opt.eikonal_weight);
     if (preserve.enabled()) {
       const Var<float> lp = preserve.loss(model, rng);
       st.preserve = lp.item();
-      check_finite(st.preserve, "preservation", it);
       total = add(total, scale(lp, opt.preserve_weight));
     }
     return total;
+  }
+
+  // A failed step: without update an Error; else back to the last healthy state (step control). A
+  // partial pass's stale values are audited first: did its mesh miss a surface?
+  GeometryStep& fail(GeometryStep& st, bool update, const std::string& why) {
+    if (!update) throw Error("geometry edit: " + why + " at iteration " + std::to_string(it));
+    if (!st.full_pass) cache->audit(model);
+    const double lr_before = control.lr();
+    const long from = it;
+    const long to = control.step_back("geometry edit: " + why + " at iteration " + std::to_string(it));
+    k -= int(it - to);
+    it = to;
+    cache->invalidate();
+    rep.step_backs.push_back({st.depth, from, to, why, lr_before, control.lr()});
+    st.event = "step control: " + why + " at iteration " + std::to_string(from) + "; back to iteration " +
+               std::to_string(to) + fmt(" with the learning rate %.3g (was %.3g)", control.lr(), lr_before);
+    return st;
+  }
+
+  std::string rise(float chamfer) const {
+    return fmt("the Chamfer loss rose to %.3g (%.3g x its lowest of this depth)", chamfer, chamfer / control.lowest());
   }
 };
 
@@ -149,11 +153,18 @@ void GeometryEditor::set_depth(int depth) {
   Impl& s = *impl_;
   s.current = depth == s.finest.depth ? s.finest : edit_grid(s.source, s.target, depth, s.opt);
   s.rep.nodes_per_depth.push_back(s.current.stats.nodes);
-  const float band = s.opt.active_band * s.current.cell;
-  if (s.cache) s.rep.missed_sign_changes += s.cache->missed_sign_changes();
-  s.cache.emplace(s.current.tm.nodes, band, s.opt.refresh_every > 1 ? &s.tree : nullptr);
+  if (s.cache) s.missed_done += s.cache->missed_sign_changes(), s.full_done += s.cache->full_passes();
+  NodeCacheOptions co;
+  co.band = s.opt.active_band * s.current.cell;
+  co.refresh_every = s.opt.refresh_every;
+  co.drift_fraction = s.opt.drift_fraction;
+  co.probes = s.opt.probes;
+  s.cache.emplace(s.current.tm.nodes, co, s.opt.refresh_every > 1 ? &s.tree : nullptr);
+  s.control.restart(s.it);
   s.k = 0;
 }
+
+int GeometryEditor::depth_step() const { return impl_->k; }
 
 GeometryStep GeometryEditor::step(bool update) {
   Impl& s = *impl_;
@@ -161,30 +172,32 @@ GeometryStep GeometryEditor::step(bool update) {
   GeometryStep st;
   st.depth = s.current.depth;
   st.iter = s.it;
-  st.full_pass = s.opt.refresh_every <= 1 || s.k % s.opt.refresh_every == 0;
   st.nodes = s.current.stats.nodes;
-  st.evaluated = s.cache->update(s.model, st.full_pass);
+  if (update) s.control.begin(s.it);
+  const NodePass pass = s.cache->update(s.model);
+  st.full_pass = pass.full();
+  st.evaluated = pass.evaluated;
+  if (update) s.rep.nodes_evaluated += st.evaluated, s.rep.nodes_stepped += st.nodes, ++s.rep.steps;
   st.mesh = marching_tets(s.current.tm, s.cache->values().data(), 0.f);
   if (st.mesh.V.rows() == 0) {
     if (s.it == 0) throw Error("geometry edit: the field has no surface inside the octree (depth " + std::to_string(st.depth) + ")");
-    throw Error("geometry edit: diverging: the field lost its surface at iteration " + std::to_string(s.it) +
-                " (a learning rate too large for this network? try a smaller --lr, e.g. 1e-4); nothing is written");
+    return s.fail(st, update, "the field lost its surface");
   }
   s.adam.zero_grad();
   s.chamfer_term(st);
-  if (update) s.check_divergence(st.chamfer);
+  if (!std::isfinite(st.chamfer)) return s.fail(st, update, "the Chamfer loss is not finite");
+  if (update && s.control.diverging(st.chamfer)) return s.fail(st, update, s.rise(st.chamfer));
   const SparseNodeGrad ng = marching_tets_backward(s.current.tm, s.cache->values().data(), 0.f, st.mesh, st.dV);
   s.cache->mark_crossing(ng);
   const Tensorf& nodes = s.current.tm.nodes;
   backprop_nodes(s.model, ng, [&](std::int64_t i) { return Eigen::Vector3f(nodes.row(i).transpose()); });
   ad::backward(s.regularisers(st));
   st.loss = st.chamfer + s.opt.eikonal_weight * st.eikonal + s.opt.preserve_weight * st.preserve;
+  if (!std::isfinite(st.loss)) return s.fail(st, update, "the Eikonal or preservation loss is not finite");
   for (const auto& p : s.params)
     st.grads.push_back(p.grad().defined() ? p.grad().value() : Tensorf(Tensorf::Zero(p.rows(), p.cols())));
   if (!update) return st;
   s.adam.step();
-  s.rep.nodes_evaluated += st.evaluated;
-  s.rep.nodes_stepped += st.nodes;
   ++s.k;
   ++s.it;
   return st;
@@ -204,8 +217,11 @@ std::pair<double, double> GeometryEditor::measure() const {
 }
 
 GeometryEditReport GeometryEditor::report() const {
-  GeometryEditReport r = impl_->rep;
-  if (impl_->cache) r.missed_sign_changes += impl_->cache->missed_sign_changes();  // the current depth's so far
+  const Impl& s = *impl_;
+  GeometryEditReport r = s.rep;
+  r.missed_sign_changes = s.missed_done + (s.cache ? s.cache->missed_sign_changes() : 0);
+  r.full_passes = s.full_done + (s.cache ? s.cache->full_passes() : 0);
+  r.lr_final = s.control.lr();
   return r;
 }
 

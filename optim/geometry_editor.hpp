@@ -13,6 +13,7 @@
 //      terms by the tape; then one Adam update of the SDF network.
 #include <cstdint>
 #include <memory>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -44,6 +45,7 @@ struct GeometryStep {
   float chamfer = 0, eikonal = 0, preserve = 0;   // the terms, unweighted
   float loss = 0;                                 // chamfer + eikonal_weight eikonal + preserve_weight preserve
   bool full_pass = false;                         // every node was evaluated
+  std::string event;                              // the step control went back (what it did), no update
   std::int64_t nodes = 0, evaluated = 0;
   MarchingTetsResult mesh;                        // the extracted mesh (NeuS space)
   Tensorf dV;                                     // dChamfer/dV, #V x 3
@@ -60,11 +62,17 @@ class GeometryEditor {
   GeometryEditor(const GeometryEditor&) = delete;
   GeometryEditor& operator=(const GeometryEditor&) = delete;
 
-  // Moves to the grid of `depth` (a fresh node cache; the first step there is a full pass).
+  // Moves to the grid of `depth` (a fresh node cache; the first step there is a full pass). The state
+  // as it is becomes the step control's healthy state.
   void set_depth(int depth);
-  // One step. update = false computes the same terms and gradients but leaves the network, Adam and
-  // the counters as they were: the next step is this step again (what `mneu grad` shows).
+  // One step. With update, a step that diverges (GeometryEditOptions, step control) puts the network
+  // and Adam back at the last healthy state with a smaller learning rate and returns with `event` set
+  // (depth_step() goes back too); an Error after max_step_backs. update = false computes the same terms
+  // and gradients but leaves the network, Adam and the counters as they were: the next step is this step
+  // again (what `mneu grad` shows); a failure is then an Error.
   GeometryStep step(bool update = true);
+  // Steps done at the current depth (those undone by a step back not counted).
+  int depth_step() const;
   // (surface Chamfer to the target, vertex Chamfer to its samples) of the field's mesh on the finest grid.
   std::pair<double, double> measure() const;
   // The report so far (counters and nodes per depth; Chamfer before/after are the caller's).

@@ -9,41 +9,123 @@ namespace mneu::optim {
 
 using Eigen::Index;
 
-NodeCache::NodeCache(const Tensorf& nodes, float band, const KdTree<float>* target)
-    : nodes_(nodes), band_(band), near_target_(std::size_t(nodes.rows()), 0), crossing_(std::size_t(nodes.rows()), 0),
-      active_(std::size_t(nodes.rows()), 1) {
+const char* to_string(PassKind k) {
+  switch (k) {
+    case PassKind::Partial: return "partial";
+    case PassKind::Scheduled: return "scheduled";
+    case PassKind::Drift: return "drift";
+    case PassKind::Probe: return "probe";
+    case PassKind::Fresh: return "fresh";
+  }
+  return "?";
+}
+
+NodeCache::NodeCache(const Tensorf& nodes, const NodeCacheOptions& opt, const KdTree<float>* target)
+    : nodes_(nodes), opt_(opt), near_target_(std::size_t(nodes.rows()), 0), crossing_(std::size_t(nodes.rows()), 0),
+      evaluated_(std::size_t(nodes.rows()), 1), last_(std::size_t(nodes.rows()), 1) {
   if (!target) return;
   std::vector<Index> idx;
   std::vector<float> d2;
   target->nearest(nodes, idx, d2);
-  for (std::size_t i = 0; i < d2.size(); ++i) near_target_[i] = d2[i] < band * band;
+  for (std::size_t i = 0; i < d2.size(); ++i) near_target_[i] = d2[i] < opt.band * opt.band;
 }
 
-std::int64_t NodeCache::update(const NeusModel& model, bool full) {
-  const std::size_t n = active_.size();
-  if (full || values_.empty()) {
-    std::vector<float> fresh = evaluate_nodes(model, nodes_);
-    for (std::size_t i = 0; i < values_.size(); ++i)
-      if (!active_[i] && ((fresh[i] < 0) != (values_[i] < 0))) ++missed_;
-    values_ = std::move(fresh);
-    std::fill(active_.begin(), active_.end(), char(1));
-    return std::int64_t(n);
-  }
+// Every node (or, rest_only, those this pass has not evaluated yet); the sign changes found at nodes the
+// last pass had not evaluated are missed ones.
+std::int64_t NodeCache::full_pass(const NeusModel& model, bool rest_only) {
+  const std::size_t n = evaluated_.size();
   std::vector<std::int64_t> list;
-  for (std::size_t i = 0; i < n; ++i) {
-    active_[i] = near_target_[i] || crossing_[i] || std::abs(values_[i]) < band_;
-    if (active_[i]) list.push_back(std::int64_t(i));
+  if (rest_only)
+    for (std::size_t i = 0; i < n; ++i)
+      if (!evaluated_[i]) list.push_back(std::int64_t(i));
+  Tensorf P;
+  if (rest_only) {
+    P.resize(Index(list.size()), 3);
+    for (std::size_t j = 0; j < list.size(); ++j) P.row(Index(j)) = nodes_.row(list[j]);
   }
+  const std::vector<float> fresh = evaluate_nodes(model, rest_only ? P : nodes_);
+  const bool count = !values_.empty();
+  values_.resize(n);
+  for (std::size_t j = 0; j < fresh.size(); ++j) {
+    const std::size_t i = rest_only ? std::size_t(list[j]) : j;
+    if (count && !last_[i] && ((fresh[j] < 0) != (values_[i] < 0))) ++missed_;
+    values_[i] = fresh[j];
+  }
+  std::fill(evaluated_.begin(), evaluated_.end(), char(1));
+  drift_ = 0;
+  since_full_ = 0;
+  ++full_passes_;
+  return std::int64_t(fresh.size());
+}
+
+float NodeCache::evaluate(const NeusModel& model, const std::vector<std::int64_t>& list, bool* flipped) {
   Tensorf P(Index(list.size()), 3);
   for (std::size_t j = 0; j < list.size(); ++j) P.row(Index(j)) = nodes_.row(list[j]);
   const std::vector<float> v = evaluate_nodes(model, P);
-  for (std::size_t j = 0; j < list.size(); ++j) values_[std::size_t(list[j])] = v[j];
-  return std::int64_t(list.size());
+  float change = 0;
+  for (std::size_t j = 0; j < list.size(); ++j) {
+    const std::size_t i = std::size_t(list[j]);
+    change = std::max(change, std::abs(v[j] - values_[i]));
+    if ((v[j] < 0) != (values_[i] < 0)) {
+      if (flipped) *flipped = true;
+      if (!last_[i]) ++missed_;
+    }
+    values_[i] = v[j];
+    evaluated_[i] = 1;
+  }
+  return change;
+}
+
+NodePass NodeCache::update(const NeusModel& model) {
+  NodePass pass;
+  ++passes_;
+  if (values_.empty() || opt_.refresh_every <= 1 || since_full_ + 1 >= opt_.refresh_every) {
+    pass.kind = values_.empty() ? PassKind::Fresh : PassKind::Scheduled;
+    last_ = evaluated_;
+    pass.evaluated = full_pass(model, false);
+    return pass;
+  }
+  ++since_full_;
+  const std::size_t n = evaluated_.size();
+  last_.swap(evaluated_);
+  std::vector<std::int64_t> list, kept;
+  for (std::size_t i = 0; i < n; ++i) {
+    const bool active = near_target_[i] || crossing_[i] || std::abs(values_[i]) < opt_.band;
+    (active ? list : kept).push_back(std::int64_t(i));
+  }
+  std::fill(evaluated_.begin(), evaluated_.end(), char(0));
+  drift_ += evaluate(model, list, nullptr);
+  // Probes: every stride-th kept node, from an offset that moves each pass.
+  std::vector<std::int64_t> probes;
+  if (opt_.probes > 0 && !kept.empty()) {
+    const std::size_t stride = std::max<std::size_t>(1, kept.size() / std::size_t(opt_.probes));
+    for (std::size_t j = passes_ % stride; j < kept.size(); j += stride) probes.push_back(kept[j]);
+  }
+  bool flipped = false;
+  const float probe_change = evaluate(model, probes, &flipped);
+  pass.drift = std::max(drift_, probe_change);
+  pass.evaluated = std::int64_t(list.size() + probes.size());
+  if (flipped || (opt_.drift_fraction > 0 && pass.drift >= opt_.drift_fraction * opt_.band)) {
+    pass.kind = flipped ? PassKind::Probe : PassKind::Drift;
+    pass.evaluated += full_pass(model, true);  // the rest of the nodes, before the mesh is extracted
+  }
+  return pass;
 }
 
 void NodeCache::mark_crossing(const SparseNodeGrad& g) {
   std::fill(crossing_.begin(), crossing_.end(), char(0));
   for (std::int64_t i : g.node) crossing_[std::size_t(i)] = 1;
+}
+
+void NodeCache::audit(const NeusModel& model) {
+  last_ = evaluated_;
+  full_pass(model, false);
+}
+
+void NodeCache::invalidate() {
+  values_.clear();
+  std::fill(crossing_.begin(), crossing_.end(), char(0));
+  std::fill(evaluated_.begin(), evaluated_.end(), char(1));
 }
 
 }  // namespace mneu::optim

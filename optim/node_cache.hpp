@@ -4,9 +4,19 @@
 // During a geometry edit most nodes keep their sign from step to step (DESIGN.md). A full pass evaluates
 // the SDF at every node; a partial pass only at the active nodes: those within `band` (NeuS units) of
 // the target samples, those whose last value is within `band` of 0, and the nodes of the last step's
-// crossing edges; the others keep their last value. Each full pass counts the nodes whose sign it
-// changed although the step before had not re-evaluated them (missed_sign_changes): a surface the
-// partial passes did not see.
+// crossing edges; the others keep their last value, which is at least `band` away from 0.
+//
+// A kept value can only have changed sign if the field moved by `band` there since it was computed. So
+// a partial pass measures how far the field moves: the largest change of its re-evaluated nodes, summed
+// over the partial passes since the last full pass (the drift), and the change of a few kept nodes
+// evaluated as probes (a different stride of them each pass). When the drift or a probe's change
+// reaches drift_fraction x band, or a probe changed sign, the pass becomes a full pass at once, before
+// the mesh is extracted: on a fast-moving field (a network near its initialisation, a large step) full
+// passes come as often as the motion needs, on a slow one every refresh_every-th pass at most.
+// missed_sign_changes counts the nodes found with a changed sign (by any pass) that the pass before had
+// not re-evaluated: the mesh of that pass used a stale sign there, and may have had a surface too many or
+// too few (a node re-evaluated because a crossing edge made it active counts too; a lower bound: a node
+// may change sign and back between two evaluations).
 #include <cstdint>
 #include <vector>
 
@@ -17,27 +27,58 @@
 
 namespace mneu::optim {
 
+struct NodeCacheOptions {
+  float band = 0;              // NeuS units
+  int refresh_every = 10;      // a full pass at least every refresh_every passes (1: every pass)
+  float drift_fraction = 0.5f; // a full pass once the measured motion reaches this fraction of the band (0: never)
+  int probes = 256;            // kept nodes evaluated per partial pass as probes of the motion (0: none)
+};
+
+enum class PassKind : std::uint8_t { Partial, Scheduled, Drift, Probe, Fresh };
+const char* to_string(PassKind k);  // "partial", "scheduled", "drift", "probe", "fresh"
+
+struct NodePass {
+  PassKind kind = PassKind::Partial;
+  std::int64_t evaluated = 0;
+  float drift = 0;  // the measured motion when the pass was decided (NeuS units)
+  bool full() const { return kind != PassKind::Partial; }
+};
+
 class NodeCache {
  public:
   // nodes: #N x 3 (NeuS space), kept by reference (it must outlive the cache). target: the target
   // samples, or nullptr when only full passes will run (then no node counts as near the target).
-  NodeCache(const Tensorf& nodes, float band, const KdTree<float>* target);
+  NodeCache(const Tensorf& nodes, const NodeCacheOptions& opt, const KdTree<float>* target);
 
-  // Evaluates the SDF at every node (full) or at the active ones; returns how many it evaluated.
-  std::int64_t update(const NeusModel& model, bool full);
+  // The values for the network as it is now: a full or a partial pass (see above).
+  NodePass update(const NeusModel& model);
   // The nodes of the crossing edges of the mesh extracted from values(): active in the next pass.
   void mark_crossing(const SparseNodeGrad& g);
+  // A full pass for the network as it is, counting the sign changes at the nodes the last pass had not
+  // evaluated: whether that pass's mesh missed a surface (before the network is put back, invalidate()).
+  void audit(const NeusModel& model);
+  // Forget every value (the network was put back to an earlier state): the next pass is a fresh full one.
+  void invalidate();
 
   const std::vector<float>& values() const { return values_; }
-  std::int64_t size() const { return std::int64_t(active_.size()); }
+  std::int64_t size() const { return std::int64_t(evaluated_.size()); }
   std::int64_t missed_sign_changes() const { return missed_; }
+  std::int64_t full_passes() const { return full_passes_; }
 
  private:
+  std::int64_t full_pass(const NeusModel& model, bool rest_only);
+  // Evaluates the nodes of `list`; returns the largest change of their values.
+  float evaluate(const NeusModel& model, const std::vector<std::int64_t>& list, bool* flipped);
+
   const Tensorf& nodes_;
-  float band_;
-  std::vector<char> near_target_, crossing_, active_;
+  NodeCacheOptions opt_;
+  std::vector<char> near_target_, crossing_;
+  std::vector<char> evaluated_, last_;  // evaluated by this pass, by the pass before
   std::vector<float> values_;
-  std::int64_t missed_ = 0;
+  float drift_ = 0;
+  int since_full_ = 0;
+  std::uint64_t passes_ = 0;
+  std::int64_t missed_ = 0, full_passes_ = 0;
 };
 
 }  // namespace mneu::optim

@@ -5,6 +5,7 @@
 #include <mneu/extract/extract.hpp>
 #include <mneu/optim/colour_edit.hpp>
 #include <mneu/optim/colour_editor.hpp>
+#include <mneu/mesh/edit_match.hpp>
 #include <mneu/autodiff/var.hpp>
 #include <mneu/field/render.hpp>
 
@@ -167,6 +168,73 @@ TEST_CASE("a dry colour step changes nothing: the next step is the same step, wi
   CHECK(real.d_rgb.rows() == o.batch);
   CHECK(real.d_rgb.allFinite());
   CHECK(real.d_rgb.cwiseAbs().maxCoeff() > 0);
+}
+
+namespace {
+// A model with a density as sharp as a trained one's, its surface mesh coloured by extraction, and the
+// painted flags of `target` against it (classify_edit at colour tolerance tol).
+struct Recolour {
+  NeusModel model{ModelConfig::small(), 2};
+  Mesh source;
+  RenderOptions ro = test_render();
+  std::vector<Camera> cams = sphere_cameras(8, 2.5, 48, 48, 0.9);
+  Recolour() {
+    ad::Var<float> v = model.params().at("variance");
+    v.mutable_value().setConstant(0.5f);
+    source = model_surface(model);
+    source.C = colour_extraction(model, source.V, vertex_normals(source), cams, {.render = ro}).C;
+  }
+  optim::ColourEditReport edit(const Mesh& target, double tol, optim::ColourLoss loss = optim::ColourLoss::Pair) {
+    const EditDiff d = classify_edit(source, target, EditMatchOptions{.color_tol = tol});
+    optim::ColourEditOptions o;
+    o.iters = kCiColourIters;
+    o.batch = 256;
+    o.render = ro;
+    o.loss = loss;
+    return optim::colour_edit(model, target, d.painted, cams, o);
+  }
+};
+}  // namespace
+
+TEST_CASE("a global recolour (every vertex 0.8 x as bright) reaches 0.03 mean error on every vertex") {
+  Recolour r;
+  Mesh target = r.source;
+  target.C.leftCols<3>() *= 0.8f;
+  const auto rep = r.edit(target, 0.01);
+  MESSAGE("painted error " << rep.painted_error_before << " -> " << rep.painted_error_after << " on "
+                           << rep.painted_vertices_seen << " vertices, unpainted " << rep.unpainted_error_after);
+  CHECK(rep.painted_vertices_seen > 0);
+  CHECK(rep.painted_error_before > 0.05);
+  CHECK(rep.painted_error_after <= 0.03);
+}
+
+TEST_CASE("a subtle recolour (0.02 per channel on a cap) lands within 0.03 while the rest holds") {
+  Recolour r;
+  Mesh target = r.source;
+  for (Eigen::Index i = 0; i < target.V.rows(); ++i)
+    if (target.V(i, 2) > 0.25f) target.C.row(i).head<3>() = (target.C.row(i).head<3>().array() + 0.02f).min(1.f).matrix();
+  // At the default tolerance (0.05) nothing reads as painted; at 0.01 the cap does.
+  CHECK(classify_edit(r.source, target).n_painted == 0);
+  const auto rep = r.edit(target, 0.01);
+  MESSAGE("painted error " << rep.painted_error_before << " -> " << rep.painted_error_after << " on "
+                           << rep.painted_vertices_seen << " vertices, unpainted " << rep.unpainted_error_before << " -> "
+                           << rep.unpainted_error_after);
+  CHECK(rep.painted_vertices_seen > 0);
+  CHECK(rep.painted_error_after <= 0.03);
+  CHECK(rep.painted_error_after < 0.6 * rep.painted_error_before);  // the colours moved, not only stayed near
+  CHECK(rep.unpainted_error_after <= rep.unpainted_error_before + 0.01);
+}
+
+TEST_CASE("the paper's colour loss on vertex colours paints the field too") {
+  Recolour r;
+  Mesh target = r.source;
+  for (Eigen::Index i = 0; i < target.V.rows(); ++i)
+    if (target.V(i, 2) > 0.25f) target.C.row(i) << 0.9f, 0.1f, 0.1f, 1.f;
+  const auto rep = r.edit(target, 0.05, optim::ColourLoss::Vertex);
+  MESSAGE("per-vertex loss: painted error " << rep.painted_error_before << " -> " << rep.painted_error_after
+                                            << ", unpainted " << rep.unpainted_error_after);
+  CHECK(rep.painted_error_before > 0.2);
+  CHECK(rep.painted_error_after < 0.05);
 }
 
 }  // namespace test_colour_edit

@@ -7,7 +7,9 @@
 #include <mneu/field/camera.hpp>
 #include <mneu/mesh/grid.hpp>
 #include <mneu/mesh/marching_tets.hpp>
+#include <mneu/extract/colour_extraction.hpp>
 #include <mneu/optim/edit.hpp>
+#include <mneu/optim/scripted_edits.hpp>
 
 namespace test_edit {  // each test file in its own namespace: the suites are unity builds
 
@@ -124,6 +126,90 @@ TEST_CASE("edit_summary_line reads the report's schema") {
   CHECK(optim::edit_summary_line(r) ==
         "surface Chamfer 2.000e-03 -> 1.000e-04 (20.0x); preservation 41.2 dB (object pixels 35.0 dB)");
   CHECK(optim::edit_summary_line(nlohmann::json::object()).empty());
+}
+
+TEST_CASE("an edited vertex outside the unit sphere of a model with a background NeRF warns, and --strict refuses") {
+  ModelConfig cfg = ModelConfig::small();
+  cfg.nerf.enabled = true;
+  NeusModel model(cfg, 1);
+  const Mesh source = model_surface(model);
+  Mesh target = source;
+  Eigen::Index moved = 0;
+  for (Eigen::Index i = 0; i < target.V.rows(); ++i)
+    if (target.V(i, 0) > 0.2f && target.V(i, 1) > 0.2f && target.V(i, 2) > 0.2f)  // out to radius 1.05, inside the box
+      target.V.row(i) *= 1.05f / target.V.row(i).norm(), ++moved;
+  REQUIRE(moved > 0);
+  optim::EditOptions eo = small_edit(optim::EditMode::Geometry);
+  eo.geometry.iters_per_depth = 1;
+  eo.measure_preservation = false;
+  std::vector<std::string> warnings;
+  optim::EditCallbacks cb;
+  cb.warning = [&](const std::string& w) { warnings.push_back(w); };
+  optim::edit(model, source, target, eo, cb);
+  bool named = false;
+  for (const auto& w : warnings) named = named || (w.find("outside the unit sphere") != std::string::npos &&
+                                                   w.find(std::to_string(moved) + " of ") != std::string::npos);
+  CHECK(named);
+  eo.strict = true;
+  NeusModel m2(cfg, 1);
+  const Tensorf before = m2.params().at("sdf.lin0.weight_v").value();
+  CHECK_THROWS_WITH(optim::edit(m2, source, target, eo), doctest::Contains("outside the unit sphere"));
+  CHECK((m2.params().at("sdf.lin0.weight_v").value().array() == before.array()).all());
+  // Without a background network nothing renders that space differently: no warning.
+  NeusModel plain(ModelConfig::small(), 1);
+  warnings.clear();
+  eo.strict = false;
+  optim::edit(plain, source, target, eo, cb);
+  for (const auto& w : warnings) CHECK(w.find("outside the unit sphere") == std::string::npos);
+}
+
+TEST_CASE("add-then-paint: a red sphere added to the built-in scene renders red") {
+  // The shipped model of the scene, its mesh, the scripted add (a sphere coloured add_rgb), edited in
+  // both stages: the geometry, then the colours on the edited field's mesh, where the added part's
+  // vertices (new geometry: moved or added target vertices, flag 2) are colour targets.
+  const NeusModel base = load_model(std::string(MNEU_TEST_DATA) + "/models/scene_small.safetensors");
+  const RegularGrid g = make_grid(40, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const auto values = evaluate_grid(base, g);
+  const auto mt = marching_tets(g, values.data(), 0.f);
+  Mesh src;
+  src.V = mt.V;
+  src.F = mt.F;
+  RenderOptions ro;
+  ro.n_samples = 24;
+  ro.n_importance = 24;
+  ro.up_sample_steps = 2;
+  const auto cams = sphere_cameras(8, 2.5, 64, 64, 0.9);
+  src.C = colour_extraction(base, src.V, vertex_normals(src), cams, {.render = ro}).C;
+  const optim::ScriptedEdit e = optim::make_scripted_edit(src, optim::ScriptedEditKind::Add);
+  NeusModel model = base.clone();
+  optim::EditOptions eo;
+  eo.mode = optim::EditMode::Both;
+  eo.region = e.region;
+  eo.geometry.depths = {6};
+  eo.geometry.iters_per_depth = 60;
+  eo.geometry.lr = 3e-3;
+  eo.geometry.target_samples = 20000;
+  eo.geometry.eikonal_points = 1024;
+  eo.colour.iters = 300;
+  eo.colour.batch = 512;
+  eo.colour.lr = 3e-3;
+  eo.colour.aug_cameras = 12;
+  eo.colour.render = ro;
+  eo.colour.max_pairs = 30000;
+  eo.cameras = cams;
+  eo.measure_preservation = false;
+  const optim::EditReport rep = optim::edit(model, src, e.target, eo);
+  REQUIRE(rep.geometry);
+  REQUIRE(rep.colour);
+  const auto& c = *rep.colour;
+  MESSAGE("surface Chamfer " << rep.geometry->chamfer_before << " -> " << rep.geometry->chamfer_after << "; added part ("
+                             << c.new_geometry_vertices_seen << " vertices of " << rep.colour_vertices
+                             << ") colour error in renders " << c.new_geometry_error_before << " -> " << c.new_geometry_error_after
+                             << ", unpainted " << c.unpainted_error_before << " -> " << c.unpainted_error_after);
+  CHECK(rep.geometry->chamfer_after < rep.geometry->chamfer_before);  // (coarse depths: the cut is not the point)
+  CHECK(c.new_geometry_vertices_seen > 20);
+  CHECK(c.new_geometry_error_before > 0.1);  // the network's own colour there is not the target's red
+  CHECK(c.new_geometry_error_after <= 0.05);  // the figure
 }
 
 }  // namespace test_edit

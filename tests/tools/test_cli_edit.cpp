@@ -129,6 +129,30 @@ TEST_CASE("mneu edit --metrics writes Chamfer before/after, colour errors and th
   CHECK(j["preservation"]["width"] == 16);
   CHECK(j["painted_error_before"].get<double>() > 0.1);  // the cap was painted far from its extracted grey
   CHECK(r.out.find("preservation: PSNR") != std::string::npos);
+  CHECK(j["color_loss"] == "pair");
+  CHECK(j["unpainted_targets"] == "render");
+  CHECK(j["preserve_weight"].get<double>() > 0);
+  // --paper: the paper's choices, and an option given as well wins.
+  fs::remove(out);
+  fs::remove(met);
+  const auto p = run_cli("edit " + fx.model.string() + " --source " + fx.source.string() + " --target " + tp.string() +
+                         " -o " + out.string() + " --metrics " + met.string() +
+                         " --mode both --depths 4 --iters 2 --color-iters 3 --color-batch 32 --views 2 --metrics-views 1"
+                         " --metrics-size 8 -q --paper --refresh-every 4");
+  CAPTURE(p.out);
+  REQUIRE(p.status == 0);
+  std::ifstream g(met);
+  const nlohmann::json q = nlohmann::json::parse(g);
+  CHECK(q["color_loss"] == "vertex");
+  CHECK(q["unpainted_targets"] == "vertex");
+  CHECK(q["preserve_weight"].get<double>() == 0);
+  CHECK(q["refresh_every"].get<int>() == 4);
+  // --color-tol: a threshold above every colour change finds nothing painted.
+  fs::remove(out);
+  const auto t2 = run_cli("edit " + fx.model.string() + " --source " + fx.source.string() + " --target " + tp.string() +
+                          " -o " + out.string() + " --mode color --color-iters 1 --color-batch 8 --views 2 --color-tol 0.9");
+  CHECK(t2.status == 0);
+  CHECK(t2.out.find("no painted vertices detected") != std::string::npos);
 }
 
 }  // namespace test_cli_edit

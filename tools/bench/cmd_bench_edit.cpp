@@ -45,13 +45,15 @@ struct Opts {
   int iters = 100;         // geometry iterations per depth for the scripted edits
   int color_iters = 1000;  // colour iterations for the paint edit
   double lr = optim::GeometryEditOptions{}.lr;
-  // The per-depth timing edits the reference network at its geometric initialisation, where the paper's
-  // lr 1e-3 diverges (the edit's divergence stop ends it by the fifth step; README, bench): 1e-4 there.
-  double timing_lr = 1e-4;
+  // The per-depth timing edits the reference network at its geometric initialisation (or --timing-model),
+  // at the edit's own learning rate unless --timing-lr (the step control lowers it where it diverges).
+  double timing_lr = optim::GeometryEditOptions{}.lr;
+  std::string timing_model;
+  int refresh_every = optim::GeometryEditOptions{}.refresh_every;
   std::vector<std::string> only;  // scripted edits to run (empty: all four)
   int res = 96, views = 32;
   int metrics_views = 6, metrics_size = 64;
-  bool skip_reference = false, skip_edits = false, json = false;
+  bool skip_reference = false, skip_edits = false, json = false, paper = false;
 };
 
 Mesh extract_mesh(const NeusModel& model, int res) {
@@ -68,22 +70,25 @@ double mb(std::uint64_t b) { return double(b) / 1048576.0; }
 
 nlohmann::json bench_reference(const Opts& o, const Globals& g) {
   nlohmann::json out = nlohmann::json::array();
-  NeusModel model(ModelConfig::neus(), g.seed + 1);
+  const NeusModel model = o.timing_model.empty() ? NeusModel(ModelConfig::neus(), g.seed + 1) : load_model(o.timing_model);
   const Mesh source = extract_mesh(model, 64);
   // Target: the source deformed (the top pulled up), a typical local edit.
   optim::ScriptedEditOptions so;
   so.body_centre = Eigen::Vector3d::Zero();
   so.body_radius = source.V.rowwise().norm().maxCoeff();
   const auto e = optim::make_scripted_edit(source, optim::ScriptedEditKind::Deform, so);
-  std::printf("reference network (SDF 8 x 256, colour 4 x 256, background NeRF), geometric init; source %lld vertices\n",
-              (long long)source.V.rows());
-  std::printf("each depth twice, side by side: every node every step (full) and incremental evaluation (refresh every %d)\n",
-              optim::GeometryEditOptions{}.refresh_every);
-  std::printf("%-6s %-12s %10s %10s %10s %14s %8s %16s %14s\n", "depth", "evaluation", "nodes", "s/iter", "evaluated",
-              "vertices/iter", "missed", "vertex Chamfer", "peak RSS MB");
+  if (o.timing_model.empty())
+    std::printf("reference network (SDF 8 x 256, colour 4 x 256, background NeRF), geometric init");
+  else
+    std::printf("%s", o.timing_model.c_str());
+  std::printf("; source %lld vertices, deformed; lr %g\n", (long long)source.V.rows(), o.timing_lr);
+  std::printf("each depth twice, side by side: every node every step (full) and incremental evaluation (a full pass at "
+              "least every %d steps and when the measured motion needs one)\n", o.refresh_every);
+  std::printf("%-6s %-12s %10s %10s %10s %7s %14s %8s %6s %16s %14s\n", "depth", "evaluation", "nodes", "s/iter", "evaluated",
+              "full", "vertices/iter", "missed", "backs", "vertex Chamfer", "peak RSS MB");
   for (int d : o.depths) {
     double full_per = 0;
-    for (const int refresh : {1, optim::GeometryEditOptions{}.refresh_every}) {
+    for (const int refresh : {1, o.refresh_every}) {
       NeusModel m = model.clone();
       optim::GeometryEditOptions go;
       go.depths = {d};
@@ -99,6 +104,7 @@ nlohmann::json bench_reference(const Opts& o, const Globals& g) {
         t.push_back(now - last);
         last = now;
         verts = p.vertices;
+        if (!p.event.empty()) std::printf("  %s\n", p.event.c_str());
       });
       // The first iteration's time includes the octree build and the Chamfer before: report the rest
       // (which include the incremental run's periodic full passes).
@@ -107,14 +113,16 @@ nlohmann::json bench_reference(const Opts& o, const Globals& g) {
       const double per = s / double(t.size() > 1 ? t.size() - 1 : 1);
       if (refresh == 1) full_per = per;
       const double frac = double(rep.nodes_evaluated) / double(std::max<std::int64_t>(rep.nodes_stepped, 1));
-      std::printf("%-6d %-12s %10lld %10.2f %9.1f%% %14lld %8lld %16.4e %14.0f", d, refresh == 1 ? "full" : "incremental",
-                  (long long)rep.nodes_per_depth[0], per, 100 * frac, (long long)verts, (long long)rep.missed_sign_changes,
+      std::printf("%-6d %-12s %10lld %10.2f %9.1f%% %7lld %14lld %8lld %6zu %16.4e %14.0f", d,
+                  refresh == 1 ? "full" : "incremental", (long long)rep.nodes_per_depth[0], per, 100 * frac,
+                  (long long)rep.full_passes, (long long)verts, (long long)rep.missed_sign_changes, rep.step_backs.size(),
                   rep.vertex_chamfer_after, mb(peak_rss_bytes()));
       if (refresh != 1) std::printf("   %.2fx faster", full_per / per);
       std::printf("\n");
       std::fflush(stdout);
       out.push_back({{"depth", d}, {"refresh_every", refresh}, {"octree_nodes", rep.nodes_per_depth[0]}, {"seconds_per_iter", per},
                      {"node_evaluations_fraction", frac}, {"missed_sign_changes", rep.missed_sign_changes},
+                     {"full_passes", rep.full_passes}, {"step_backs", rep.step_backs.size()}, {"lr_final", rep.lr_final},
                      {"vertices", verts}, {"vertex_chamfer_after", rep.vertex_chamfer_after},
                      {"peak_rss_mb", mb(peak_rss_bytes())}});
     }
@@ -188,16 +196,22 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
     eo.colour.seed = g.seed;
     eo.cameras = cams;
     eo.preservation = po;
-    const optim::EditReport rep = optim::edit(model, src, e.target, eo);
+    if (o.paper) optim::paper_choices(eo);
+    optim::EditCallbacks cb;
+    cb.geometry = [](const optim::GeometryEditProgress& p) {
+      if (!p.event.empty()) std::printf("  %s\n", p.event.c_str());
+    };
+    const optim::EditReport rep = optim::edit(model, src, e.target, eo, cb);
     nlohmann::json j = rep.to_json(true);
     j["name"] = optim::to_string(kind);
     j["description"] = e.description;
     if (rep.geometry) {
       const auto& r = *rep.geometry;
       std::printf("  surface Chamfer %.4e -> %.4e (%.1fx cut); vertex Chamfer %.4e -> %.4e; %.1f%% of node evaluations, "
-                  "%lld missed sign changes; %.1f s\n", r.chamfer_before, r.chamfer_after,
-                  j["chamfer_ratio"].get<double>(), r.vertex_chamfer_before, r.vertex_chamfer_after,
-                  100 * j["node_evaluations_fraction"].get<double>(), (long long)r.missed_sign_changes, rep.seconds_geometry);
+                  "%lld full passes, %lld missed sign changes, %zu step backs (lr %.3g at the end); %.1f s\n",
+                  r.chamfer_before, r.chamfer_after, j["chamfer_ratio"].get<double>(), r.vertex_chamfer_before,
+                  r.vertex_chamfer_after, 100 * j["node_evaluations_fraction"].get<double>(), (long long)r.full_passes,
+                  (long long)r.missed_sign_changes, r.step_backs.size(), r.lr_final, rep.seconds_geometry);
     }
     if (rep.colour) {
       const auto& r = *rep.colour;
@@ -239,8 +253,11 @@ RegisterBench reg("edit", "editing: time per iteration and peak RSS per octree d
                     sub.add_option("--iters", o->iters, "geometry iterations per depth (scripted edits)")->capture_default_str();
                     sub.add_option("--color-iters", o->color_iters, "colour iterations (paint)")->capture_default_str();
                     sub.add_option("--lr", o->lr, "geometry edits' Adam learning rate (scripted edits)")->capture_default_str();
-                    sub.add_option("--timing-lr", o->timing_lr, "Adam learning rate of the per-depth timing (reference network at "
-                                   "its initialisation, where 1e-3 diverges)")->capture_default_str();
+                    sub.add_option("--timing-lr", o->timing_lr, "Adam learning rate of the per-depth timing")->capture_default_str();
+                    sub.add_option("--timing-model", o->timing_model, "time this model instead of the reference network at its "
+                                   "initialisation");
+                    sub.add_option("--refresh-every", o->refresh_every, "the incremental run's longest interval between full "
+                                   "passes")->capture_default_str()->check(CLI::PositiveNumber);
                     sub.add_option("--only", o->only, "scripted edits to run: add, remove, deform, paint (default all)")
                         ->delimiter(',')->check(CLI::IsMember({"add", "remove", "deform", "paint"}));
                     sub.add_option("--res", o->res, "source mesh grid resolution")->capture_default_str();
@@ -250,6 +267,7 @@ RegisterBench reg("edit", "editing: time per iteration and peak RSS per octree d
                     sub.add_flag("--skip-reference", o->skip_reference, "skip the per-depth timing");
                     sub.add_flag("--skip-edits", o->skip_edits, "skip the scripted edits");
                     sub.add_flag("--json", o->json, "also print JSON");
+                    sub.add_flag("--paper", o->paper, "the scripted edits with the paper's choices (mneu edit --paper)");
                     return [o, &g] { return bench_edit(*o, g); };
                   });
 

@@ -6,6 +6,7 @@
 //   3. its coloured mesh by marching tetrahedra and volume-rendered vertex colours (DIR/source.ply),
 //   4. four scripted edits (optim/scripted_edits.hpp: add, remove, deform, paint), each propagated into
 //      a copy of the model (geometry: Chamfer + Eikonal on octrees, SDF only; paint: colour network only),
+//      and the added sphere with its colour (add_paint: geometry, then colour on the edited field's mesh),
 //   5. renders of the same view before and after each edit, a contact sheet (DIR/summary.png: rows =
 //      edits, columns = source mesh, edited mesh, render before, render after) and DIR/metrics.json.
 // Each edit's view looks at the edited region from 2.5 units away. Sizes are the demo's, chosen to finish
@@ -61,6 +62,7 @@ struct Opts {
   std::vector<int> depths{6, 7};
   int iters = 160, color_iters = 1000;
   double color_lr = 3e-3;  // above the paper's 1e-3 (`mneu edit`'s default) to converge in the demo's budget
+  bool paper = false;
 };
 
 Image8 render_view(const NeusModel& m, const Camera& cam) {
@@ -171,20 +173,32 @@ int run(const Opts& o, const Globals& g) {
                 (long long)source.V.rows(), (long long)source.F.rows(), topo.watertight ? "yes" : "no",
                 now_seconds() - t0, path("source.ply").c_str());
 
-  // 4. Four edits.
+  // 4. The edits: the four scripted ones, then the added sphere with its colour (add-then-paint: the
+  //    geometry first, then the colours on the edited field's mesh).
+  struct DemoEdit {
+    optim::ScriptedEditKind kind;
+    optim::EditMode mode;
+    const char* name;
+  };
+  const DemoEdit demo_edits[] = {{optim::ScriptedEditKind::Add, optim::EditMode::Geometry, "add"},
+                                 {optim::ScriptedEditKind::Remove, optim::EditMode::Geometry, "remove"},
+                                 {optim::ScriptedEditKind::Deform, optim::EditMode::Geometry, "deform"},
+                                 {optim::ScriptedEditKind::Paint, optim::EditMode::Colour, "paint"},
+                                 {optim::ScriptedEditKind::Add, optim::EditMode::Both, "add_paint"}};
+  const int n_edits = int(std::size(demo_edits));
   std::vector<std::vector<Image8>> rows;
   std::vector<std::string> labels;
   nlohmann::json edits = nlohmann::json::array();
   int k = 0;
-  for (const optim::ScriptedEditKind kind : optim::kAllScriptedEdits) {
+  for (const DemoEdit& de : demo_edits) {
     ++k;
     t0 = now_seconds();
-    const optim::ScriptedEdit se = optim::make_scripted_edit(source, kind);
-    const std::string name = optim::to_string(kind);
+    const optim::ScriptedEdit se = optim::make_scripted_edit(source, de.kind);
+    const std::string name = de.name;
     write_mesh_neus(path("edit_" + name + ".ply"), se.target, S);
     NeusModel edited = model->clone();
     optim::EditOptions eo;
-    eo.mode = se.geometry ? optim::EditMode::Geometry : optim::EditMode::Colour;
+    eo.mode = de.mode;
     eo.painted = se.painted;
     eo.region = se.region;
     eo.geometry.depths = o.depths;
@@ -193,22 +207,27 @@ int run(const Opts& o, const Globals& g) {
     eo.colour.iters = o.color_iters;
     eo.colour.lr = o.color_lr;
     eo.colour.seed = g.seed;
+    if (o.paper) optim::paper_choices(eo);
     eo.cameras = sphere_cameras(o.views, 2.5, o.size, o.size, 0.9);
-    Progress pr("[4/5] " + name, se.geometry ? long(o.depths.size()) * o.iters : long(o.color_iters), g.quiet);
+    Progress geo("[4/5] " + name + " geometry", long(o.depths.size()) * o.iters, g.quiet),
+        col("[4/5] " + name + " colour", long(o.color_iters), g.quiet);
     optim::EditCallbacks cb;
     cb.geometry = [&](const optim::GeometryEditProgress& p) {
       char d[96];
       std::snprintf(d, sizeof d, "depth %d chamfer %.2e", p.depth, p.chamfer);
-      pr.update(p.iter, d);
+      if (!p.event.empty()) Progress::note(p.event);
+      geo.update(p.iter, d);
     };
     cb.colour = [&](const optim::ColourEditProgress& p) {
       char d[64];
       std::snprintf(d, sizeof d, "loss %.2e", p.loss);
-      pr.update(p.iter, d);
+      col.update(p.iter, d);
     };
     cb.stage = [&](const std::string& stage, const optim::EditReport&) {
-      if (stage == "geometry" || stage == "colour") pr.done();
+      if (stage == "geometry") geo.done();
+      if (stage == "colour") col.done();
     };
+    cb.warning = [](const std::string& w) { Progress::note("warning: " + w); };
     const optim::EditReport rep = optim::edit(edited, source, se.target, eo, cb);
     save_model(edited, path("edit_" + name + ".safetensors"));
     nlohmann::json e = rep.to_json(true);
@@ -223,8 +242,8 @@ int run(const Opts& o, const Globals& g) {
     labels.push_back(name);
     e["seconds"] = now_seconds() - t0;  // the edit, its metrics and the renders
     if (!g.quiet)
-      std::printf("[4/5] %d/4 %s: %s\n      %s, %.0f s\n", k, name.c_str(), se.description.c_str(),
-                  optim::edit_summary_line(e).c_str(), e["seconds"].get<double>());
+      std::printf("[4/5] %d/%d %s (%s): %s\n      %s, %.0f s\n", k, n_edits, name.c_str(), optim::to_string(de.mode),
+                  se.description.c_str(), optim::edit_summary_line(e).c_str(), e["seconds"].get<double>());
     edits.push_back(e);
   }
   metrics["edits"] = edits;
@@ -237,7 +256,7 @@ int run(const Opts& o, const Globals& g) {
   metrics["threads"] = g.threads;
   metrics["seed"] = g.seed;
   write_file_atomic(path("metrics.json"), metrics.dump(2) + "\n");
-  std::printf("[5/5] done in %.0f s: %s (rows: add, remove, deform, paint; columns: source mesh, edited mesh, "
+  std::printf("[5/5] done in %.0f s: %s (rows: add, remove, deform, paint, add_paint; columns: source mesh, edited mesh, "
               "render before, render after) and %s\n",
               now_seconds() - t_start, path("summary.png").c_str(), path("metrics.json").c_str());
   return 0;
@@ -258,6 +277,7 @@ Register reg("demo", "the whole method on the built-in scene: model, coloured me
                sub.add_option("--iters", o->iters, "geometry-edit iterations per depth")->capture_default_str();
                sub.add_option("--color-iters", o->color_iters, "colour-edit iterations")->capture_default_str();
                sub.add_option("--color-lr", o->color_lr, "colour-edit Adam learning rate (mneu edit: 1e-3, the paper's)")->capture_default_str();
+               sub.add_flag("--paper", o->paper, "the paper's choices in every edit (mneu edit --paper)");
                sub.add_flag("--force", o->force, "overwrite a previous demo in the output directory");
                return [o, &g]() { return run(*o, g); };
              });

@@ -13,6 +13,7 @@
 #include <mneu/field/model.hpp>
 #include <mneu/mesh/ply.hpp>
 #include <mneu/extract/space.hpp>
+#include <mneu/mesh/edit_match.hpp>
 #include <mneu/optim/edit.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
@@ -36,7 +37,12 @@ struct Opts {
   float preserve_clearance = optim::GeometryEditOptions{}.preserve_clearance;
   int refresh_every = optim::GeometryEditOptions{}.refresh_every;
   std::string up = "file", space = "file";
-  bool force = false;
+  double color_tol = EditMatchOptions{}.color_tol;
+  std::string color_loss = optim::to_string(optim::ColourEditOptions{}.loss);
+  std::string unpainted_targets = optim::ColourEditOptions{}.keep_unpainted_renders ? "render" : "vertex";
+  bool paper = false, strict = false, force = false;
+  // The options --paper sets, unless given (on the command line or in a config file).
+  CLI::Option *preserve_opt = nullptr, *refresh_opt = nullptr, *loss_opt = nullptr, *targets_opt = nullptr;
 };
 
 // The box the octree covers (NeuS space): a target mostly outside it cannot be reached by the field.
@@ -76,6 +82,18 @@ optim::EditOptions edit_options(const Opts& o, const Globals& g) {
   co.batch = o.color_batch;
   co.lr = o.color_lr;
   co.seed = g.seed;
+  co.loss = optim::colour_loss(o.color_loss);
+  co.keep_unpainted_renders = o.unpainted_targets == "render";
+  eo.match.color_tol = o.color_tol;
+  eo.strict = o.strict;
+  if (o.paper) {
+    const optim::EditOptions given = eo;
+    optim::paper_choices(eo);
+    if (o.preserve_opt->count()) go.preserve_weight = given.geometry.preserve_weight;
+    if (o.refresh_opt->count()) go.refresh_every = given.geometry.refresh_every;
+    if (o.loss_opt->count()) co.loss = given.colour.loss;
+    if (o.targets_opt->count()) co.keep_unpainted_renders = given.colour.keep_unpainted_renders;
+  }
   if (eo.mode != optim::EditMode::Geometry)
     eo.cameras = o.dataset.empty() ? sphere_cameras(o.views, 2.5, 256, 256, 0.9) : read_dataset(o.dataset).cameras;
   eo.measure_preservation = !o.metrics.empty();
@@ -143,6 +161,7 @@ int run(const Opts& o, const Globals& g) {
     char d[160];
     std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld (%lld evaluated)", p.depth,
                   p.chamfer, p.eikonal, p.preserve, (long long)p.nodes, (long long)p.evaluated);
+    if (!p.event.empty()) Progress::note(p.event);
     geo.update(p.iter, d);
   };
   cb.colour = [&](const optim::ColourEditProgress& p) {
@@ -192,9 +211,9 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                               "world (the model's scale_mat) or neus")->capture_default_str()->check(CLI::IsMember({"file", "world", "neus"}));
                sub.add_option("--preserve-clearance", o->preserve_clearance, "--preserve holds only surface farther than this "
                               "from every changed vertex (NeuS units)")->capture_default_str();
-               sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "
+               o->preserve_opt = sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "
                               "unedited surface to the source model's, so its colours stay (0: the paper's loss)")->capture_default_str();
-               sub.add_option("--refresh-every", o->refresh_every, "evaluate every octree node every N steps, between them "
+               o->refresh_opt = sub.add_option("--refresh-every", o->refresh_every, "evaluate every octree node every N steps, between them "
                               "only nodes near the surface and the target (1: every node every step)")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--octree-k", o->k, "a cell with at least K vertices splits")->capture_default_str();
                sub.add_option("--octree-band", o->band, "rings of full-depth cells around vertex cells")->capture_default_str();
@@ -202,6 +221,19 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                sub.add_option("--metrics-views", o->metrics_views, "preservation: views on a sphere of radius 2.5")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--metrics-size", o->metrics_size, "preservation: image width = height")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--metrics-margin", o->metrics_margin, "preservation: rays closer than this to the edit are left out (NeuS units)")->capture_default_str();
+               sub.add_option("--color-tol", o->color_tol, "a target vertex whose colour differs from the source's by more "
+                              "than this in some channel is painted (0.01 for subtle or global recolours)")->capture_default_str()
+                   ->check(CLI::NonNegativeNumber);
+               o->loss_opt = sub.add_option("--color-loss", o->color_loss, "colour: L2 per (vertex, camera) pair (pair) or "
+                              "on vertex colours, the mean of a vertex's pairs (vertex, the paper's)")
+                   ->capture_default_str()->check(CLI::IsMember({"pair", "vertex"}));
+               o->targets_opt = sub.add_option("--unpainted-targets", o->unpainted_targets, "colour: unpainted vertices are "
+                              "held to the model's own renders (render) or to their vertex colours (vertex, the paper's)")
+                   ->capture_default_str()->check(CLI::IsMember({"render", "vertex"}));
+               sub.add_flag("--paper", o->paper, "the paper's choices: --preserve 0 --refresh-every 1 --color-loss vertex "
+                            "--unpainted-targets vertex (options given as well win)");
+               sub.add_flag("--strict", o->strict, "an edited vertex outside the unit sphere of a model with a background "
+                            "NeRF (where renders cannot show it) is an error, not a warning");
                sub.add_flag("--force", o->force, "overwrite existing outputs");
                return [o, &g] { return run(*o, g); };
              });

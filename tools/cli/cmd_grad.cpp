@@ -57,6 +57,9 @@ struct Opts {
   int views = 32, pairs = int(optim::ColourEditOptions{}.max_pairs), color_batch = optim::ColourEditOptions{}.batch;
   int aug_cameras = optim::ColourEditOptions{}.aug_cameras;
   float color_weight = optim::ColourEditOptions{}.loss_weight;
+  double color_tol = EditMatchOptions{}.color_tol;
+  std::string color_loss = optim::to_string(optim::ColourEditOptions{}.loss);
+  std::string unpainted_targets = optim::ColourEditOptions{}.keep_unpainted_renders ? "render" : "vertex";
   UpAxis up_out = UpAxis::Z;  // resolved in run()
   double ramp_scale = 0;
   bool json = false, force = false;
@@ -212,12 +215,14 @@ Mesh colour_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh& 
                  ad::Trace& trace, json& report, json& table) {
   if (!target.has_colors()) throw Error(o.target, "", "has no vertex colours: --mode color needs a painted mesh");
   std::vector<std::uint8_t> painted(std::size_t(target.V.rows()), 1);
-  if (source.V.rows() > 0) painted = classify_edit(source, target).painted;
+  if (source.V.rows() > 0) painted = classify_edit(source, target, EditMatchOptions{.color_tol = o.color_tol}).painted;
   optim::ColourEditOptions co;
   co.max_pairs = o.pairs;
   co.batch = o.color_batch;
   co.loss_weight = o.color_weight;
   co.aug_cameras = o.aug_cameras;
+  co.loss = optim::colour_loss(o.color_loss);
+  co.keep_unpainted_renders = o.unpainted_targets == "render";
   co.seed = g.seed;
   optim::ColourEditor editor(model, target, painted, sphere_cameras(o.views, 2.5, 256, 256, 0.9), co);
   optim::ColourStep st;
@@ -242,7 +247,8 @@ Mesh colour_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh& 
   report["ramp_scale"] = attach(out, G, kColourNames, o.ramp_scale);
   out.scalars.emplace_back("views", views);
   out.comments.push_back("mneu grad mode color: gr gg gb = dL/d(rendered colour) summed over the step's pairs, L = " +
-                         std::to_string(o.color_weight) + " mean over the batch (colour - target)^2");
+                         std::to_string(o.color_weight) + " mean over the batch's " +
+                         (co.loss == optim::ColourLoss::Pair ? "pairs" : "vertices") + " of (colour - target)^2");
   const auto seen = std::count_if(views.begin(), views.end(), [](float v) { return v > 0; });
   report["loss"] = {{"color", st.loss}};
   report["pairs"] = {{"visible", editor.report().pairs}, {"used", editor.report().supervised_pairs},
@@ -338,6 +344,11 @@ Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/
                sub.add_option("--color-batch", o->color_batch, "color: (vertex, camera) pairs of the step")->capture_default_str()->check(CLI::PositiveNumber);
                sub.add_option("--aug-cameras", o->aug_cameras, "color: the edit's augmentation cameras around the painted "
                               "vertices")->capture_default_str()->check(CLI::NonNegativeNumber);
+               sub.add_option("--color-tol", o->color_tol, "color, with --source: the edit's painted threshold")->capture_default_str();
+               sub.add_option("--color-loss", o->color_loss, "color: the edit's loss, per pair or per vertex")
+                   ->capture_default_str()->check(CLI::IsMember({"pair", "vertex"}));
+               sub.add_option("--unpainted-targets", o->unpainted_targets, "color: the edit's targets of unpainted vertices")
+                   ->capture_default_str()->check(CLI::IsMember({"render", "vertex"}));
                return [o, &g] { return run(*o, g); };
              });
 

@@ -40,6 +40,11 @@ class Progress {
       std::fprintf(stderr, "%s\n", buf);
     std::fflush(stderr);
   }
+  // A line of its own between updates (a warning or a note: printed also with --quiet).
+  static void note(const std::string& line) {
+    std::fprintf(stderr, "%smneu: %s\n", stderr_is_tty() ? "\r\033[K" : "", line.c_str());
+    std::fflush(stderr);
+  }
   void done(const std::string& detail = "") {
     if (quiet_) return;
     if (tty_) std::fprintf(stderr, "\r\033[K");
