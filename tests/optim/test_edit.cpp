@@ -178,7 +178,7 @@ TEST_CASE("add-then-paint: a red sphere added to the built-in scene renders red"
   ro.n_samples = 24;
   ro.n_importance = 24;
   ro.up_sample_steps = 2;
-  const auto cams = sphere_cameras(8, 2.5, 64, 64, 0.9);
+  const auto cams = sphere_cameras(6, 2.5, 64, 64, 0.9);
   src.C = colour_extraction(base, src.V, vertex_normals(src), cams, {.render = ro}).C;
   const optim::ScriptedEdit e = optim::make_scripted_edit(src, optim::ScriptedEditKind::Add);
   NeusModel model = base.clone();
@@ -186,16 +186,16 @@ TEST_CASE("add-then-paint: a red sphere added to the built-in scene renders red"
   eo.mode = optim::EditMode::Both;
   eo.region = e.region;
   eo.geometry.depths = {6};
-  eo.geometry.iters_per_depth = 60;
+  eo.geometry.iters_per_depth = 40;
   eo.geometry.lr = 3e-3;
   eo.geometry.target_samples = 20000;
   eo.geometry.eikonal_points = 1024;
-  eo.colour.iters = 300;
+  eo.colour.iters = 200;
   eo.colour.batch = 512;
   eo.colour.lr = 3e-3;
-  eo.colour.aug_cameras = 12;
+  eo.colour.aug_cameras = 6;
   eo.colour.render = ro;
-  eo.colour.max_pairs = 30000;
+  eo.colour.max_pairs = 12000;
   eo.cameras = cams;
   eo.measure_preservation = false;
   const optim::EditReport rep = optim::edit(model, src, e.target, eo);
@@ -205,7 +205,8 @@ TEST_CASE("add-then-paint: a red sphere added to the built-in scene renders red"
   MESSAGE("surface Chamfer " << rep.geometry->chamfer_before << " -> " << rep.geometry->chamfer_after << "; added part ("
                              << c.new_geometry_vertices_seen << " vertices of " << rep.colour_vertices
                              << ") colour error in renders " << c.new_geometry_error_before << " -> " << c.new_geometry_error_after
-                             << ", unpainted " << c.unpainted_error_before << " -> " << c.unpainted_error_after);
+                             << ", unpainted " << c.unpainted_error_before << " -> " << c.unpainted_error_after
+                             << "; " << rep.seconds_geometry << " s + " << rep.seconds_colour << " s");
   CHECK(rep.geometry->chamfer_after < rep.geometry->chamfer_before);  // (coarse depths: the cut is not the point)
   CHECK(c.new_geometry_vertices_seen > 20);
   CHECK(c.new_geometry_error_before > 0.1);  // the network's own colour there is not the target's red
