@@ -54,7 +54,9 @@ EditDiff match(const Mesh& source, const Mesh& target, const EditOptions& opt, E
   if (diff.empty() && opt.painted.empty()) warn("no change detected between the source and the target mesh");
   if (opt.mode != EditMode::Colour && diff.moved + diff.added + diff.removed == 0)
     warn("no geometry change detected; the geometry stage will only refit the surface");
-  if (opt.mode != EditMode::Geometry && rep.painted == 0) warn("no painted vertices detected");
+  // After a geometry stage the colours of new geometry are targets as well (add-then-paint).
+  const bool new_geometry = opt.mode == EditMode::Both && diff.moved + diff.added > 0;
+  if (opt.mode != EditMode::Geometry && rep.painted == 0 && !new_geometry) warn("no painted vertices detected");
   return diff;
 }
 

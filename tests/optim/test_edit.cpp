@@ -185,6 +185,7 @@ TEST_CASE("add-then-paint: a red sphere added to the built-in scene renders red"
   optim::EditOptions eo;
   eo.mode = optim::EditMode::Both;
   eo.region = e.region;
+  eo.painted = e.painted;  // none (the scripted add repaints nothing): the added part's colours come as new geometry
   eo.geometry.depths = {6};
   eo.geometry.iters_per_depth = 40;
   eo.geometry.lr = 3e-3;
@@ -198,9 +199,15 @@ TEST_CASE("add-then-paint: a red sphere added to the built-in scene renders red"
   eo.colour.max_pairs = 12000;
   eo.cameras = cams;
   eo.measure_preservation = false;
-  const optim::EditReport rep = optim::edit(model, src, e.target, eo);
+  std::vector<std::string> warnings;
+  optim::EditCallbacks cb;
+  cb.warning = [&](const std::string& w) { warnings.push_back(w); };
+  const optim::EditReport rep = optim::edit(model, src, e.target, eo, cb);
   REQUIRE(rep.geometry);
   REQUIRE(rep.colour);
+  // Nothing was repainted, but the added part's colours are targets: no "no painted vertices" warning.
+  CHECK(rep.painted == 0);
+  for (const auto& w : warnings) CHECK(w.find("no painted vertices") == std::string::npos);
   const auto& c = *rep.colour;
   MESSAGE("surface Chamfer " << rep.geometry->chamfer_before << " -> " << rep.geometry->chamfer_after << "; added part ("
                              << c.new_geometry_vertices_seen << " vertices of " << rep.colour_vertices

@@ -9,8 +9,10 @@
 //      and the added sphere with its colour (add_paint: geometry, then colour on the edited field's mesh),
 //   5. renders of the same view before and after each edit, a contact sheet (DIR/summary.png: rows =
 //      edits, columns = source mesh, edited mesh, render before, render after) and DIR/metrics.json.
-// Each edit's view looks at the edited region from 2.5 units away. Sizes are the demo's, chosen to finish
+// Each edit's view looks at the object from the side of its edited region, 2.5 units away, with a field
+// of view that the object fills (256 x 256, RenderOptions' default sampler: the accelerated one). Sizes are the demo's, chosen to finish
 // in minutes on 2 cores; `mneu edit` runs the paper's defaults.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -58,7 +60,7 @@ struct Opts {
   bool train = false, force = false;
   long train_iters = 8000;   // with train_lr: the recipe of the shipped model (tests/data/models/README.md)
   double train_lr = 4e-3;
-  int res = 64, size = 128, views = 8;
+  int res = 64, size = 256, views = 8, camera_size = 128;
   std::vector<int> depths{6, 7};
   int iters = 160, color_iters = 1000;
   double color_lr = 3e-3;  // above the paper's 1e-3 (`mneu edit`'s default) to converge in the demo's budget
@@ -71,14 +73,29 @@ Image8 render_view(const NeusModel& m, const Camera& cam) {
   return to_png(render_rays(m, rays, RenderOptions{}).rgb, cam.width, cam.height);
 }
 
-// A camera 2.5 from the origin looking at the region's centroid, from the side the region faces.
-Camera view_of(const Tensorf& region, int size) {
+// A camera 2.5 from the centre of both meshes' box, on the side the edited region faces (a little from
+// above, as one looks at a table), its field of view just wide enough for every vertex of both meshes:
+// the object fills the frame.
+Camera view_of(const Tensorf& region, const Mesh& source, const Mesh& target, int size) {
   Eigen::Vector3d c = Eigen::Vector3d::Zero();
   for (Eigen::Index i = 0; i < region.rows(); ++i) c += region.row(i).cast<double>().transpose();
   if (region.rows() > 0) c /= double(region.rows());
-  Eigen::Vector3d d = c.norm() > 1e-6 ? c.normalized() : Eigen::Vector3d(1, 0, 0);
-  d = (d + Eigen::Vector3d(0, 0, 0.35)).normalized();  // a little from above, as one looks at a table
-  return look_at(2.5 * d, c, Eigen::Vector3d::UnitZ(), size, size, 0.9);
+  const Eigen::Vector3d lo = source.V.colwise().minCoeff().cwiseMin(target.V.colwise().minCoeff()).cast<double>().transpose();
+  const Eigen::Vector3d hi = source.V.colwise().maxCoeff().cwiseMax(target.V.colwise().maxCoeff()).cast<double>().transpose();
+  const Eigen::Vector3d centre = 0.5 * (lo + hi);
+  Eigen::Vector3d d = (c - centre).norm() > 1e-6 ? (c - centre).normalized() : Eigen::Vector3d(1, 0, 0);
+  d = (d + Eigen::Vector3d(0, 0, 0.35)).normalized();
+  const Eigen::Vector3d eye = centre + 2.5 * d, f = -d;
+  const Eigen::Vector3d right = f.cross(Eigen::Vector3d::UnitZ()).normalized(), up = right.cross(f);
+  double t = 0;  // the largest tangent of a vertex's angle off the axis, horizontally or vertically
+  for (const Mesh* m : {&source, &target})
+    for (Eigen::Index i = 0; i < m->V.rows(); ++i) {
+      const Eigen::Vector3d v = m->V.row(i).cast<double>().transpose() - eye;
+      const double z = std::max(v.dot(f), 1e-3);
+      t = std::max({t, std::abs(v.dot(right)) / z, std::abs(v.dot(up)) / z});
+    }
+  constexpr double kMargin = 1.06;
+  return look_at(eye, centre, Eigen::Vector3d::UnitZ(), size, size, 2 * std::atan(kMargin * t));
 }
 
 Mesh extract_coloured(const NeusModel& model, int res, int views, int cam_size) {
@@ -163,7 +180,7 @@ int run(const Opts& o, const Globals& g) {
 
   // 3. The coloured mesh.
   double t0 = now_seconds();
-  const Mesh source = extract_coloured(*model, o.res, o.views, o.size);
+  const Mesh source = extract_coloured(*model, o.res, o.views, o.camera_size);
   write_mesh_neus(path("source.ply"), source, S);
   const TopologyReport topo = topology_report(source.V, source.F);
   metrics["source_mesh"] = {{"vertices", source.V.rows()}, {"faces", source.F.rows()}, {"watertight", topo.watertight},
@@ -208,7 +225,7 @@ int run(const Opts& o, const Globals& g) {
     eo.colour.lr = o.color_lr;
     eo.colour.seed = g.seed;
     if (o.paper) optim::paper_choices(eo);
-    eo.cameras = sphere_cameras(o.views, 2.5, o.size, o.size, 0.9);
+    eo.cameras = sphere_cameras(o.views, 2.5, o.camera_size, o.camera_size, 0.9);
     Progress geo("[4/5] " + name + " geometry", long(o.depths.size()) * o.iters, g.quiet),
         col("[4/5] " + name + " colour", long(o.color_iters), g.quiet);
     optim::EditCallbacks cb;
@@ -234,7 +251,7 @@ int run(const Opts& o, const Globals& g) {
     e["name"] = name;
     e["description"] = se.description;
     // The same view before and after, and the two meshes from it.
-    const Camera cam = view_of(se.region, o.size);
+    const Camera cam = view_of(se.region, source, se.target, o.size);
     const Image8 before = render_view(*model, cam), after = render_view(edited, cam);
     write_png(path("render_" + name + "_before.png"), before);
     write_png(path("render_" + name + "_after.png"), after);
@@ -272,6 +289,8 @@ Register reg("demo", "the whole method on the built-in scene: model, coloured me
                sub.add_option("--train-lr", o->train_lr, "learning rate for --train")->capture_default_str();
                sub.add_option("--res", o->res, "marching-tetrahedra grid resolution")->capture_default_str();
                sub.add_option("--size", o->size, "render and tile size (pixels)")->capture_default_str();
+               sub.add_option("--camera-size", o->camera_size, "image size of the cameras for vertex colours and colour "
+                              "editing (pixels; which pixels a vertex projects to)")->capture_default_str();
                sub.add_option("--views", o->views, "cameras for vertex colours and colour editing")->capture_default_str();
                sub.add_option("--depths", o->depths, "octree depths of the geometry edits")->capture_default_str();
                sub.add_option("--iters", o->iters, "geometry-edit iterations per depth")->capture_default_str();
