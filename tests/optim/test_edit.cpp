@@ -10,6 +10,7 @@
 #include <mneu/extract/colour_extraction.hpp>
 #include <mneu/optim/edit.hpp>
 #include <mneu/optim/scripted_edits.hpp>
+#include "scene_mesh.hpp"
 
 namespace test_edit {  // each test file in its own namespace: the suites are unity builds
 
@@ -168,18 +169,12 @@ TEST_CASE("add-then-paint: a red sphere added to the built-in scene renders red"
   // both stages: the geometry, then the colours on the edited field's mesh, where the added part's
   // vertices (new geometry: moved or added target vertices, flag 2) are colour targets.
   const NeusModel base = load_model(std::string(MNEU_TEST_DATA) + "/models/scene_small.safetensors");
-  const RegularGrid g = make_grid(40, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(base, g);
-  const auto mt = marching_tets(g, values.data(), 0.f);
-  Mesh src;
-  src.V = mt.V;
-  src.F = mt.F;
   RenderOptions ro;
   ro.n_samples = 24;
   ro.n_importance = 24;
   ro.up_sample_steps = 2;
   const auto cams = sphere_cameras(6, 2.5, 64, 64, 0.9);
-  src.C = colour_extraction(base, src.V, vertex_normals(src), cams, {.render = ro}).C;
+  const Mesh src = test::coloured_grid_mesh(base, 40, cams, ro);
   const optim::ScriptedEdit e = optim::make_scripted_edit(src, optim::ScriptedEditKind::Add);
   NeusModel model = base.clone();
   optim::EditOptions eo;

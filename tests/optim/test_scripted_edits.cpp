@@ -13,6 +13,7 @@
 #include <mneu/optim/geometry_edit.hpp>
 #include <mneu/optim/metrics.hpp>
 #include <mneu/optim/scripted_edits.hpp>
+#include "scene_mesh.hpp"
 
 namespace test_scripted_edits {  // each test file in its own namespace: the suites are unity builds
 
@@ -155,18 +156,12 @@ TEST_CASE("the four scripted edits on a model of the scene meet the issue's figu
   }
   const NeusModel base = load_model(path);
   // The source mesh: marching tets at 48^3, coloured from 16 sphere cameras.
-  const RegularGrid g = make_grid(48, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(base, g);
-  const auto mt = marching_tets(g, values.data(), 0.f);
-  Mesh src;
-  src.V = mt.V;
-  src.F = mt.F;
   RenderOptions ro;
   ro.n_samples = 32;
   ro.n_importance = 32;
   ro.up_sample_steps = 2;
   const auto cams = sphere_cameras(16, 2.5, 96, 96, 0.9);
-  src.C = colour_extraction(base, src.V, vertex_normals(src), cams, {.render = ro}).C;
+  const Mesh src = test::coloured_grid_mesh(base, 48, cams, ro);
   optim::PreservationOptions po;
   po.views = 3;
   po.width = po.height = 40;
