@@ -6,10 +6,13 @@
 //   3. its coloured mesh by marching tetrahedra and volume-rendered vertex colours (DIR/source.ply),
 //   4. four scripted edits (optim/scripted_edits.hpp: add, remove, deform, paint), each propagated into
 //      a copy of the model (geometry: Chamfer + Eikonal on octrees, SDF only; paint: colour network only),
+//      and the added sphere with its colour (add_paint: geometry, then colour on the edited field's mesh),
 //   5. renders of the same view before and after each edit, a contact sheet (DIR/summary.png: rows =
 //      edits, columns = source mesh, edited mesh, render before, render after) and DIR/metrics.json.
-// Each edit's view looks at the edited region from 2.5 units away. Sizes are the demo's, chosen to finish
+// Each edit's view looks at the object from the side of its edited region, 2.5 units away, with a field
+// of view that the object fills (256 x 256, RenderOptions' default sampler: the accelerated one). Sizes are the demo's, chosen to finish
 // in minutes on 2 cores; `mneu edit` runs the paper's defaults.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -33,9 +36,7 @@
 #include <mneu/extract/raster.hpp>
 #include <mneu/extract/space.hpp>
 #include <mneu/mesh/topology.hpp>
-#include <mneu/optim/colour_edit.hpp>
-#include <mneu/optim/geometry_edit.hpp>
-#include <mneu/optim/metrics.hpp>
+#include <mneu/optim/edit.hpp>
 #include <mneu/optim/scripted_edits.hpp>
 #include <mneu/optim/train.hpp>
 #include "common.hpp"
@@ -60,10 +61,11 @@ struct Opts {
   bool train = false, force = false;
   long train_iters = 8000;   // with train_lr: the recipe of the shipped model (tests/data/models/README.md)
   double train_lr = 4e-3;
-  int res = 64, size = 128, views = 8;
+  int res = 64, size = 256, views = 8, camera_size = 128;
   std::vector<int> depths{6, 7};
   int iters = 160, color_iters = 1000;
   double color_lr = 3e-3;  // above the paper's 1e-3 (`mneu edit`'s default) to converge in the demo's budget
+  bool paper = false;
 };
 
 Image8 render_view(const NeusModel& m, const Camera& cam) {
@@ -72,14 +74,29 @@ Image8 render_view(const NeusModel& m, const Camera& cam) {
   return to_png(render_rays(m, rays, RenderOptions{}).rgb, cam.width, cam.height);
 }
 
-// A camera 2.5 from the origin looking at the region's centroid, from the side the region faces.
-Camera view_of(const Tensorf& region, int size) {
+// A camera 2.5 from the centre of both meshes' box, on the side the edited region faces (a little from
+// above, as one looks at a table), its field of view just wide enough for every vertex of both meshes:
+// the object fills the frame.
+Camera view_of(const Tensorf& region, const Mesh& source, const Mesh& target, int size) {
   Eigen::Vector3d c = Eigen::Vector3d::Zero();
   for (Eigen::Index i = 0; i < region.rows(); ++i) c += region.row(i).cast<double>().transpose();
   if (region.rows() > 0) c /= double(region.rows());
-  Eigen::Vector3d d = c.norm() > 1e-6 ? c.normalized() : Eigen::Vector3d(1, 0, 0);
-  d = (d + Eigen::Vector3d(0, 0, 0.35)).normalized();  // a little from above, as one looks at a table
-  return look_at(2.5 * d, c, Eigen::Vector3d::UnitZ(), size, size, 0.9);
+  const Eigen::Vector3d lo = source.V.colwise().minCoeff().cwiseMin(target.V.colwise().minCoeff()).cast<double>().transpose();
+  const Eigen::Vector3d hi = source.V.colwise().maxCoeff().cwiseMax(target.V.colwise().maxCoeff()).cast<double>().transpose();
+  const Eigen::Vector3d centre = 0.5 * (lo + hi);
+  Eigen::Vector3d d = (c - centre).norm() > 1e-6 ? (c - centre).normalized() : Eigen::Vector3d(1, 0, 0);
+  d = (d + Eigen::Vector3d(0, 0, 0.35)).normalized();
+  const Eigen::Vector3d eye = centre + 2.5 * d, f = -d;
+  const Eigen::Vector3d right = f.cross(Eigen::Vector3d::UnitZ()).normalized(), up = right.cross(f);
+  double t = 0;  // the largest tangent of a vertex's angle off the axis, horizontally or vertically
+  for (const Mesh* m : {&source, &target})
+    for (Eigen::Index i = 0; i < m->V.rows(); ++i) {
+      const Eigen::Vector3d v = m->V.row(i).cast<double>().transpose() - eye;
+      const double z = std::max(v.dot(f), 1e-3);
+      t = std::max({t, std::abs(v.dot(right)) / z, std::abs(v.dot(up)) / z});
+    }
+  constexpr double kMargin = 1.06;
+  return look_at(eye, centre, Eigen::Vector3d::UnitZ(), size, size, 2 * std::atan(kMargin * t));
 }
 
 Mesh extract_coloured(const NeusModel& model, int res, int views, int cam_size) {
@@ -164,7 +181,7 @@ int run(const Opts& o, const Globals& g) {
 
   // 3. The coloured mesh.
   double t0 = now_seconds();
-  const Mesh source = extract_coloured(*model, o.res, o.views, o.size);
+  const Mesh source = extract_coloured(*model, o.res, o.views, o.camera_size);
   write_mesh_neus(path("source.ply"), source, S);
   const TopologyReport topo = topology_report(source.V, source.F);
   metrics["source_mesh"] = {{"vertices", source.V.rows()}, {"faces", source.F.rows()}, {"watertight", topo.watertight},
@@ -174,90 +191,77 @@ int run(const Opts& o, const Globals& g) {
                 (long long)source.V.rows(), (long long)source.F.rows(), topo.watertight ? "yes" : "no",
                 now_seconds() - t0, path("source.ply").c_str());
 
-  // 4. Four edits.
+  // 4. The edits: the four scripted ones, then the added sphere with its colour (add-then-paint: the
+  //    geometry first, then the colours on the edited field's mesh).
+  struct DemoEdit {
+    optim::ScriptedEditKind kind;
+    optim::EditMode mode;
+    const char* name;
+  };
+  const DemoEdit demo_edits[] = {{optim::ScriptedEditKind::Add, optim::EditMode::Geometry, "add"},
+                                 {optim::ScriptedEditKind::Remove, optim::EditMode::Geometry, "remove"},
+                                 {optim::ScriptedEditKind::Deform, optim::EditMode::Geometry, "deform"},
+                                 {optim::ScriptedEditKind::Paint, optim::EditMode::Colour, "paint"},
+                                 {optim::ScriptedEditKind::Add, optim::EditMode::Both, "add_paint"}};
+  const int n_edits = int(std::size(demo_edits));
   std::vector<std::vector<Image8>> rows;
   std::vector<std::string> labels;
   nlohmann::json edits = nlohmann::json::array();
   int k = 0;
-  for (const optim::ScriptedEditKind kind : optim::kAllScriptedEdits) {
+  for (const DemoEdit& de : demo_edits) {
     ++k;
     t0 = now_seconds();
-    const optim::ScriptedEdit se = optim::make_scripted_edit(source, kind);
-    const std::string name = optim::to_string(kind);
+    const optim::ScriptedEdit se = optim::make_scripted_edit(source, de.kind);
+    const std::string name = de.name;
     write_mesh_neus(path("edit_" + name + ".ply"), se.target, S);
     NeusModel edited = model->clone();
-    nlohmann::json e{{"edit", name}, {"description", se.description}};
-    if (se.geometry) {
-      optim::GeometryEditOptions eo;
-      eo.depths = o.depths;
-      eo.iters_per_depth = o.iters;
-      eo.seed = g.seed;
-      Progress pr("[4/5] " + name, long(o.depths.size()) * o.iters, g.quiet);
-      const auto rep = optim::geometry_edit(edited, source, se.target, eo, [&](const optim::GeometryEditProgress& p) {
-        char d[96];
-        std::snprintf(d, sizeof d, "depth %d chamfer %.2e", p.depth, p.chamfer);
-        pr.update(p.iter, d);
-      });
-      pr.done();
-      e["chamfer_before"] = rep.chamfer_before;
-      e["chamfer_after"] = rep.chamfer_after;
-      e["chamfer_ratio"] = rep.chamfer_before / std::max(rep.chamfer_after, 1e-30);
-      e["vertex_chamfer_before"] = rep.vertex_chamfer_before;
-      e["vertex_chamfer_after"] = rep.vertex_chamfer_after;
-      e["depths"] = o.depths;
-      e["iters_per_depth"] = o.iters;
-    } else {
-      optim::ColourEditOptions co;
-      co.iters = o.color_iters;
-      co.lr = o.color_lr;
-      co.seed = g.seed;
-      Progress pr("[4/5] " + name, o.color_iters, g.quiet);
-      const auto rep = optim::colour_edit(edited, se.target, se.painted, sphere_cameras(o.views, 2.5, o.size, o.size, 0.9),
-                                          co, [&](const optim::ColourEditProgress& p) {
-                                            char d[64];
-                                            std::snprintf(d, sizeof d, "loss %.2e", p.loss);
-                                            pr.update(p.iter, d);
-                                          });
-      pr.done();
-      e["painted_error_before"] = rep.painted_error_before;
-      e["painted_error_after"] = rep.painted_error_after;
-      e["unpainted_error_before"] = rep.unpainted_error_before;
-      e["unpainted_error_after"] = rep.unpainted_error_after;
-      e["color_iters"] = o.color_iters;
-      e["color_lr"] = o.color_lr;
-      e["visible_pairs"] = rep.pairs;
-      e["supervised_pairs"] = rep.supervised_pairs;
-      e["cameras"] = rep.cameras;
-    }
+    optim::EditOptions eo;
+    eo.mode = de.mode;
+    eo.painted = se.painted;
+    eo.region = se.region;
+    eo.geometry.depths = o.depths;
+    eo.geometry.iters_per_depth = o.iters;
+    eo.geometry.seed = g.seed;
+    eo.colour.iters = o.color_iters;
+    eo.colour.lr = o.color_lr;
+    eo.colour.seed = g.seed;
+    if (o.paper) optim::paper_choices(eo);
+    eo.cameras = sphere_cameras(o.views, 2.5, o.camera_size, o.camera_size, 0.9);
+    Progress geo("[4/5] " + name + " geometry", long(o.depths.size()) * o.iters, g.quiet),
+        col("[4/5] " + name + " colour", long(o.color_iters), g.quiet);
+    optim::EditCallbacks cb;
+    cb.geometry = [&](const optim::GeometryEditProgress& p) {
+      char d[96];
+      std::snprintf(d, sizeof d, "depth %d chamfer %.2e", p.depth, p.chamfer);
+      if (!p.event.empty()) Progress::note(p.event);
+      geo.update(p.iter, d);
+    };
+    cb.colour = [&](const optim::ColourEditProgress& p) {
+      char d[64];
+      std::snprintf(d, sizeof d, "loss %.2e", p.loss);
+      col.update(p.iter, d);
+    };
+    cb.stage = [&](const std::string& stage, const optim::EditReport&) {
+      if (stage == "geometry") geo.done();
+      if (stage == "colour") col.done();
+    };
+    cb.warning = [](const std::string& w) { Progress::note("warning: " + w); };
+    const optim::EditReport rep = optim::edit(edited, source, se.target, eo, cb);
     save_model(edited, path("edit_" + name + ".safetensors"));
-    optim::PreservationOptions po;
-    const optim::PreservationReport pres = optim::preservation_psnr(*model, edited, se.region, po);
-    e["preservation_psnr"] = pres.psnr;
-    e["preservation_object_psnr"] = pres.object_psnr;
-    e["preservation"] = {{"views", pres.views},         {"width", pres.width},
-                         {"height", pres.height},       {"margin", pres.margin},
-                         {"pixels_kept", pres.pixels_kept}, {"pixels_total", pres.pixels_total},
-                         {"object_pixels_kept", pres.object_pixels_kept}};
+    nlohmann::json e = rep.to_json(true);
+    e["name"] = name;
+    e["description"] = se.description;
     // The same view before and after, and the two meshes from it.
-    const Camera cam = view_of(se.region, o.size);
+    const Camera cam = view_of(se.region, source, se.target, o.size);
     const Image8 before = render_view(*model, cam), after = render_view(edited, cam);
     write_png(path("render_" + name + "_before.png"), before);
     write_png(path("render_" + name + "_after.png"), after);
     rows.push_back({rasterize_mesh(source, cam), rasterize_mesh(se.target, cam), before, after});
     labels.push_back(name);
-    e["seconds"] = now_seconds() - t0;
-    if (!g.quiet) {
-      std::printf("[4/5] %d/4 %s: %s\n      ", k, name.c_str(), se.description.c_str());
-      if (se.geometry)
-        std::printf("surface Chamfer %.3e -> %.3e (%.1fx)", e["chamfer_before"].get<double>(),
-                    e["chamfer_after"].get<double>(), e["chamfer_ratio"].get<double>());
-      else
-        std::printf("painted colour error %.3f -> %.3f (unpainted vertices %.3f -> %.3f)",
-                    e["painted_error_before"].get<double>(), e["painted_error_after"].get<double>(),
-                    e["unpainted_error_before"].get<double>(), e["unpainted_error_after"].get<double>());
-      std::printf(", unedited region %.1f dB (its object pixels %.1f dB), %.0f s\n", pres.psnr, pres.object_psnr,
-                  e["seconds"].get<double>());
-    }
+    e["seconds"] = now_seconds() - t0;  // the edit, its metrics and the renders
+    if (!g.quiet)
+      std::printf("[4/5] %d/%d %s (%s): %s\n      %s, %.0f s\n", k, n_edits, name.c_str(), optim::to_string(de.mode),
+                  se.description.c_str(), optim::edit_summary_line(e).c_str(), e["seconds"].get<double>());
     edits.push_back(e);
   }
   metrics["edits"] = edits;
@@ -270,7 +274,7 @@ int run(const Opts& o, const Globals& g) {
   metrics["threads"] = g.threads;
   metrics["seed"] = g.seed;
   write_file_atomic(path("metrics.json"), metrics.dump(2) + "\n");
-  std::printf("[5/5] done in %.0f s: %s (rows: add, remove, deform, paint; columns: source mesh, edited mesh, "
+  std::printf("[5/5] done in %.0f s: %s (rows: add, remove, deform, paint, add_paint; columns: source mesh, edited mesh, "
               "render before, render after) and %s\n",
               now_seconds() - t_start, path("summary.png").c_str(), path("metrics.json").c_str());
   view::write_demo_report(dir, g);  // DIR/index.html: the viewer with the meshes, renders and metrics
@@ -287,11 +291,14 @@ Register reg("demo", "the whole method on the built-in scene: model, coloured me
                sub.add_option("--train-lr", o->train_lr, "learning rate for --train")->capture_default_str();
                sub.add_option("--res", o->res, "marching-tetrahedra grid resolution")->capture_default_str();
                sub.add_option("--size", o->size, "render and tile size (pixels)")->capture_default_str();
+               sub.add_option("--camera-size", o->camera_size, "image size of the cameras for vertex colours and colour "
+                              "editing (pixels; which pixels a vertex projects to)")->capture_default_str();
                sub.add_option("--views", o->views, "cameras for vertex colours and colour editing")->capture_default_str();
                sub.add_option("--depths", o->depths, "octree depths of the geometry edits")->capture_default_str();
                sub.add_option("--iters", o->iters, "geometry-edit iterations per depth")->capture_default_str();
                sub.add_option("--color-iters", o->color_iters, "colour-edit iterations")->capture_default_str();
                sub.add_option("--color-lr", o->color_lr, "colour-edit Adam learning rate (mneu edit: 1e-3, the paper's)")->capture_default_str();
+               sub.add_flag("--paper", o->paper, "the paper's choices in every edit (mneu edit --paper)");
                sub.add_flag("--force", o->force, "overwrite a previous demo in the output directory");
                return [o, &g]() { return run(*o, g); };
              });
