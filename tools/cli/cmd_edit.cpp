@@ -18,6 +18,7 @@
 #include "common.hpp"
 #include "io_util.hpp"
 #include "progress.hpp"
+#include "view_report.hpp"
 
 namespace mneu::cli {
 namespace edit_cmd {  // named: the CLI is a unity build
@@ -187,6 +188,7 @@ int run(const Opts& o, const Globals& g) {
     write_file_atomic(o.metrics, rep.to_json().dump(2) + "\n");
     std::printf("wrote %s\n", o.metrics.c_str());
   }
+  view::write_edit_report(g, o.model, o.source, o.target, o.out, o.metrics);  // --run-dir: DIR/index.html
   return 0;
 }
 
