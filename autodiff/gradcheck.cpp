@@ -159,15 +159,16 @@ TapeFn mlp_fn(const MlpSpec& s, bool fused, bool with_grad) {
   };
 }
 
-std::vector<OpCheck> build_registry() {
-  std::vector<OpCheck> c;
-  auto un = [](int r, int k, double lo = -1, double hi = 1) {
-    return [=](std::mt19937_64& g) { return std::vector<T>{randn(r, k, g, lo, hi)}; };
-  };
-  auto bin = [](int r1, int c1, int r2, int c2, double lo2 = -1, double hi2 = 1) {
-    return [=](std::mt19937_64& g) { return std::vector<T>{randn(r1, c1, g), randn(r2, c2, g, lo2, hi2)}; };
-  };
-  // Arithmetic with every broadcast form.
+// Inputs: one r x k matrix in [lo, hi); two matrices, the second in [lo2, hi2).
+auto un(int r, int k, double lo = -1, double hi = 1) {
+  return [=](std::mt19937_64& g) { return std::vector<T>{randn(r, k, g, lo, hi)}; };
+}
+auto bin(int r1, int c1, int r2, int c2, double lo2 = -1, double hi2 = 1) {
+  return [=](std::mt19937_64& g) { return std::vector<T>{randn(r1, c1, g), randn(r2, c2, g, lo2, hi2)}; };
+}
+
+// Arithmetic with every broadcast form, and the elementwise functions.
+void add_elementwise_checks(std::vector<OpCheck>& c) {
   const std::vector<std::tuple<std::string, int, int>> shapes{{"same", 3, 4}, {"row", 1, 4}, {"col", 3, 1}, {"scalar", 1, 1}};
   for (auto& [tag, r, k] : shapes) {
     c.push_back(both("add/" + tag, [](const Vs& v) { return add(v[0], v[1]); }, bin(3, 4, r, k)));
@@ -198,6 +199,10 @@ std::vector<OpCheck> build_registry() {
                    un(3, 4, 0.5, 0.9)));
   c.push_back(both("softplus/beta1", [](const Vs& v) { return softplus(v[0], 1.0, 20.0); }, un(3, 4, -3, 3)));
   c.push_back(both("softplus_grad", [](const Vs& v) { return softplus_grad(v[0], 100.0, 20.0); }, un(3, 4, -0.05, 0.05)));
+}
+
+// Products, layers, shape changes and reductions.
+void add_structural_checks(std::vector<OpCheck>& c) {
   for (int ta = 0; ta < 2; ++ta)
     for (int tb = 0; tb < 2; ++tb) {
       const std::string tag = std::string(ta ? "T" : "N") + (tb ? "T" : "N");
@@ -230,6 +235,9 @@ std::vector<OpCheck> build_registry() {
                        [ex, rev](const Vs& v) { return square(cumsum_cols(v[0], ex, rev)); }, un(3, 4)));
   c.push_back(both("cumprod_excl_cols", [](const Vs& v) { return cumprod_excl_cols(v[0]); }, un(3, 4, 0.3, 1.0)));
   c.push_back(both("positional_encoding", [](const Vs& v) { return positional_encoding(v[0], 3); }, un(3, 3)));
+}
+
+void add_network_checks(std::vector<OpCheck>& c) {
   // Networks: the composite (generic ops, create_graph for grad_x) and the fused op (hand-derived backward).
   // The fused op's first-order check of [y, grad_x y] with respect to the weights is the check of its
   // exact second-order backward.
@@ -255,6 +263,13 @@ std::vector<OpCheck> build_registry() {
                            },
                            [s](std::mt19937_64& g) { return mlp_inputs(s, g, 0.15); }));
   }
+}
+
+std::vector<OpCheck> build_registry() {
+  std::vector<OpCheck> c;
+  add_elementwise_checks(c);
+  add_structural_checks(c);
+  add_network_checks(c);
   return c;
 }
 

@@ -95,6 +95,12 @@ class Machine {
   void set_item(Value& dict, ValuePtr key, ValuePtr value);
   void reduce();
   void check_result(const Value* root);
+  bool stack_op(unsigned char op);
+  bool scalar_op(unsigned char op);
+  bool container_op(unsigned char op);
+  bool object_op(unsigned char op);
+  void push_int(unsigned char op);
+  void push_global(unsigned char op);
 
   std::string_view in_;
   const std::string& file_;
@@ -181,178 +187,203 @@ void Machine::check_result(const Value* root) {
   }
 }
 
+// Opcode families: each returns false for an opcode that is not its own.
+
+// PROTO, FRAME, MARK, POP, POP_MARK, DUP and the memo.
+bool Machine::stack_op(unsigned char op) {
+  switch (op) {
+    case 0x80: {  // PROTO
+      const unsigned p = static_cast<unsigned>(le(1));
+      if (p < 2 || p > 5) fail("unsupported pickle protocol " + std::to_string(p));
+      return true;
+    }
+    case 0x95: {  // FRAME: a length prefix for protocol 4 streams; the content reads on as usual
+      const std::uint64_t n = le(8);
+      if (n > in_.size() - pos_) fail("truncated: FRAME of " + std::to_string(n) + " bytes");
+      return true;
+    }
+    case '(': marks_.push_back(stack_.size()); return true;  // MARK
+    case '0': pop(); return true;                            // POP
+    case '1': pop_mark(); return true;                       // POP_MARK
+    case '2': push(top()); return true;                      // DUP
+    case 'q': case 'r': case 0x94: {  // BINPUT, LONG_BINPUT, MEMOIZE
+      const std::uint64_t idx = op == 'q' ? le(1) : op == 'r' ? le(4) : memo_.size();
+      memo_[idx] = top();
+      return true;
+    }
+    case 'h': case 'j': {  // BINGET, LONG_BINGET
+      const std::uint64_t idx = le(op == 'h' ? 1 : 4);
+      auto it = memo_.find(idx);
+      if (it == memo_.end()) fail("memo index " + std::to_string(idx) + " was never stored");
+      push(it->second);
+      return true;
+    }
+    default: return false;
+  }
+}
+
+// None, booleans, integers, floats, strings and bytes.
+bool Machine::scalar_op(unsigned char op) {
+  switch (op) {
+    case 'N': push(scalar(Kind::None)); return true;
+    case 0x88: case 0x89: {  // NEWTRUE, NEWFALSE
+      ValuePtr v = scalar(Kind::Bool);
+      v->b = op == 0x88;
+      push(std::move(v));
+      return true;
+    }
+    case 'J': case 'K': case 'M': case 0x8a: push_int(op); return true;  // BININT, BININT1, BININT2, LONG1
+    case 'G': {  // BINFLOAT: big-endian IEEE double
+      std::string_view s = take(8);
+      std::uint64_t u = 0;
+      for (char c : s) u = (u << 8) | static_cast<unsigned char>(c);
+      ValuePtr v = scalar(Kind::Float);
+      v->f = std::bit_cast<double>(u);
+      push(std::move(v));
+      return true;
+    }
+    // BINUNICODE, SHORT_BINUNICODE, BINUNICODE8, BINBYTES, SHORT_BINBYTES, BINBYTES8, BINSTRING,
+    // SHORT_BINSTRING: a length, then the bytes (checked against the input before copying).
+    case 'X': case 0x8c: case 0x8d: case 'B': case 'C': case 0x8e: case 'T': case 'U': {
+      const bool text = op == 'X' || op == 0x8c || op == 0x8d || op == 'T' || op == 'U';
+      const int w = (op == 0x8c || op == 'C' || op == 'U') ? 1 : (op == 0x8d || op == 0x8e) ? 8 : 4;
+      std::uint64_t n = le(w);
+      if (op == 'T' && (n >> 31)) fail("BINSTRING with a negative length");
+      ValuePtr v = scalar(text ? Kind::String : Kind::Bytes);
+      v->s = std::string(take(n));
+      push(std::move(v));
+      return true;
+    }
+    default: return false;
+  }
+}
+
+void Machine::push_int(unsigned char op) {
+  ValuePtr v = scalar(Kind::Int);
+  if (op == 'J') v->i = static_cast<std::int32_t>(le(4));
+  else if (op == 'K') v->i = static_cast<std::int64_t>(le(1));
+  else if (op == 'M') v->i = static_cast<std::int64_t>(le(2));
+  else {
+    const unsigned n = static_cast<unsigned>(le(1));
+    if (n > 8) fail("LONG1 integer of " + std::to_string(n) + " bytes does not fit int64");
+    std::uint64_t u = n ? le(int(n)) : 0;
+    if (n > 0 && n < 8 && (u >> (8 * n - 1)) & 1) u |= ~std::uint64_t(0) << (8 * n);  // sign-extend
+    v->i = static_cast<std::int64_t>(u);
+  }
+  push(std::move(v));
+}
+
+// Tuples, lists and dicts: made empty or from the stack, appended to, set.
+bool Machine::container_op(unsigned char op) {
+  switch (op) {
+    case '}': push(node(Kind::Dict)); return true;   // EMPTY_DICT
+    case ']': push(node(Kind::List)); return true;   // EMPTY_LIST
+    case ')': push(tuple({})); return true;          // EMPTY_TUPLE
+    case 't': push(tuple(pop_mark())); return true;  // TUPLE
+    case 0x85: case 0x86: case 0x87: {               // TUPLE1, TUPLE2, TUPLE3
+      std::vector<ValuePtr> items(op - 0x84);
+      for (std::size_t k = items.size(); k-- > 0;) items[k] = pop();
+      push(tuple(std::move(items)));
+      return true;
+    }
+    case 'l': {  // LIST
+      ValuePtr l = node(Kind::List);
+      l->items = pop_mark();
+      push(std::move(l));
+      return true;
+    }
+    case 'd': {  // DICT
+      std::vector<ValuePtr> kv = pop_mark();
+      if (kv.size() % 2) fail("DICT with an odd number of values");
+      ValuePtr d = node(Kind::Dict);
+      for (std::size_t k = 0; k < kv.size(); k += 2) set_item(*d, kv[k], kv[k + 1]);
+      push(std::move(d));
+      return true;
+    }
+    case 'a': case 'e': {  // APPEND, APPENDS
+      std::vector<ValuePtr> vs;
+      if (op == 'a') vs.push_back(pop());
+      else vs = pop_mark();
+      Value& l = *top();
+      if (!l.is(Kind::List)) fail(std::string(op == 'a' ? "APPEND" : "APPENDS") + " to " + l.describe() + ", not a list");
+      for (ValuePtr& v : vs) l.items.push_back(std::move(v));
+      return true;
+    }
+    case 's': {  // SETITEM
+      ValuePtr v = pop(), k = pop();
+      set_item(*top(), std::move(k), std::move(v));
+      return true;
+    }
+    case 'u': {  // SETITEMS
+      std::vector<ValuePtr> kv = pop_mark();
+      if (kv.size() % 2) fail("SETITEMS with an odd number of values");
+      Value& d = *top();
+      for (std::size_t k = 0; k < kv.size(); k += 2) set_item(d, kv[k], kv[k + 1]);
+      return true;
+    }
+    default: return false;
+  }
+}
+
+// Globals, REDUCE, BUILD and persistent ids: the objects torch's pickles are made of.
+bool Machine::object_op(unsigned char op) {
+  switch (op) {
+    case 'c': case 0x93: push_global(op); return true;  // GLOBAL, STACK_GLOBAL
+    case 'R': reduce(); return true;
+    case 'b': {  // BUILD
+      ValuePtr st = pop();
+      Value& obj = *top();
+      if (!obj.is(Kind::Dict) && !obj.is(Kind::Object)) fail("BUILD on " + obj.describe());
+      if (obj.state) fail("BUILD twice on one object");
+      obj.state = std::move(st);
+      return true;
+    }
+    case 'Q': {  // BINPERSID
+      ValuePtr p = node(Kind::PersistentId);
+      p->items.push_back(pop());
+      push(std::move(p));
+      return true;
+    }
+    default: return false;
+  }
+}
+
+// GLOBAL "module\nname\n", STACK_GLOBAL (module and name on the stack): only the allowed names.
+void Machine::push_global(unsigned char op) {
+  std::string name;
+  if (op == 'c') {
+    name = line();
+    name += "." + line();
+  } else {
+    ValuePtr n = pop(), m = pop();
+    if (!m->is(Kind::String) || !n->is(Kind::String)) fail("STACK_GLOBAL needs two strings");
+    name = m->s + "." + n->s;
+  }
+  bool allowed = false;
+  for (const char* g : kAllowedGlobals) allowed |= name == g;
+  if (!allowed) fail("global '" + name + "' is not allowed (only torch tensor and storage types)");
+  ValuePtr g = scalar(Kind::Global);
+  g->s = std::move(name);
+  push(std::move(g));
+}
+
 std::shared_ptr<const Value> Machine::run() {
   while (true) {
     op_at_ = pos_;
     if (pos_ >= in_.size()) fail("truncated: no STOP opcode");
     const unsigned char op = static_cast<unsigned char>(in_[pos_++]);
-    switch (op) {
-      case 0x80: {  // PROTO
-        const unsigned p = static_cast<unsigned>(le(1));
-        if (p < 2 || p > 5) fail("unsupported pickle protocol " + std::to_string(p));
-        break;
-      }
-      case 0x95: {  // FRAME: a length prefix for protocol 4 streams; the content reads on as usual
-        const std::uint64_t n = le(8);
-        if (n > in_.size() - pos_) fail("truncated: FRAME of " + std::to_string(n) + " bytes");
-        break;
-      }
-      case '.': {  // STOP
-        if (stack_.size() != 1 || !marks_.empty())
-          fail("STOP with " + std::to_string(stack_.size()) + " values and " + std::to_string(marks_.size()) +
-               " marks on the stack (expected one value)");
-        ValuePtr root = stack_.back();
-        check_result(root.get());
-        return root;
-      }
-      case '(': marks_.push_back(stack_.size()); break;  // MARK
-      case '0': pop(); break;                            // POP
-      case '1': pop_mark(); break;                       // POP_MARK
-      case '2': push(top()); break;                      // DUP
-      case 'N': push(scalar(Kind::None)); break;
-      case 0x88: case 0x89: {  // NEWTRUE, NEWFALSE
-        ValuePtr v = scalar(Kind::Bool);
-        v->b = op == 0x88;
-        push(std::move(v));
-        break;
-      }
-      case 'J': case 'K': case 'M': case 0x8a: {  // BININT, BININT1, BININT2, LONG1
-        ValuePtr v = scalar(Kind::Int);
-        if (op == 'J') v->i = static_cast<std::int32_t>(le(4));
-        else if (op == 'K') v->i = static_cast<std::int64_t>(le(1));
-        else if (op == 'M') v->i = static_cast<std::int64_t>(le(2));
-        else {
-          const unsigned n = static_cast<unsigned>(le(1));
-          if (n > 8) fail("LONG1 integer of " + std::to_string(n) + " bytes does not fit int64");
-          std::uint64_t u = n ? le(int(n)) : 0;
-          if (n > 0 && n < 8 && (u >> (8 * n - 1)) & 1) u |= ~std::uint64_t(0) << (8 * n);  // sign-extend
-          v->i = static_cast<std::int64_t>(u);
-        }
-        push(std::move(v));
-        break;
-      }
-      case 'G': {  // BINFLOAT: big-endian IEEE double
-        std::string_view s = take(8);
-        std::uint64_t u = 0;
-        for (char c : s) u = (u << 8) | static_cast<unsigned char>(c);
-        ValuePtr v = scalar(Kind::Float);
-        v->f = std::bit_cast<double>(u);
-        push(std::move(v));
-        break;
-      }
-      // BINUNICODE, SHORT_BINUNICODE, BINUNICODE8, BINBYTES, SHORT_BINBYTES, BINBYTES8, BINSTRING,
-      // SHORT_BINSTRING: a length, then the bytes (checked against the input before copying).
-      case 'X': case 0x8c: case 0x8d: case 'B': case 'C': case 0x8e: case 'T': case 'U': {
-        const bool text = op == 'X' || op == 0x8c || op == 0x8d || op == 'T' || op == 'U';
-        const int w = (op == 0x8c || op == 'C' || op == 'U') ? 1 : (op == 0x8d || op == 0x8e) ? 8 : 4;
-        std::uint64_t n = le(w);
-        if (op == 'T' && (n >> 31)) fail("BINSTRING with a negative length");
-        ValuePtr v = scalar(text ? Kind::String : Kind::Bytes);
-        v->s = std::string(take(n));
-        push(std::move(v));
-        break;
-      }
-      case '}': push(node(Kind::Dict)); break;   // EMPTY_DICT
-      case ']': push(node(Kind::List)); break;   // EMPTY_LIST
-      case ')': push(tuple({})); break;          // EMPTY_TUPLE
-      case 't': push(tuple(pop_mark())); break;  // TUPLE
-      case 0x85: case 0x86: case 0x87: {         // TUPLE1, TUPLE2, TUPLE3
-        std::vector<ValuePtr> items(op - 0x84);
-        for (std::size_t k = items.size(); k-- > 0;) items[k] = pop();
-        push(tuple(std::move(items)));
-        break;
-      }
-      case 'l': {  // LIST
-        ValuePtr l = node(Kind::List);
-        l->items = pop_mark();
-        push(std::move(l));
-        break;
-      }
-      case 'd': {  // DICT
-        std::vector<ValuePtr> kv = pop_mark();
-        if (kv.size() % 2) fail("DICT with an odd number of values");
-        ValuePtr d = node(Kind::Dict);
-        for (std::size_t k = 0; k < kv.size(); k += 2) set_item(*d, kv[k], kv[k + 1]);
-        push(std::move(d));
-        break;
-      }
-      case 'a': {  // APPEND
-        ValuePtr v = pop();
-        Value& l = *top();
-        if (!l.is(Kind::List)) fail("APPEND to " + l.describe() + ", not a list");
-        l.items.push_back(std::move(v));
-        break;
-      }
-      case 'e': {  // APPENDS
-        std::vector<ValuePtr> vs = pop_mark();
-        Value& l = *top();
-        if (!l.is(Kind::List)) fail("APPENDS to " + l.describe() + ", not a list");
-        for (ValuePtr& v : vs) l.items.push_back(std::move(v));
-        break;
-      }
-      case 's': {  // SETITEM
-        ValuePtr v = pop(), k = pop();
-        set_item(*top(), std::move(k), std::move(v));
-        break;
-      }
-      case 'u': {  // SETITEMS
-        std::vector<ValuePtr> kv = pop_mark();
-        if (kv.size() % 2) fail("SETITEMS with an odd number of values");
-        Value& d = *top();
-        for (std::size_t k = 0; k < kv.size(); k += 2) set_item(d, kv[k], kv[k + 1]);
-        break;
-      }
-      case 'c': case 0x93: {  // GLOBAL "module\nname\n", STACK_GLOBAL (module and name on the stack)
-        std::string name;
-        if (op == 'c') {
-          name = line();
-          name += "." + line();
-        } else {
-          ValuePtr n = pop(), m = pop();
-          if (!m->is(Kind::String) || !n->is(Kind::String)) fail("STACK_GLOBAL needs two strings");
-          name = m->s + "." + n->s;
-        }
-        bool allowed = false;
-        for (const char* g : kAllowedGlobals) allowed |= name == g;
-        if (!allowed) fail("global '" + name + "' is not allowed (only torch tensor and storage types)");
-        ValuePtr g = scalar(Kind::Global);
-        g->s = std::move(name);
-        push(std::move(g));
-        break;
-      }
-      case 'R': reduce(); break;
-      case 'b': {  // BUILD
-        ValuePtr st = pop();
-        Value& obj = *top();
-        if (!obj.is(Kind::Dict) && !obj.is(Kind::Object)) fail("BUILD on " + obj.describe());
-        if (obj.state) fail("BUILD twice on one object");
-        obj.state = std::move(st);
-        break;
-      }
-      case 'Q': {  // BINPERSID
-        ValuePtr p = node(Kind::PersistentId);
-        p->items.push_back(pop());
-        push(std::move(p));
-        break;
-      }
-      case 'q': case 'r': case 0x94: {  // BINPUT, LONG_BINPUT, MEMOIZE
-        const std::uint64_t idx = op == 'q' ? le(1) : op == 'r' ? le(4) : memo_.size();
-        memo_[idx] = top();
-        break;
-      }
-      case 'h': case 'j': {  // BINGET, LONG_BINGET
-        const std::uint64_t idx = le(op == 'h' ? 1 : 4);
-        auto it = memo_.find(idx);
-        if (it == memo_.end()) fail("memo index " + std::to_string(idx) + " was never stored");
-        push(it->second);
-        break;
-      }
-      default: {
-        const bool printable = op >= 0x20 && op < 0x7f;
-        fail("unsupported pickle opcode " + hex_byte(op) +
-             (printable ? std::string(" ('") + char(op) + "')" : std::string()));
-      }
+    if (op == '.') {  // STOP
+      if (stack_.size() != 1 || !marks_.empty())
+        fail("STOP with " + std::to_string(stack_.size()) + " values and " + std::to_string(marks_.size()) +
+             " marks on the stack (expected one value)");
+      ValuePtr root = stack_.back();
+      check_result(root.get());
+      return root;
     }
+    if (stack_op(op) || scalar_op(op) || container_op(op) || object_op(op)) continue;
+    const bool printable = op >= 0x20 && op < 0x7f;
+    fail("unsupported pickle opcode " + hex_byte(op) +
+         (printable ? std::string(" ('") + char(op) + "')" : std::string()));
   }
 }
 

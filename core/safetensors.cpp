@@ -154,11 +154,14 @@ std::vector<Out> convert(const StTensor& t, const char* fn) {
 std::vector<float> StTensor::as_f32() const { return convert<float>(*this, "as_f32"); }
 std::vector<double> StTensor::as_f64() const { return convert<double>(*this, "as_f64"); }
 
-SafeTensors parse_safetensors(std::string_view bytes, const std::string& file) {
+namespace {
+
+// The 8-byte little-endian header length, then the JSON header object; n: its length.
+json read_header(std::string_view bytes, const std::string& file, std::uint64_t& n) {
   if (bytes.size() < 8)
     throw Error(file, "byte 0", "file is " + std::to_string(bytes.size()) +
                                     " bytes; expected at least the 8-byte header length");
-  std::uint64_t n = 0;
+  n = 0;
   for (int i = 7; i >= 0; --i) n = (n << 8) | static_cast<unsigned char>(bytes[i]);
   if (n > kMaxHeader)
     throw Error(file, "byte 0", "header length " + std::to_string(n) + " exceeds the 100 MB limit");
@@ -170,56 +173,64 @@ SafeTensors parse_safetensors(std::string_view bytes, const std::string& file) {
     throw Error(file, "header", "expected a JSON object starting with '{'");
   json h = parse_json_header(text, file);
   if (!h.is_object()) throw Error(file, "header", "expected a JSON object");
+  return h;
+}
 
-  std::string_view buffer = bytes.substr(8 + n);
-  SafeTensors st;
-  std::vector<Entry> entries;
-  for (auto& [name, v] : h.items()) {
-    if (name == kMetaKey) {
-      if (!v.is_object()) throw Error(file, kMetaKey, "expected an object of string values");
-      for (auto& [k, s] : v.items()) {
-        if (!s.is_string())
-          throw Error(file, std::string(kMetaKey) + "." + k, "expected a string, found " + s.dump());
-        st.metadata[k] = s.get<std::string>();
-      }
-      continue;
-    }
-    std::string w = where_tensor(name);
-    if (!v.is_object()) throw Error(file, w, "expected an object with dtype, shape, data_offsets");
-    for (const char* f : {"dtype", "shape", "data_offsets"})
-      if (!v.contains(f)) throw Error(file, w, std::string("missing field '") + f + "'");
-    const json &jd = v["dtype"], &js = v["shape"], &jo = v["data_offsets"];
-    if (!jd.is_string()) throw Error(file, w, "dtype: expected a string");
-    StTensor t;
-    t.dtype = jd.get<std::string>();
-    std::size_t elem = st_dtype_size(t.dtype);
-    if (elem == 0) throw Error(file, w, "unknown dtype '" + t.dtype + "'");
-    if (!js.is_array()) throw Error(file, w, "shape: expected an array of integers");
-    for (const json& d : js) {
-      if (d.is_number_integer() && d.get<std::int64_t>() < 0)
-        throw Error(file, w, "shape has negative dimension " + d.dump());
-      std::uint64_t u;
-      if (!as_u64(d, u) || u > std::uint64_t(INT64_MAX))
-        throw Error(file, w, "shape: expected non-negative integers, found " + d.dump());
-      t.shape.push_back(static_cast<std::int64_t>(u));
-    }
-    std::uint64_t size = byte_count(t.shape, elem, file, w);
-    std::uint64_t b, e;
-    if (!jo.is_array() || jo.size() != 2 || !as_u64(jo[0], b) || !as_u64(jo[1], e))
-      throw Error(file, w, "data_offsets: expected [begin, end] non-negative integers");
-    if (e < b) throw Error(file, w, "data_offsets end " + std::to_string(e) + " < begin " + std::to_string(b));
-    if (e - b != size)
-      throw Error(file, w, "data_offsets span " + std::to_string(e - b) + " bytes; dtype " + t.dtype +
-                               " and shape need " + std::to_string(size));
-    if (e > buffer.size())
-      throw Error(file, w, "data_offsets end " + std::to_string(e) + " beyond the " +
-                               std::to_string(buffer.size()) + "-byte data buffer");
-    t.bytes.assign(buffer.substr(b, e - b));
-    entries.push_back({name, b, e});
-    st.tensors.emplace(name, std::move(t));
+void read_metadata(const json& v, const std::string& file, SafeTensors& st) {
+  if (!v.is_object()) throw Error(file, kMetaKey, "expected an object of string values");
+  for (auto& [k, s] : v.items()) {
+    if (!s.is_string())
+      throw Error(file, std::string(kMetaKey) + "." + k, "expected a string, found " + s.dump());
+    st.metadata[k] = s.get<std::string>();
   }
+}
 
-  // The spec requires the buffer to be covered exactly: no overlaps, no holes, nothing after.
+std::vector<std::int64_t> read_shape(const json& js, const std::string& file, const std::string& w) {
+  if (!js.is_array()) throw Error(file, w, "shape: expected an array of integers");
+  std::vector<std::int64_t> shape;
+  for (const json& d : js) {
+    if (d.is_number_integer() && d.get<std::int64_t>() < 0)
+      throw Error(file, w, "shape has negative dimension " + d.dump());
+    std::uint64_t u;
+    if (!as_u64(d, u) || u > std::uint64_t(INT64_MAX))
+      throw Error(file, w, "shape: expected non-negative integers, found " + d.dump());
+    shape.push_back(static_cast<std::int64_t>(u));
+  }
+  return shape;
+}
+
+// One tensor's header entry: dtype, shape and data_offsets, checked against the data buffer.
+StTensor read_tensor(const std::string& name, const json& v, std::string_view buffer, const std::string& file,
+                     Entry& entry) {
+  std::string w = where_tensor(name);
+  if (!v.is_object()) throw Error(file, w, "expected an object with dtype, shape, data_offsets");
+  for (const char* f : {"dtype", "shape", "data_offsets"})
+    if (!v.contains(f)) throw Error(file, w, std::string("missing field '") + f + "'");
+  const json &jd = v["dtype"], &js = v["shape"], &jo = v["data_offsets"];
+  if (!jd.is_string()) throw Error(file, w, "dtype: expected a string");
+  StTensor t;
+  t.dtype = jd.get<std::string>();
+  std::size_t elem = st_dtype_size(t.dtype);
+  if (elem == 0) throw Error(file, w, "unknown dtype '" + t.dtype + "'");
+  t.shape = read_shape(js, file, w);
+  std::uint64_t size = byte_count(t.shape, elem, file, w);
+  std::uint64_t b, e;
+  if (!jo.is_array() || jo.size() != 2 || !as_u64(jo[0], b) || !as_u64(jo[1], e))
+    throw Error(file, w, "data_offsets: expected [begin, end] non-negative integers");
+  if (e < b) throw Error(file, w, "data_offsets end " + std::to_string(e) + " < begin " + std::to_string(b));
+  if (e - b != size)
+    throw Error(file, w, "data_offsets span " + std::to_string(e - b) + " bytes; dtype " + t.dtype +
+                             " and shape need " + std::to_string(size));
+  if (e > buffer.size())
+    throw Error(file, w, "data_offsets end " + std::to_string(e) + " beyond the " +
+                             std::to_string(buffer.size()) + "-byte data buffer");
+  t.bytes.assign(buffer.substr(b, e - b));
+  entry = {name, b, e};
+  return t;
+}
+
+// The spec requires the buffer to be covered exactly: no overlaps, no holes, nothing after.
+void check_coverage(std::vector<Entry>& entries, std::size_t buffer_size, const std::string& file) {
   std::sort(entries.begin(), entries.end(), [](const Entry& x, const Entry& y) {
     return x.begin != y.begin ? x.begin < y.begin : x.end < y.end;
   });
@@ -235,9 +246,30 @@ SafeTensors parse_safetensors(std::string_view bytes, const std::string& file) {
     pos = en.end;
     prev = en.name;
   }
-  if (pos != buffer.size())
-    throw Error(file, "data buffer", std::to_string(buffer.size() - pos) +
+  if (pos != buffer_size)
+    throw Error(file, "data buffer", std::to_string(buffer_size - pos) +
                                          " bytes after the last tensor belong to no tensor");
+}
+
+}  // namespace
+
+SafeTensors parse_safetensors(std::string_view bytes, const std::string& file) {
+  std::uint64_t n = 0;
+  const json h = read_header(bytes, file, n);
+  std::string_view buffer = bytes.substr(8 + n);
+  SafeTensors st;
+  std::vector<Entry> entries;
+  for (auto& [name, v] : h.items()) {
+    if (name == kMetaKey) {
+      read_metadata(v, file, st);
+      continue;
+    }
+    Entry entry;
+    StTensor t = read_tensor(name, v, buffer, file, entry);
+    entries.push_back(entry);
+    st.tensors.emplace(name, std::move(t));
+  }
+  check_coverage(entries, buffer.size(), file);
   return st;
 }
 

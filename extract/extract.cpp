@@ -3,6 +3,7 @@
 #include <mneu/autodiff/backward.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
+#include <mneu/extract/coarse_cells.hpp>
 
 namespace mneu {
 
@@ -25,80 +26,64 @@ std::vector<float> evaluate_grid(const NeusModel& model, const RegularGrid& g) {
   return values;
 }
 
-std::vector<float> evaluate_grid_banded(const NeusModel& model, const RegularGrid& g, int stride, float band,
-                                        BandStats* stats) {
-  validate_grid(g);
-  if (stride < 1) throw Error("evaluate_grid_banded: stride must be >= 1");
-  const int n = g.n;
-  // Coarse node coordinates along one axis: 0, stride, 2 stride, ..., and n - 1.
-  std::vector<int> cc;
-  for (int i = 0; i < n - 1; i += stride) cc.push_back(i);
-  cc.push_back(n - 1);
-  const int C = int(cc.size());
-  auto fine_index = [n](int i, int j, int k) { return (std::int64_t(i) * n + j) * n + k; };
-  std::vector<float> values(static_cast<std::size_t>(g.num_nodes()));
-  std::vector<std::uint8_t> known(values.size(), 0);
-  auto eval_list = [&](const std::vector<std::int64_t>& idx) {
-    for (std::size_t b = 0; b < idx.size(); b += std::size_t(kEvalChunk)) {
-      const std::size_t e = std::min(idx.size(), b + std::size_t(kEvalChunk));
-      Tensorf pts(Eigen::Index(e - b), 3);
-      for (std::size_t t = b; t < e; ++t) pts.row(Eigen::Index(t - b)) = g.node(idx[t]).transpose();
-      const SdfValues v = model.sdf_infer(pts, false, false);
-      for (std::size_t t = b; t < e; ++t) {
-        values[std::size_t(idx[t])] = v.sdf(Eigen::Index(t - b), 0);
-        known[std::size_t(idx[t])] = 1;
-      }
+namespace {
+std::int64_t fine_node(int n, int i, int j, int k) { return (std::int64_t(i) * n + j) * n + k; }
+
+// Evaluates the fine nodes listed in idx into values, marking them known.
+void evaluate_listed(const NeusModel& model, const RegularGrid& g, const std::vector<std::int64_t>& idx,
+                     std::vector<float>& values, std::vector<std::uint8_t>& known) {
+  for (std::size_t b = 0; b < idx.size(); b += std::size_t(kEvalChunk)) {
+    const std::size_t e = std::min(idx.size(), b + std::size_t(kEvalChunk));
+    Tensorf pts(Eigen::Index(e - b), 3);
+    for (std::size_t t = b; t < e; ++t) pts.row(Eigen::Index(t - b)) = g.node(idx[t]).transpose();
+    const SdfValues v = model.sdf_infer(pts, false, false);
+    for (std::size_t t = b; t < e; ++t) {
+      values[std::size_t(idx[t])] = v.sdf(Eigen::Index(t - b), 0);
+      known[std::size_t(idx[t])] = 1;
     }
-  };
-  std::vector<std::int64_t> idx;
-  for (int a : cc)
-    for (int b : cc)
-      for (int c : cc) idx.push_back(fine_index(a, b, c));
-  eval_list(idx);
-  BandStats st;
-  st.coarse_nodes = std::int64_t(idx.size());
-  st.total_nodes = g.num_nodes();
+  }
+}
+
+// The fine nodes of the active coarse cells not known yet (cell by cell in a fixed order), marked queued.
+std::vector<std::int64_t> queue_active_cells(const RegularGrid& g, const std::vector<int>& cc, float band,
+                                             const std::vector<float>& values, std::vector<std::uint8_t>& known,
+                                             BandStats& st) {
+  const int n = g.n, C = int(cc.size());
   const Eigen::Vector3f cell = (g.bmax - g.bmin) / float(n - 1);
-  // Active cells: collect their fine nodes not yet known (cell by cell in a fixed order).
-  idx.clear();
-  std::vector<std::uint8_t> active(std::size_t(C - 1) * (C - 1) * (C - 1), 0);
+  std::vector<std::int64_t> idx;
   for (int a = 0; a + 1 < C; ++a)
     for (int b = 0; b + 1 < C; ++b)
       for (int c = 0; c + 1 < C; ++c) {
-        const float diag = (cell.cwiseProduct(Eigen::Vector3f(float(cc[a + 1] - cc[a]), float(cc[b + 1] - cc[b]),
-                                                              float(cc[c + 1] - cc[c])))).norm();
-        float mn = 1e30f;
-        int pos = 0, neg = 0;
-        for (int q = 0; q < 8; ++q) {
-          const float v = values[std::size_t(fine_index(cc[a + (q >> 2 & 1)], cc[b + (q >> 1 & 1)], cc[c + (q & 1)]))];
-          mn = std::min(mn, std::abs(v));
-          (v > 0 ? pos : neg)++;
-        }
         ++st.cells;
-        if ((pos && neg) || mn < band * diag) {
-          active[(std::size_t(a) * (C - 1) + b) * (C - 1) + c] = 1;
-          ++st.active_cells;
-          for (int i = cc[a]; i <= cc[a + 1]; ++i)
-            for (int j = cc[b]; j <= cc[b + 1]; ++j)
-              for (int k = cc[c]; k <= cc[c + 1]; ++k) {
-                const std::int64_t f = fine_index(i, j, k);
-                if (!known[std::size_t(f)]) {
-                  known[std::size_t(f)] = 2;  // queued
-                  idx.push_back(f);
-                }
+        const auto corner = [&](int q) {
+          return values[std::size_t(fine_node(n, cc[a + (q >> 2 & 1)], cc[b + (q >> 1 & 1)], cc[c + (q & 1)]))];
+        };
+        if (!coarse_cell_active(cc, a, b, c, cell, band, corner)) continue;
+        ++st.active_cells;
+        for (int i = cc[a]; i <= cc[a + 1]; ++i)
+          for (int j = cc[b]; j <= cc[b + 1]; ++j)
+            for (int k = cc[c]; k <= cc[c + 1]; ++k) {
+              const std::int64_t f = fine_node(n, i, j, k);
+              if (!known[std::size_t(f)]) {
+                known[std::size_t(f)] = 2;  // queued
+                idx.push_back(f);
               }
-        }
+            }
       }
-  eval_list(idx);
-  st.fine_evaluated = std::int64_t(idx.size());
-  // The rest: trilinear interpolation in their coarse cell.
-  std::vector<int> cell_of(n), t_of(n);
+  return idx;
+}
+
+// The nodes not known: trilinear interpolation in their coarse cell.
+void interpolate_unknown(int n, const std::vector<int>& cc, std::vector<float>& values,
+                         const std::vector<std::uint8_t>& known) {
+  const int C = int(cc.size());
+  std::vector<int> cell_of(n);
   for (int a = 0; a + 1 < C; ++a)
     for (int i = cc[a]; i <= cc[a + 1]; ++i) cell_of[i] = a;
   for (int i = 0; i < n; ++i)
     for (int j = 0; j < n; ++j)
       for (int k = 0; k < n; ++k) {
-        const std::int64_t f = fine_index(i, j, k);
+        const std::int64_t f = fine_node(n, i, j, k);
         if (known[std::size_t(f)]) continue;
         const int a = cell_of[i], b = cell_of[j], c = cell_of[k];
         const float u = float(i - cc[a]) / float(cc[a + 1] - cc[a]), v = float(j - cc[b]) / float(cc[b + 1] - cc[b]),
@@ -106,10 +91,34 @@ std::vector<float> evaluate_grid_banded(const NeusModel& model, const RegularGri
         float acc = 0;
         for (int q = 0; q < 8; ++q) {
           const float wq = ((q >> 2 & 1) ? u : 1 - u) * ((q >> 1 & 1) ? v : 1 - v) * ((q & 1) ? w : 1 - w);
-          acc += wq * values[std::size_t(fine_index(cc[a + (q >> 2 & 1)], cc[b + (q >> 1 & 1)], cc[c + (q & 1)]))];
+          acc += wq * values[std::size_t(fine_node(n, cc[a + (q >> 2 & 1)], cc[b + (q >> 1 & 1)], cc[c + (q & 1)]))];
         }
         values[std::size_t(f)] = acc;
       }
+}
+}  // namespace
+
+std::vector<float> evaluate_grid_banded(const NeusModel& model, const RegularGrid& g, int stride, float band,
+                                        BandStats* stats) {
+  validate_grid(g);
+  if (stride < 1) throw Error("evaluate_grid_banded: stride must be >= 1");
+  const int n = g.n;
+  const std::vector<int> cc = coarse_axis(n, stride);
+  std::vector<float> values(static_cast<std::size_t>(g.num_nodes()));
+  std::vector<std::uint8_t> known(values.size(), 0);
+  // The coarse nodes, then the fine nodes of the active cells, then the rest by interpolation.
+  std::vector<std::int64_t> idx;
+  for (int a : cc)
+    for (int b : cc)
+      for (int c : cc) idx.push_back(fine_node(n, a, b, c));
+  evaluate_listed(model, g, idx, values, known);
+  BandStats st;
+  st.coarse_nodes = std::int64_t(idx.size());
+  st.total_nodes = g.num_nodes();
+  idx = queue_active_cells(g, cc, band, values, known, st);
+  evaluate_listed(model, g, idx, values, known);
+  st.fine_evaluated = std::int64_t(idx.size());
+  interpolate_unknown(n, cc, values, known);
   if (stats) *stats = st;
   return values;
 }

@@ -188,6 +188,28 @@ double MeshDistance::signed_distance(const Vector3d& x, Vector3d* grad) const {
 
 // ---- the warp ----
 
+namespace {
+// The weighted neighbourhood of a point: its K nearest posed vertices, their weights, the weighted
+// centroids of positions and normals (posed and source), and the second moments about the centroids.
+struct MlsNeighbourhood {
+  int n = 0;
+  Index idx[64];
+  double d2[64], u[64], w[64];
+  double W = 0, h2 = 0;  // total weight; squared distance to the K-th neighbour
+  bool uniform = false;  // every neighbour at the same distance: uniform weights
+  Vector3d pK, pc, sc, nb, mb;
+  Vector3d dp[64], ds[64];
+  Matrix3d Cpp, Csp;
+};
+
+// The regularised linear part A = B G^-1 of the moving least squares map of one neighbourhood.
+struct MlsFit {
+  Vector3d q;  // the normal prior's target
+  double lambda = 0, tau = 0;
+  Matrix3d Gi, A;
+};
+}  // namespace
+
 struct MotionWarp::Impl {
   std::vector<Vector3d> P, S;  // posed and source vertex positions
   KdTree<double> tree;         // over P
@@ -201,6 +223,9 @@ struct MotionWarp::Impl {
   double eps = 1e-3;
   double rho = 0;  // the ghost test applies beyond this distance from the posed surface
   Impl(const Mesh& s, const Mesh& p) : posed(p, 4), source(s, 4) {}
+  void gather(const Vector3d& x, MlsNeighbourhood& h) const;
+  MlsFit fit(const MlsNeighbourhood& h) const;
+  void jacobian(const Vector3d& x, const MlsNeighbourhood& h, const MlsFit& f, Matrix3d& J) const;
 };
 
 MotionWarp::MotionWarp(const Mesh& source, const Mesh& posed, const MotionOptions& opt, const std::string& sn,
@@ -263,91 +288,107 @@ MotionWarp::~MotionWarp() = default;
 const MeshDistance& MotionWarp::posed_distance() const { return impl_->posed; }
 const MeshDistance& MotionWarp::source_distance() const { return impl_->source; }
 
-Vector3d MotionWarp::mls(const Vector3d& x, Matrix3d* J) const {
-  const Impl& d = *impl_;
-  Index idx[64];
-  double d2[64];
-  const int n = d.tree.knn(x.data(), d.K, idx, d2);
-  const double h2 = std::max(d2[n - 1], 1e-300);
-  const Vector3d pK = d.P[std::size_t(idx[n - 1])];
-  double w[64], u[64];
-  double W = 0;
+void MotionWarp::Impl::gather(const Vector3d& x, MlsNeighbourhood& h) const {
+  h.n = tree.knn(x.data(), K, h.idx, h.d2);
+  const int n = h.n;
+  h.h2 = std::max(h.d2[n - 1], 1e-300);
+  h.pK = P[std::size_t(h.idx[n - 1])];
+  h.W = 0;
   for (int i = 0; i < n; ++i) {
-    u[i] = d2[i] / h2;
-    const double t = 1.0 - u[i];
-    w[i] = t > 0 ? t * t * t : 0.0;
-    W += w[i];
+    h.u[i] = h.d2[i] / h.h2;
+    const double t = 1.0 - h.u[i];
+    h.w[i] = t > 0 ? t * t * t : 0.0;
+    h.W += h.w[i];
   }
-  bool uniform = false;
-  if (!(W > 1e-12)) {  // every neighbour at the same distance: uniform weights (a measure-zero set)
-    uniform = true;
-    for (int i = 0; i < n; ++i) w[i] = 1.0;
-    W = double(n);
+  h.uniform = false;
+  if (!(h.W > 1e-12)) {  // every neighbour at the same distance: uniform weights (a measure-zero set)
+    h.uniform = true;
+    for (int i = 0; i < n; ++i) h.w[i] = 1.0;
+    h.W = double(n);
   }
+  const double* w = h.w;
   Vector3d pc = Vector3d::Zero(), sc = Vector3d::Zero(), nb = Vector3d::Zero(), mb = Vector3d::Zero();
   for (int i = 0; i < n; ++i) {
-    const std::size_t v = std::size_t(idx[i]);
-    pc += w[i] * d.P[v], sc += w[i] * d.S[v], nb += w[i] * d.NP[v], mb += w[i] * d.NS[v];
+    const std::size_t v = std::size_t(h.idx[i]);
+    pc += w[i] * P[v], sc += w[i] * S[v], nb += w[i] * NP[v], mb += w[i] * NS[v];
   }
-  pc /= W, sc /= W, nb /= W, mb /= W;
-  Matrix3d Cpp = Matrix3d::Zero(), Csp = Matrix3d::Zero();
-  Vector3d dp[64], ds[64];
+  pc /= h.W, sc /= h.W, nb /= h.W, mb /= h.W;
+  h.pc = pc, h.sc = sc, h.nb = nb, h.mb = mb;
+  h.Cpp = Matrix3d::Zero(), h.Csp = Matrix3d::Zero();
   for (int i = 0; i < n; ++i) {
-    dp[i] = d.P[std::size_t(idx[i])] - pc;
-    ds[i] = d.S[std::size_t(idx[i])] - sc;
-    Cpp += w[i] * dp[i] * dp[i].transpose();
-    Csp += w[i] * ds[i] * dp[i].transpose();
+    h.dp[i] = P[std::size_t(h.idx[i])] - pc;
+    h.ds[i] = S[std::size_t(h.idx[i])] - sc;
+    h.Cpp += w[i] * h.dp[i] * h.dp[i].transpose();
+    h.Csp += w[i] * h.ds[i] * h.dp[i].transpose();
   }
+}
+
+MlsFit MotionWarp::Impl::fit(const MlsNeighbourhood& h) const {
+  MlsFit f;
   // Prior on the normal direction: A nb = q (q = mb, the mean source normal; A_g nb for an affine pose).
-  const Vector3d q = d.affine ? Vector3d(d.Ag * nb) : mb;
-  const double lambda = d.eps * Cpp.trace();
-  const double tau = 1e-9 * Cpp.trace() + 1e-15 * h2 * W;
-  const Matrix3d G = Cpp + lambda * nb * nb.transpose() + tau * Matrix3d::Identity();
-  const Matrix3d B = Csp + lambda * q * nb.transpose() + tau * d.P0;
-  const Matrix3d Gi = G.inverse();
-  const Matrix3d A = B * Gi;
-  const Vector3d xc = x - pc;
-  const Vector3d M = A * xc + sc;
-  if (J) {
-    if (uniform) {
-      *J = A;
-      return M;
-    }
-    // w_i = (1 - u_i)^3, u_i = |x - p_i|^2 / h^2, h^2 = |x - p_K|^2 (moves with x).
-    Vector3d dw[64];
-    Vector3d dW = Vector3d::Zero();
+  f.q = affine ? Vector3d(Ag * h.nb) : h.mb;
+  f.lambda = eps * h.Cpp.trace();
+  f.tau = 1e-9 * h.Cpp.trace() + 1e-15 * h.h2 * h.W;
+  const Matrix3d G = h.Cpp + f.lambda * h.nb * h.nb.transpose() + f.tau * Matrix3d::Identity();
+  const Matrix3d B = h.Csp + f.lambda * f.q * h.nb.transpose() + f.tau * P0;
+  f.Gi = G.inverse();
+  f.A = B * f.Gi;
+  return f;
+}
+
+// The fit's derivative along x: w_i = (1 - u_i)^3, u_i = |x - p_i|^2 / h^2, h^2 = |x - p_K|^2 (moves with x).
+void MotionWarp::Impl::jacobian(const Vector3d& x, const MlsNeighbourhood& h, const MlsFit& f, Matrix3d& J) const {
+  const int n = h.n;
+  const Vector3d &nb = h.nb, &mb = h.mb, &q = f.q;
+  const Matrix3d& A = f.A;
+  const double lambda = f.lambda, W = h.W, h2 = h.h2;
+  const Vector3d xc = x - h.pc;
+  Vector3d dw[64];
+  Vector3d dW = Vector3d::Zero();
+  for (int i = 0; i < n; ++i) {
+    const double t = 1.0 - h.u[i];
+    const double dphi = t > 0 ? -3.0 * t * t : 0.0;
+    const Vector3d du = (2.0 * (x - P[std::size_t(h.idx[i])]) - 2.0 * h.u[i] * (x - h.pK)) / h2;
+    dw[i] = dphi * du;
+    dW += dw[i];
+  }
+  const Vector3d dh2 = 2.0 * (x - h.pK);
+  for (int j = 0; j < 3; ++j) {
+    Vector3d dpc = Vector3d::Zero(), dsc = Vector3d::Zero(), dnb = Vector3d::Zero(), dmb = Vector3d::Zero();
+    Matrix3d dCpp = Matrix3d::Zero(), dCsp = Matrix3d::Zero();
     for (int i = 0; i < n; ++i) {
-      const double t = 1.0 - u[i];
-      const double dphi = t > 0 ? -3.0 * t * t : 0.0;
-      const Vector3d du = (2.0 * (x - d.P[std::size_t(idx[i])]) - 2.0 * u[i] * (x - pK)) / h2;
-      dw[i] = dphi * du;
-      dW += dw[i];
+      const double g = dw[i][j];
+      if (g == 0) continue;
+      const std::size_t v = std::size_t(h.idx[i]);
+      dpc += g * h.dp[i];
+      dsc += g * h.ds[i];
+      dnb += g * (NP[v] - nb);
+      dmb += g * (NS[v] - mb);
+      dCpp += g * h.dp[i] * h.dp[i].transpose();  // the centroid terms vanish: sum_i w_i dp_i = 0
+      dCsp += g * h.ds[i] * h.dp[i].transpose();
     }
-    const Vector3d dh2 = 2.0 * (x - pK);
-    for (int j = 0; j < 3; ++j) {
-      Vector3d dpc = Vector3d::Zero(), dsc = Vector3d::Zero(), dnb = Vector3d::Zero(), dmb = Vector3d::Zero();
-      Matrix3d dCpp = Matrix3d::Zero(), dCsp = Matrix3d::Zero();
-      for (int i = 0; i < n; ++i) {
-        const double g = dw[i][j];
-        if (g == 0) continue;
-        const std::size_t v = std::size_t(idx[i]);
-        dpc += g * dp[i];
-        dsc += g * ds[i];
-        dnb += g * (d.NP[v] - nb);
-        dmb += g * (d.NS[v] - mb);
-        dCpp += g * dp[i] * dp[i].transpose();  // the centroid terms vanish: sum_i w_i dp_i = 0
-        dCsp += g * ds[i] * dp[i].transpose();
-      }
-      dpc /= W, dsc /= W, dnb /= W, dmb /= W;
-      const Vector3d dq = d.affine ? Vector3d(d.Ag * dnb) : dmb;
-      const double dl = d.eps * dCpp.trace();
-      const double dt = 1e-9 * dCpp.trace() + 1e-15 * (dh2[j] * W + h2 * dW[j]);
-      const Matrix3d dG = dCpp + dl * nb * nb.transpose() + lambda * (dnb * nb.transpose() + nb * dnb.transpose()) +
-                          dt * Matrix3d::Identity();
-      const Matrix3d dB = dCsp + dl * q * nb.transpose() + lambda * (dq * nb.transpose() + q * dnb.transpose()) + dt * d.P0;
-      const Matrix3d dA = (dB - A * dG) * Gi;
-      J->col(j) = dA * xc + A * (Vector3d::Unit(j) - dpc) + dsc;
-    }
+    dpc /= W, dsc /= W, dnb /= W, dmb /= W;
+    const Vector3d dq = affine ? Vector3d(Ag * dnb) : dmb;
+    const double dl = eps * dCpp.trace();
+    const double dt = 1e-9 * dCpp.trace() + 1e-15 * (dh2[j] * W + h2 * dW[j]);
+    const Matrix3d dG = dCpp + dl * nb * nb.transpose() + lambda * (dnb * nb.transpose() + nb * dnb.transpose()) +
+                        dt * Matrix3d::Identity();
+    const Matrix3d dB = dCsp + dl * q * nb.transpose() + lambda * (dq * nb.transpose() + q * dnb.transpose()) + dt * P0;
+    const Matrix3d dA = (dB - A * dG) * f.Gi;
+    J.col(j) = dA * xc + A * (Vector3d::Unit(j) - dpc) + dsc;
+  }
+}
+
+Vector3d MotionWarp::mls(const Vector3d& x, Matrix3d* J) const {
+  const Impl& d = *impl_;
+  MlsNeighbourhood h;
+  d.gather(x, h);
+  const MlsFit f = d.fit(h);
+  const Vector3d xc = x - h.pc;
+  const Vector3d M = f.A * xc + h.sc;
+  if (J) {
+    if (h.uniform) *J = f.A;
+    else d.jacobian(x, h, f, *J);
   }
   return M;
 }

@@ -137,13 +137,10 @@ std::string top_keys_str(const TorchCheckpoint& tc) {
   return k.empty() ? "none" : join(k);
 }
 
-// The architecture from the tensor shapes (the checkpoint holds no config). See model.hpp.
-ModelConfig infer_checkpoint_config(const CkptView& v, const LoadOptions& opt) {
-  ModelConfig cfg;
-  cfg.color_order = "bgr";
-  // SDF network: lin0..lin{K-1}; in-width of lin0 gives multires; a layer whose in-width exceeds
-  // the previous layer's out-width by lin0's in-width is a skip layer; d_hidden = out-width of a layer
-  // before a non-skip layer (= out-width + encoding before a skip layer).
+// SDF network: lin0..lin{K-1}; in-width of lin0 gives multires; a layer whose in-width exceeds
+// the previous layer's out-width by lin0's in-width is a skip layer; d_hidden = out-width of a layer
+// before a non-skip layer (= out-width + encoding before a skip layer).
+void infer_sdf_config(const CkptView& v, SdfConfig& s) {
   const std::string sp = "sdf_network_fine.";
   auto sv = [&](int k) { return sp + "lin" + std::to_string(k) + ".weight_v"; };
   const int K = v.count(sv);
@@ -151,7 +148,6 @@ ModelConfig infer_checkpoint_config(const CkptView& v, const LoadOptions& opt) {
     v.fail(sv(0), v.find(sp + "lin0.weight") ? "missing: the SDF network has no weight norm (lin0.weight), which mneu does not support"
                                              : "missing: not a NeuS SDF network");
   if (K < 2) v.fail(sv(1), "missing: a NeuS SDF network has at least 2 layers");
-  SdfConfig& s = cfg.sdf;
   const auto [o0, in0] = v.matrix(sv(0));
   s.multires = multires_of(in0, 3);
   if (s.multires < 0) v.fail(sv(0), "input width " + std::to_string(in0) + " is not 3 (1 + 2 multires)");
@@ -177,15 +173,15 @@ ModelConfig infer_checkpoint_config(const CkptView& v, const LoadOptions& opt) {
       v.fail(sv(l), "output width " + std::to_string(rows[l]) + " implies hidden width " + std::to_string(h) +
                         ", but lin0 implies " + std::to_string(s.d_hidden));
   }
-  s.scale = opt.scale.value_or(1.f);
+}
 
-  // Colour network: lin0 in-width = 9 + d_feature + 3 (1 + 2 multires_view) - 3.
+// Colour network: lin0 in-width = 9 + d_feature + 3 (1 + 2 multires_view) - 3.
+void infer_color_config(const CkptView& v, int d_feature, ColorConfig& c) {
   const std::string cp = "color_network_fine.";
   auto cv = [&](int k) { return cp + "lin" + std::to_string(k) + ".weight_v"; };
   const int Kc = v.count(cv);
   if (Kc == 0) v.fail(cv(0), "missing: not a NeuS colour network");
-  ColorConfig& c = cfg.color;
-  c.d_feature = s.d_feature();
+  c.d_feature = d_feature;
   const auto [c0, cin0] = v.matrix(cv(0));
   c.multires_view = multires_of(cin0 - 6 - c.d_feature, 3);
   if (c.multires_view < 0)
@@ -194,10 +190,11 @@ ModelConfig infer_checkpoint_config(const CkptView& v, const LoadOptions& opt) {
   c.n_layers = Kc - 1;
   c.d_hidden = Kc > 1 ? int(c0) : 256;
   c.d_out = int(v.matrix(cv(Kc - 1)).first);
+}
 
-  // Background NeRF: pts_linears.0 in-width = 4 (1 + 2 multires); a layer whose in-width is W + that
-  // follows a skip; views_linears.0 in-width = W + 3 (1 + 2 multires_view).
-  NerfConfig& n = cfg.nerf;
+// Background NeRF: pts_linears.0 in-width = 4 (1 + 2 multires); a layer whose in-width is W + that
+// follows a skip; views_linears.0 in-width = W + 3 (1 + 2 multires_view).
+void infer_nerf_config(const CkptView& v, NerfConfig& n) {
   n.enabled = v.has_prefix("nerf.");
   if (n.enabled) {
     auto pw = [&](int j) { return "nerf.pts_linears." + std::to_string(j) + ".weight"; };
@@ -224,6 +221,16 @@ ModelConfig infer_checkpoint_config(const CkptView& v, const LoadOptions& opt) {
     if (n.multires_view < 0)
       v.fail(vw, "input width " + std::to_string(vin) + " is not W (" + std::to_string(W) + ") + 3 (1 + 2 multires_view)");
   }
+}
+
+// The architecture from the tensor shapes (the checkpoint holds no config). See model.hpp.
+ModelConfig infer_checkpoint_config(const CkptView& v, const LoadOptions& opt) {
+  ModelConfig cfg;
+  cfg.color_order = "bgr";
+  infer_sdf_config(v, cfg.sdf);
+  cfg.sdf.scale = opt.scale.value_or(1.f);
+  infer_color_config(v, cfg.sdf.d_feature(), cfg.color);
+  infer_nerf_config(v, cfg.nerf);
   if (opt.scale_mat) cfg.scale_mat = *opt.scale_mat;
   try {
     cfg.check();

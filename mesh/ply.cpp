@@ -94,15 +94,67 @@ std::string rest_of(std::string_view line, std::size_t keyword_len) {
   return std::string(line.substr(std::min(i, line.size())));
 }
 
-Header parse_header(std::string_view b, const std::string& name) {
+// The first line must be "ply" (trailing blanks and CR tolerated).
+void check_magic(std::string_view b, const std::string& name) {
   if (b.empty()) throw Error(name, "byte 0", "empty file, expected a PLY header starting with 'ply'");
-  {
-    std::string_view first = b.substr(0, std::min(b.find('\n'), std::size_t(64)));
-    while (!first.empty() && (first.back() == '\r' || is_blank(first.back()))) first.remove_suffix(1);
-    if (first != "ply" || b.find('\n') == std::string_view::npos)
-      throw Error(name, "byte 0", "not a PLY file: the first line must be 'ply', found " + quote_token(b.substr(0, 8)));
-  }
+  std::string_view first = b.substr(0, std::min(b.find('\n'), std::size_t(64)));
+  while (!first.empty() && (first.back() == '\r' || is_blank(first.back()))) first.remove_suffix(1);
+  if (first != "ply" || b.find('\n') == std::string_view::npos)
+    throw Error(name, "byte 0", "not a PLY file: the first line must be 'ply', found " + quote_token(b.substr(0, 8)));
+}
 
+using Tokens = std::vector<std::string_view>;
+
+Format parse_format(const Tokens& tok, const std::string& name, const std::string& where) {
+  if (tok.size() != 3) throw Error(name, where, "expected 'format <ascii|binary_little_endian|binary_big_endian> 1.0'");
+  Format f;
+  if (tok[1] == "ascii") f = Format::Ascii;
+  else if (tok[1] == "binary_little_endian") f = Format::BinaryLE;
+  else if (tok[1] == "binary_big_endian") f = Format::BinaryBE;
+  else throw Error(name, where, "unknown format " + quote_token(tok[1]) + ", expected ascii, binary_little_endian or binary_big_endian");
+  if (tok[2] != "1.0" && tok[2] != "1") throw Error(name, where, "unsupported PLY version " + quote_token(tok[2]) + ", expected 1.0");
+  return f;
+}
+
+Element parse_element(const Tokens& tok, const Header& h, std::size_t line, const std::string& name,
+                      const std::string& where) {
+  Element e;
+  const auto r = tok.size() == 3 ? std::from_chars(tok[2].data(), tok[2].data() + tok[2].size(), e.count)
+                                 : std::from_chars_result{nullptr, std::errc::invalid_argument};
+  if (r.ec != std::errc() || r.ptr != tok[2].data() + tok[2].size())
+    throw Error(name, where, "expected 'element <name> <count>' with a non-negative integer count");
+  e.name = std::string(tok[1]);
+  e.line = line;
+  for (const auto& other : h.elements)
+    if (other.name == e.name && (e.name == "vertex" || e.name == "face"))
+      throw Error(name, where, "a second '" + e.name + "' element");
+  return e;
+}
+
+Prop parse_property(const Tokens& tok, std::size_t line, const std::string& name, const std::string& where) {
+  Prop p;
+  p.line = line;
+  if (tok.size() >= 2 && tok[1] == "list") {
+    if (tok.size() != 5) throw Error(name, where, "expected 'property list <count type> <item type> <name>'");
+    const auto ct = parse_type(tok[2]), it = parse_type(tok[3]);
+    if (!ct || !is_int(*ct)) throw Error(name, where, "list count type " + quote_token(tok[2]) + " is not an integer type");
+    if (!it) throw Error(name, where, "unknown list item type " + quote_token(tok[3]));
+    p.list = true;
+    p.count_type = *ct;
+    p.type = *it;
+    p.name = std::string(tok[4]);
+  } else {
+    if (tok.size() != 3) throw Error(name, where, "expected 'property <type> <name>'");
+    const auto t = parse_type(tok[1]);
+    if (!t) throw Error(name, where, "unknown property type " + quote_token(tok[1]));
+    p.type = *t;
+    p.name = std::string(tok[2]);
+  }
+  return p;
+}
+
+Header parse_header(std::string_view b, const std::string& name) {
+  check_magic(b, name);
   Header h;
   bool have_format = false;
   std::unordered_set<std::string> prop_names;  // of the current element: a set, so a hostile header of
@@ -120,7 +172,7 @@ Header parse_header(std::string_view b, const std::string& name) {
     const std::string where = "line " + std::to_string(line);
     if (line == 1) continue;  // "ply", checked above
 
-    const auto tok = split(text);
+    const Tokens tok = split(text);
     if (tok.empty()) continue;  // tolerated: some writers leave blank lines
     const std::string_view key = tok[0];
     if (key == "end_header") {
@@ -132,46 +184,14 @@ Header parse_header(std::string_view b, const std::string& name) {
       h.comments.push_back(rest_of(text, key.size()));
     } else if (key == "format") {
       if (have_format) throw Error(name, where, "a second 'format' line");
-      if (tok.size() != 3) throw Error(name, where, "expected 'format <ascii|binary_little_endian|binary_big_endian> 1.0'");
-      if (tok[1] == "ascii") h.format = Format::Ascii;
-      else if (tok[1] == "binary_little_endian") h.format = Format::BinaryLE;
-      else if (tok[1] == "binary_big_endian") h.format = Format::BinaryBE;
-      else throw Error(name, where, "unknown format " + quote_token(tok[1]) + ", expected ascii, binary_little_endian or binary_big_endian");
-      if (tok[2] != "1.0" && tok[2] != "1") throw Error(name, where, "unsupported PLY version " + quote_token(tok[2]) + ", expected 1.0");
+      h.format = parse_format(tok, name, where);
       have_format = true;
     } else if (key == "element") {
-      Element e;
-      const auto r = tok.size() == 3 ? std::from_chars(tok[2].data(), tok[2].data() + tok[2].size(), e.count)
-                                     : std::from_chars_result{nullptr, std::errc::invalid_argument};
-      if (r.ec != std::errc() || r.ptr != tok[2].data() + tok[2].size())
-        throw Error(name, where, "expected 'element <name> <count>' with a non-negative integer count");
-      e.name = std::string(tok[1]);
-      e.line = line;
-      for (const auto& other : h.elements)
-        if (other.name == e.name && (e.name == "vertex" || e.name == "face"))
-          throw Error(name, where, "a second '" + e.name + "' element");
-      h.elements.push_back(std::move(e));
+      h.elements.push_back(parse_element(tok, h, line, name, where));
       prop_names.clear();
     } else if (key == "property") {
       if (h.elements.empty()) throw Error(name, where, "'property' before any 'element'");
-      Prop p;
-      p.line = line;
-      if (tok.size() >= 2 && tok[1] == "list") {
-        if (tok.size() != 5) throw Error(name, where, "expected 'property list <count type> <item type> <name>'");
-        const auto ct = parse_type(tok[2]), it = parse_type(tok[3]);
-        if (!ct || !is_int(*ct)) throw Error(name, where, "list count type " + quote_token(tok[2]) + " is not an integer type");
-        if (!it) throw Error(name, where, "unknown list item type " + quote_token(tok[3]));
-        p.list = true;
-        p.count_type = *ct;
-        p.type = *it;
-        p.name = std::string(tok[4]);
-      } else {
-        if (tok.size() != 3) throw Error(name, where, "expected 'property <type> <name>'");
-        const auto t = parse_type(tok[1]);
-        if (!t) throw Error(name, where, "unknown property type " + quote_token(tok[1]));
-        p.type = *t;
-        p.name = std::string(tok[2]);
-      }
+      Prop p = parse_property(tok, line, name, where);
       Element& e = h.elements.back();
       if (!prop_names.insert(p.name).second)
         throw Error(name, where, "property '" + p.name + "' repeated in element '" + e.name + "'");

@@ -93,6 +93,135 @@ std::string nonfinite_report(const NeusModel& model, bool grads) {
   return r;
 }
 
+// Resumes from opt.checkpoint_path: parameters (from its optimizer-state file, or from the model file for
+// an older checkpoint) and Adam's state. Returns the iteration to go on from.
+long resume_checkpoint(NeusModel& model, Adam& adam, const TrainOptions& opt) {
+  if (opt.checkpoint_path.empty()) throw Error("train: --resume needs a checkpoint path");
+  const std::string ap = adam_path(opt.checkpoint_path);
+  const SafeTensors st = read_safetensors(ap);
+  if (st.tensors.count(kParamPrefix + model.params().all().front().name())) {
+    for (auto& p : model.params().all()) {
+      auto t = st.tensors.find(kParamPrefix + p.name());
+      if (t == st.tensors.end()) throw Error(ap, "tensor '" + kParamPrefix + p.name() + "'", "missing");
+      const auto vals = t->second.as_f32();
+      if (std::int64_t(vals.size()) != p.value().size())
+        throw Error(ap, "tensor '" + kParamPrefix + p.name() + "'",
+                    "has " + std::to_string(vals.size()) + " values, expected " + std::to_string(p.value().size()));
+      std::copy(vals.begin(), vals.end(), p.node->value.data());
+    }
+  } else {  // an older checkpoint: parameters from the model file
+    NeusModel saved = load_model(opt.checkpoint_path);
+    for (const auto& p : saved.params().all()) model.params().at(p.name()).node->value = p.value();
+  }
+  adam.load_state(st, ap);
+  auto itv = st.metadata.find("iter");
+  if (itv == st.metadata.end()) throw Error(ap, "metadata", "missing iter");
+  long start = 0;
+  try {
+    start = std::stol(itv->second);
+  } catch (const std::exception&) {
+    throw Error(ap, "metadata 'iter'", "'" + itv->second + "' is not an iteration number");
+  }
+  if (start < 0) throw Error(ap, "metadata 'iter'", "negative iteration " + itv->second);
+  return start;
+}
+
+// Every stop for bad numerics ends here: the report, the iteration, and which checkpoint is kept.
+struct StopReport {
+  const std::string& checkpoint_path;
+  long last_saved;  // iteration of the checkpoint on disk written by this run or resumed; -1: none
+  std::string operator()(long at, const std::string& what) const {
+    std::string kept;
+    if (checkpoint_path.empty()) kept = "no checkpoint path was given, nothing written";
+    else if (last_saved >= 0)
+      kept = "kept the last good checkpoint " + checkpoint_path + " (iteration " + std::to_string(last_saved) + ")";
+    else kept = "no checkpoint was written yet; " + checkpoint_path + " is left as it was";
+    return "train: stopped at iteration " + std::to_string(at) + ": " + what + "; " + kept;
+  }
+};
+
+// One iteration's rays: batch_rays pixels of one view, drawn from (seed, iteration).
+struct RayBatch {
+  Tensorf rays, rgb, mask;  // #rays x 6 (origin, direction), x 3, x 1
+};
+
+RayBatch draw_rays(const Dataset& ds, int img, const TrainOptions& opt, long it, bool use_mask) {
+  const Camera& cam = ds.cameras[img];
+  const Image8& im = ds.images[img];
+  std::uint64_t s = mix(opt.seed, std::uint64_t(it));
+  RayBatch b{Tensorf(opt.batch_rays, 6), Tensorf(opt.batch_rays, 3), Tensorf(opt.batch_rays, 1)};
+  for (int r = 0; r < opt.batch_rays; ++r) {
+    s = mix(s, 0x51);
+    const int px = int(s % std::uint64_t(cam.width));
+    const int py = int((s >> 32) % std::uint64_t(cam.height));
+    const Ray ray = cam.ray(px, py);
+    b.rays.row(r) << float(ray.origin.x()), float(ray.origin.y()), float(ray.origin.z()), float(ray.dir.x()),
+        float(ray.dir.y()), float(ray.dir.z());
+    for (int c = 0; c < 3; ++c) b.rgb(r, c) = pixel(im, px, py, c);
+    b.mask(r, 0) = use_mask ? (ds.masks[img].at(px, py, 0) > 127 ? 1.f : 0.f) : 1.f;
+  }
+  return b;
+}
+
+// NeuS's loss: masked L1 colour + eikonal_weight x eikonal (+ mask_weight x BCE of the opacity).
+struct TrainLoss {
+  ad::Var<float> loss, color_loss, err;
+  float mask_sum = 0;
+};
+
+TrainLoss neus_loss(const TrainRender& tr, const RayBatch& b, const TrainOptions& opt, bool use_mask) {
+  using namespace ad;
+  TrainLoss l;
+  l.mask_sum = b.mask.sum() + 1e-5f;
+  const Var<float> M = constant(b.mask);
+  l.err = mul(sub(tr.rgb, constant(b.rgb)), M);
+  l.color_loss = scale(sum(abs(l.err)), 1.f / l.mask_sum);
+  l.loss = add(l.color_loss, scale(tr.eikonal, opt.eikonal_weight));
+  if (use_mask) {
+    const Var<float> w = clamp(tr.weight_sum, 1e-3f, 1.f - 1e-3f);
+    // BCE = -mean(m log w + (1 - m) log(1 - w))
+    const Var<float> bce = neg(mean(add(mul(M, log(w)), mul(constant(Tensorf((1.f - b.mask.array()).matrix())),
+                                                             log(add_scalar(neg(w), 1.f))))));
+    l.loss = add(l.loss, scale(bce, opt.mask_weight));
+  }
+  return l;
+}
+
+// Throws (through stop) when the loss is not finite or has diverged from the recent median.
+void check_loss(float lv, const TrainLoss& l, const TrainRender& tr, const NeusModel& model, const LossWatch& watch,
+                const StopReport& stop, long it) {
+  if (!std::isfinite(lv)) {
+    std::string what = "the loss is " + std::string(std::isnan(lv) ? "NaN" : "Inf") + " (colour " +
+                       std::to_string(l.color_loss.item()) + ", eikonal " + std::to_string(tr.eikonal.item()) + ")";
+    const std::string bad = nonfinite_report(model, false);
+    what += bad.empty() ? "; every parameter is finite" : "; non-finite parameters: " + bad;
+    if (!ad::numerics_checked()) what += "; rerun with --check-numerics to name the first op that produced it";
+    throw Error(stop(it, what));
+  }
+  if (watch.recent.size() >= kMinHistory) {
+    const double med = watch.median();
+    if (med > 0 && double(lv) > kBlowUp * med)
+      throw Error(stop(it, "the loss diverged: " + std::to_string(lv) + " is more than " + std::to_string(int(kBlowUp)) +
+                               " x the median " + std::to_string(med) + " of the last " +
+                               std::to_string(watch.recent.size()) + " iterations"));
+  }
+}
+
+TrainProgress progress_of(const TrainLoss& l, const TrainRender& tr, const Adam& adam, long it, long start,
+                          long iters, double t0) {
+  TrainProgress p;
+  p.iter = it + 1;
+  p.iters = iters;
+  p.loss = l.loss.item();
+  p.color_loss = l.color_loss.item();
+  p.eikonal = tr.eikonal.item();
+  const float mse = l.err.value().squaredNorm() / (l.mask_sum * 3.f);
+  p.psnr = 20.f * std::log10(1.f / std::sqrt(std::max(mse, 1e-12f)));
+  p.lr = adam.current_lr(0);
+  p.it_per_s = double(it + 1 - start) / (now_seconds() - t0);
+  return p;
+}
+
 }  // namespace
 
 long train(NeusModel& model, const Dataset& ds, const TrainOptions& opt,
@@ -105,45 +234,8 @@ long train(NeusModel& model, const Dataset& ds, const TrainOptions& opt,
   const bool use_mask = opt.use_mask && !ds.masks.empty();
   Adam adam(model.params().all(), AdamOptions{.lr = opt.lr});
   adam.set_schedule(neus_schedule(warm, opt.iters, opt.lr_alpha));
-  long start = 0;
-  if (resume) {
-    if (opt.checkpoint_path.empty()) throw Error("train: --resume needs a checkpoint path");
-    const std::string ap = adam_path(opt.checkpoint_path);
-    const SafeTensors st = read_safetensors(ap);
-    if (st.tensors.count(kParamPrefix + model.params().all().front().name())) {
-      for (auto& p : model.params().all()) {
-        auto t = st.tensors.find(kParamPrefix + p.name());
-        if (t == st.tensors.end()) throw Error(ap, "tensor '" + kParamPrefix + p.name() + "'", "missing");
-        const auto vals = t->second.as_f32();
-        if (std::int64_t(vals.size()) != p.value().size())
-          throw Error(ap, "tensor '" + kParamPrefix + p.name() + "'",
-                      "has " + std::to_string(vals.size()) + " values, expected " + std::to_string(p.value().size()));
-        std::copy(vals.begin(), vals.end(), p.node->value.data());
-      }
-    } else {  // an older checkpoint: parameters from the model file
-      NeusModel saved = load_model(opt.checkpoint_path);
-      for (const auto& p : saved.params().all()) model.params().at(p.name()).node->value = p.value();
-    }
-    adam.load_state(st, ap);
-    auto itv = st.metadata.find("iter");
-    if (itv == st.metadata.end()) throw Error(ap, "metadata", "missing iter");
-    try {
-      start = std::stol(itv->second);
-    } catch (const std::exception&) {
-      throw Error(ap, "metadata 'iter'", "'" + itv->second + "' is not an iteration number");
-    }
-    if (start < 0) throw Error(ap, "metadata 'iter'", "negative iteration " + itv->second);
-  }
-  long last_saved = resume ? start : -1;  // iteration of the checkpoint on disk written by this run or resumed
-  // Every stop for bad numerics ends here: the report, the iteration, and which checkpoint is kept.
-  auto stop = [&](long at, const std::string& what) -> std::string {
-    std::string kept;
-    if (opt.checkpoint_path.empty()) kept = "no checkpoint path was given, nothing written";
-    else if (last_saved >= 0)
-      kept = "kept the last good checkpoint " + opt.checkpoint_path + " (iteration " + std::to_string(last_saved) + ")";
-    else kept = "no checkpoint was written yet; " + opt.checkpoint_path + " is left as it was";
-    return "train: stopped at iteration " + std::to_string(at) + ": " + what + "; " + kept;
-  };
+  const long start = resume ? resume_checkpoint(model, adam, opt) : 0;
+  StopReport stop{opt.checkpoint_path, resume ? start : -1};
   LossWatch watch;
   RenderOptions ro = opt.render;
   ro.perturb = true;
@@ -152,80 +244,31 @@ long train(NeusModel& model, const Dataset& ds, const TrainOptions& opt,
   try {
     for (; it < opt.iters; ++it) {
       const int img = image_of(it, ds.images.size(), opt.seed);
-      const Camera& cam = ds.cameras[img];
-      const Image8& im = ds.images[img];
-      std::uint64_t s = mix(opt.seed, std::uint64_t(it));
-      Tensorf rays(opt.batch_rays, 6), rgb(opt.batch_rays, 3), mask(opt.batch_rays, 1);
-      for (int r = 0; r < opt.batch_rays; ++r) {
-        s = mix(s, 0x51);
-        const int px = int(s % std::uint64_t(cam.width));
-        const int py = int((s >> 32) % std::uint64_t(cam.height));
-        const Ray ray = cam.ray(px, py);
-        rays.row(r) << float(ray.origin.x()), float(ray.origin.y()), float(ray.origin.z()), float(ray.dir.x()),
-            float(ray.dir.y()), float(ray.dir.z());
-        for (int c = 0; c < 3; ++c) rgb(r, c) = pixel(im, px, py, c);
-        mask(r, 0) = use_mask ? (ds.masks[img].at(px, py, 0) > 127 ? 1.f : 0.f) : 1.f;
-      }
+      const RayBatch batch = draw_rays(ds, img, opt, it, use_mask);
       ro.cos_anneal_ratio = float(std::min(1.0, double(it) / double(anneal)));
       adam.zero_grad();
-      const TrainRender tr = render_rays_train(model, rays, ro, mix(opt.seed, std::uint64_t(it) + 7));
-      const float mask_sum = mask.sum() + 1e-5f;
-      const Var<float> M = constant(mask);
-      const Var<float> err = mul(sub(tr.rgb, constant(rgb)), M);
-      const Var<float> color_loss = scale(sum(abs(err)), 1.f / mask_sum);
-      Var<float> loss = add(color_loss, scale(tr.eikonal, opt.eikonal_weight));
-      if (use_mask) {
-        const Var<float> w = clamp(tr.weight_sum, 1e-3f, 1.f - 1e-3f);
-        // BCE = -mean(m log w + (1 - m) log(1 - w))
-        const Var<float> bce = neg(mean(add(mul(M, log(w)), mul(constant(Tensorf((1.f - mask.array()).matrix())),
-                                                                 log(add_scalar(neg(w), 1.f))))));
-        loss = add(loss, scale(bce, opt.mask_weight));
-      }
-      const float lv = loss.item();
-      if (!std::isfinite(lv)) {
-        std::string what = "the loss is " + std::string(std::isnan(lv) ? "NaN" : "Inf") + " (colour " +
-                           std::to_string(color_loss.item()) + ", eikonal " + std::to_string(tr.eikonal.item()) + ")";
-        const std::string bad = nonfinite_report(model, false);
-        what += bad.empty() ? "; every parameter is finite" : "; non-finite parameters: " + bad;
-        if (!ad::numerics_checked()) what += "; rerun with --check-numerics to name the first op that produced it";
-        throw Error(stop(it, what));
-      }
-      if (watch.recent.size() >= kMinHistory) {
-        const double med = watch.median();
-        if (med > 0 && double(lv) > kBlowUp * med)
-          throw Error(stop(it, "the loss diverged: " + std::to_string(lv) + " is more than " + std::to_string(int(kBlowUp)) +
-                                   " x the median " + std::to_string(med) + " of the last " +
-                                   std::to_string(watch.recent.size()) + " iterations"));
-      }
+      const TrainRender tr = render_rays_train(model, batch.rays, ro, mix(opt.seed, std::uint64_t(it) + 7));
+      const TrainLoss l = neus_loss(tr, batch, opt, use_mask);
+      const float lv = l.loss.item();
+      check_loss(lv, l, tr, model, watch, stop, it);
       watch.push(lv);
-      backward(loss);
+      backward(l.loss);
       if (const std::string bad = nonfinite_report(model, true); !bad.empty())
         throw Error(stop(it, "non-finite gradients (loss " + std::to_string(lv) + "): " + bad +
                                  (ad::numerics_checked() ? "" : "; rerun with --check-numerics to name the first op")));
       adam.step();
       if (const std::string bad = nonfinite_report(model, false); !bad.empty())
         throw Error(stop(it, "the Adam step made parameters non-finite: " + bad));
-      if (progress) {
-        TrainProgress p;
-        p.iter = it + 1;
-        p.iters = opt.iters;
-        p.loss = loss.item();
-        p.color_loss = color_loss.item();
-        p.eikonal = tr.eikonal.item();
-        const float mse = err.value().squaredNorm() / (mask_sum * 3.f);
-        p.psnr = 20.f * std::log10(1.f / std::sqrt(std::max(mse, 1e-12f)));
-        p.lr = adam.current_lr(0);
-        p.it_per_s = double(it + 1 - start) / (now_seconds() - t0);
-        progress(p);
-      }
+      if (progress) progress(progress_of(l, tr, adam, it, start, opt.iters, t0));
       if (!opt.checkpoint_path.empty() && opt.checkpoint_every > 0 && (it + 1) % opt.checkpoint_every == 0 &&
           it + 1 < opt.iters) {
         save_checkpoint(model, adam, it + 1, opt.checkpoint_path);
-        last_saved = it + 1;
+        stop.last_saved = it + 1;
       }
       if (opt.stop_after > 0 && it + 1 >= opt.stop_after) {
         // Stopping early always leaves a checkpoint of this iteration to resume from.
-        if (!opt.checkpoint_path.empty() && last_saved != it + 1) save_checkpoint(model, adam, it + 1, opt.checkpoint_path);
+        if (!opt.checkpoint_path.empty() && stop.last_saved != it + 1)
+          save_checkpoint(model, adam, it + 1, opt.checkpoint_path);
         return it + 1;
       }
     }
