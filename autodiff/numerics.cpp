@@ -8,6 +8,8 @@
 #include <set>
 #include <unordered_set>
 
+#include <mneu/core/error.hpp>
+
 namespace mneu::ad {
 
 void numerics_detail::count_checked(const NumericsCheck* c) { c->checked_.fetch_add(1, std::memory_order_relaxed); }
@@ -24,11 +26,7 @@ std::string shape_of(const Tensor<S>& t) {
   std::snprintf(b, sizeof b, "(%ld x %ld)", long(t.rows()), long(t.cols()));
   return b;
 }
-std::string num(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.6g", v);
-  return b;
-}
+std::string num(double v) { return format_number(v, 6); }
 }  // namespace
 
 template <class S>

@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <utility>
 
 namespace mneu {
 
@@ -25,6 +26,34 @@ class AtomicFile {
   std::string path_, tmp_;
   int fd_ = -1;
   bool committed_ = false;
+};
+
+// An AtomicFile written through a bounded buffer, so that a large output is never held whole in memory:
+// append a record to buffer(), then call end_record(), which writes the buffer out once it holds `chunk`
+// bytes; commit() writes the rest and commits.
+class BufferedAtomicFile {
+ public:
+  explicit BufferedAtomicFile(std::string path, std::size_t chunk = std::size_t(1) << 20)
+      : file_(std::move(path)), chunk_(chunk) {
+    buf_.reserve(chunk + 256);
+  }
+  std::string& buffer() { return buf_; }
+  void end_record() {
+    if (buf_.size() >= chunk_) {
+      file_.write(buf_);
+      buf_.clear();
+    }
+  }
+  void commit() {
+    file_.write(buf_);
+    buf_.clear();
+    file_.commit();
+  }
+
+ private:
+  AtomicFile file_;
+  std::size_t chunk_;
+  std::string buf_;
 };
 
 // Writes a whole buffer atomically.

@@ -4,6 +4,7 @@
 // Library code never aborts on bad input: it throws mneu::Error, a value carrying the file, the place
 // in it (byte offset, line, element name) and what was expected. The CLI catches it, prints
 // `mneu: error: <what>` and exits with status 1. Callers embedding the library catch it the same way.
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -35,6 +36,13 @@ inline std::string quote_token(std::string_view s) {
   for (std::size_t i = 0; i < s.size() && i < 32; ++i) q += (s[i] >= 32 && s[i] < 127) ? s[i] : '?';
   if (s.size() > 32) q += "...";
   return q + "'";
+}
+
+// A number in a message: printf's %g with `digits` significant digits.
+inline std::string format_number(double v, int digits = 6) {
+  char b[40];
+  std::snprintf(b, sizeof b, "%.*g", digits, v);
+  return b;
 }
 
 // Usage errors (bad command-line options) exit with status 2 rather than 1.

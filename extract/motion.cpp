@@ -13,6 +13,7 @@
 
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
+#include <mneu/mesh/edit_match.hpp>
 #include <mneu/mesh/kdtree.hpp>
 
 namespace mneu {
@@ -52,13 +53,6 @@ Vector3d closest_on_triangle(const Vector3d& p, const Vector3d& a, const Vector3
   if (!(std::abs(den) > 0)) return *feature = 4, a;  // zero-area triangle: its vertex
   *feature = 0;
   return a + ab * (vb / den) + ac * (vc / den);
-}
-
-double mean_edge_length(const Mesh& m) {
-  double s = 0;
-  for (Index f = 0; f < m.F.rows(); ++f)
-    for (int e = 0; e < 3; ++e) s += (row3(m.V, m.F(f, e)) - row3(m.V, m.F(f, (e + 1) % 3))).norm();
-  return m.F.rows() > 0 ? s / double(3 * m.F.rows()) : 0.0;
 }
 
 // Unit area-weighted vertex normals in double (rotate with the mesh; zero where faces cancel).

@@ -70,16 +70,22 @@ Camera look_at(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, const 
   x.normalize();
   const Eigen::Vector3d y = z.cross(x);  // down in the image; (x, y, z) is right-handed
 
+  Eigen::Matrix4d c2w = Eigen::Matrix4d::Identity();
+  c2w.block<3, 1>(0, 0) = x;
+  c2w.block<3, 1>(0, 1) = y;
+  c2w.block<3, 1>(0, 2) = z;
+  c2w.block<3, 1>(0, 3) = eye;
+  return pinhole_camera(width, height, fov_x, c2w);
+}
+
+Camera pinhole_camera(int width, int height, double fov_x, const Eigen::Matrix4d& c2w) {
   Camera c;
   c.width = width;
   c.height = height;
   c.fx = c.fy = 0.5 * width / std::tan(0.5 * fov_x);
   c.cx = 0.5 * width;
   c.cy = 0.5 * height;
-  c.c2w.block<3, 1>(0, 0) = x;
-  c.c2w.block<3, 1>(0, 1) = y;
-  c.c2w.block<3, 1>(0, 2) = z;
-  c.c2w.block<3, 1>(0, 3) = eye;
+  c.c2w = c2w;
   return c;
 }
 

@@ -48,6 +48,10 @@ RayBatch camera_rays(const Camera& cam);
 Camera look_at(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, const Eigen::Vector3d& up,
                int width, int height, double fov_x);
 
+// The NeRF-synthetic pinhole: fx = fy = 0.5 * width / tan(0.5 * fov_x), principal point at the image
+// centre, pose c2w.
+Camera pinhole_camera(int width, int height, double fov_x, const Eigen::Matrix4d& c2w);
+
 // k cameras on the circle of `radius` at `elevation_deg` above the xy plane (NeuS space, +z up),
 // azimuths azimuth0_deg + 360 i / k, all looking at the origin with +z up.
 std::vector<Camera> orbit_cameras(int k, double radius, double elevation_deg, int width, int height,

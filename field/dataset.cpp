@@ -8,6 +8,7 @@
 
 #include <mneu/core/atomic_file.hpp>
 #include <mneu/core/error.hpp>
+#include <mneu/core/random.hpp>
 
 namespace mneu {
 
@@ -28,14 +29,7 @@ void split_similarity(const Eigen::Matrix4d& m, double* s, Eigen::Matrix3d* r0, 
     throw Error(what, "", "scale_mat is not a similarity (its 3x3 part is not a uniform scale times a rotation)");
 }
 
-// splitmix64: a fixed, portable stream (std:: distributions differ between standard libraries).
-std::uint64_t splitmix64(std::uint64_t* state) {
-  std::uint64_t z = (*state += 0x9E3779B97F4A7C15ull);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
-}
-double uniform01(std::uint64_t* state) { return double(splitmix64(state) >> 11) * 0x1.0p-53; }
+double uniform01(std::uint64_t* state) { return unit_double(splitmix64_next(*state)); }
 
 json matrix_to_json(const Eigen::Matrix4d& m) {
   json rows = json::array();
@@ -68,17 +62,6 @@ void check_rigid(const Eigen::Matrix4d& m, const std::string& file, const std::s
     throw Error(file, where, "transform_matrix last row is not (0, 0, 0, 1)");
   if (det < 0 || (r.transpose() * r - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-4)
     throw Error(file, where, "transform_matrix is not a rigid camera-to-world transform (rotation + translation)");
-}
-
-Camera nerf_camera(int w, int h, double fov_x, const Eigen::Matrix4d& c2w) {
-  Camera c;
-  c.width = w;
-  c.height = h;
-  c.fx = c.fy = 0.5 * w / std::tan(0.5 * fov_x);
-  c.cx = 0.5 * w;
-  c.cy = 0.5 * h;
-  c.c2w = c2w;
-  return c;
 }
 
 }  // namespace
@@ -208,7 +191,7 @@ Dataset read_nerf_synthetic(const std::string& dir, const std::string& split) {
     }
   }
   const int w = ds.images.front().width, h = ds.images.front().height;
-  for (const Eigen::Matrix4d& m : c2w_world) ds.cameras.push_back(nerf_camera(w, h, fov_x, pose_world_to_neus(ds.scale_mat, m)));
+  for (const Eigen::Matrix4d& m : c2w_world) ds.cameras.push_back(pinhole_camera(w, h, fov_x, pose_world_to_neus(ds.scale_mat, m)));
   return ds;
 }
 

@@ -54,26 +54,57 @@ void ModelConfig::check() const {
 
 // ---- JSON ----------------------------------------------------------------------------------------
 
+namespace {
+
+// The JSON keys of each config section and the fields they name: one list, read by
+// model_config_from_json and written by to_json (Config is const for writing).
+template <class Config, class F>
+void sdf_fields(Config& s, F&& f) {
+  f("d_in", s.d_in), f("d_out", s.d_out), f("d_hidden", s.d_hidden), f("n_layers", s.n_layers);
+  f("skip_in", s.skip_in), f("multires", s.multires), f("bias", s.bias), f("scale", s.scale);
+  f("geometric_init", s.geometric_init), f("inside_outside", s.inside_outside);
+}
+template <class Config, class F>
+void color_fields(Config& k, F&& f) {
+  f("mode", k.mode), f("d_feature", k.d_feature), f("d_in", k.d_in), f("d_out", k.d_out), f("d_hidden", k.d_hidden);
+  f("n_layers", k.n_layers), f("multires_view", k.multires_view), f("squeeze_out", k.squeeze_out);
+}
+template <class Config, class F>
+void nerf_fields(Config& n, F&& f) {
+  f("enabled", n.enabled), f("D", n.D), f("W", n.W), f("d_in", n.d_in), f("d_in_view", n.d_in_view);
+  f("multires", n.multires), f("multires_view", n.multires_view), f("skips", n.skips);
+}
+template <class Config, class F>
+void top_fields(Config& c, F&& f) {
+  f("variance_init", c.variance_init), f("color_order", c.color_order), f("scale_mat", c.scale_mat);
+}
+
+// Writes one field into a JSON object (a 4 x 4 matrix as an array of rows).
+struct JsonWriter {
+  json& j;
+  template <class T>
+  void operator()(const char* key, const T& v) const {
+    j[key] = v;
+  }
+  void operator()(const char* key, const Eigen::Matrix4d& m) const {
+    json sm = json::array();
+    for (int r = 0; r < 4; ++r) sm.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+    j[key] = sm;
+  }
+};
+
+}  // namespace
+
 json to_json(const ModelConfig& c) {
-  json sm = json::array();
-  for (int r = 0; r < 4; ++r) sm.push_back({c.scale_mat(r, 0), c.scale_mat(r, 1), c.scale_mat(r, 2), c.scale_mat(r, 3)});
-  const SdfConfig& s = c.sdf;
-  const ColorConfig& k = c.color;
-  const NerfConfig& n = c.nerf;
-  return json{
-      {"sdf",
-       {{"d_in", s.d_in}, {"d_out", s.d_out}, {"d_hidden", s.d_hidden}, {"n_layers", s.n_layers},
-        {"skip_in", s.skip_in}, {"multires", s.multires}, {"bias", s.bias}, {"scale", s.scale},
-        {"geometric_init", s.geometric_init}, {"inside_outside", s.inside_outside}}},
-      {"color",
-       {{"mode", k.mode}, {"d_feature", k.d_feature}, {"d_in", k.d_in}, {"d_out", k.d_out}, {"d_hidden", k.d_hidden},
-        {"n_layers", k.n_layers}, {"multires_view", k.multires_view}, {"squeeze_out", k.squeeze_out}}},
-      {"nerf",
-       {{"enabled", n.enabled}, {"D", n.D}, {"W", n.W}, {"d_in", n.d_in}, {"d_in_view", n.d_in_view},
-        {"multires", n.multires}, {"multires_view", n.multires_view}, {"skips", n.skips}}},
-      {"variance_init", c.variance_init},
-      {"color_order", c.color_order},
-      {"scale_mat", sm}};
+  json j = json::object(), sdf = json::object(), color = json::object(), nerf = json::object();
+  sdf_fields(c.sdf, JsonWriter{sdf});
+  color_fields(c.color, JsonWriter{color});
+  nerf_fields(c.nerf, JsonWriter{nerf});
+  j["sdf"] = sdf;
+  j["color"] = color;
+  j["nerf"] = nerf;
+  top_fields(c, JsonWriter{j});
+  return j;
 }
 
 namespace {
@@ -164,50 +195,15 @@ class ObjectReader {
 ModelConfig model_config_from_json(const json& j, const std::string& source) {
   ModelConfig c;
   ObjectReader top(j, "", source);
-  {
-    ObjectReader r(top.sub("sdf"), "sdf", source);
-    SdfConfig& s = c.sdf;
-    r.get("d_in", s.d_in);
-    r.get("d_out", s.d_out);
-    r.get("d_hidden", s.d_hidden);
-    r.get("n_layers", s.n_layers);
-    r.get("skip_in", s.skip_in);
-    r.get("multires", s.multires);
-    r.get("bias", s.bias);
-    r.get("scale", s.scale);
-    r.get("geometric_init", s.geometric_init);
-    r.get("inside_outside", s.inside_outside);
+  const auto section = [&](const char* name, auto& cfg, auto fields) {
+    ObjectReader r(top.sub(name), name, source);
+    fields(cfg, [&r](const char* key, auto& field) { r.get(key, field); });
     r.finish();
-  }
-  {
-    ObjectReader r(top.sub("color"), "color", source);
-    ColorConfig& k = c.color;
-    r.get("mode", k.mode);
-    r.get("d_feature", k.d_feature);
-    r.get("d_in", k.d_in);
-    r.get("d_out", k.d_out);
-    r.get("d_hidden", k.d_hidden);
-    r.get("n_layers", k.n_layers);
-    r.get("multires_view", k.multires_view);
-    r.get("squeeze_out", k.squeeze_out);
-    r.finish();
-  }
-  {
-    ObjectReader r(top.sub("nerf"), "nerf", source);
-    NerfConfig& n = c.nerf;
-    r.get("enabled", n.enabled);
-    r.get("D", n.D);
-    r.get("W", n.W);
-    r.get("d_in", n.d_in);
-    r.get("d_in_view", n.d_in_view);
-    r.get("multires", n.multires);
-    r.get("multires_view", n.multires_view);
-    r.get("skips", n.skips);
-    r.finish();
-  }
-  top.get("variance_init", c.variance_init);
-  top.get("color_order", c.color_order);
-  top.get("scale_mat", c.scale_mat);
+  };
+  section("sdf", c.sdf, [](SdfConfig& s, auto&& f) { sdf_fields(s, f); });
+  section("color", c.color, [](ColorConfig& k, auto&& f) { color_fields(k, f); });
+  section("nerf", c.nerf, [](NerfConfig& n, auto&& f) { nerf_fields(n, f); });
+  top_fields(c, [&top](const char* key, auto& field) { top.get(key, field); });
   top.finish();
   try {
     c.check();

@@ -66,22 +66,26 @@ double box_sdf(const Eigen::Matrix<double, N, 1>& q, Eigen::Matrix<double, N, 1>
 
 }  // namespace
 
-Primitive make_sphere(std::string name, const Eigen::Vector3d& centre, double radius) {
-  if (!(radius > 0)) throw Error("sphere '" + name + "': radius must be positive");
+namespace {
+Primitive primitive(Primitive::Kind kind, std::string name, const Eigen::Vector3d& centre) {
   Primitive p;
-  p.kind = Primitive::Kind::Sphere;
+  p.kind = kind;
   p.name = std::move(name);
   p.centre = centre;
+  return p;
+}
+}  // namespace
+
+Primitive make_sphere(std::string name, const Eigen::Vector3d& centre, double radius) {
+  if (!(radius > 0)) throw Error("sphere '" + name + "': radius must be positive");
+  Primitive p = primitive(Primitive::Kind::Sphere, std::move(name), centre);
   p.radius = radius;
   return p;
 }
 
 Primitive make_box(std::string name, const Eigen::Vector3d& centre, const Eigen::Vector3d& half) {
   if (!(half.minCoeff() > 0)) throw Error("box '" + name + "': half extents must be positive");
-  Primitive p;
-  p.kind = Primitive::Kind::Box;
-  p.name = std::move(name);
-  p.centre = centre;
+  Primitive p = primitive(Primitive::Kind::Box, std::move(name), centre);
   p.half = half;
   return p;
 }
@@ -89,10 +93,7 @@ Primitive make_box(std::string name, const Eigen::Vector3d& centre, const Eigen:
 Primitive make_cylinder(std::string name, const Eigen::Vector3d& a, const Eigen::Vector3d& b, double radius) {
   if (!(radius > 0) || !((b - a).norm() > 0))
     throw Error("cylinder '" + name + "': radius and length must be positive");
-  Primitive p;
-  p.kind = Primitive::Kind::Cylinder;
-  p.name = std::move(name);
-  p.centre = 0.5 * (a + b);
+  Primitive p = primitive(Primitive::Kind::Cylinder, std::move(name), 0.5 * (a + b));
   p.axis = (b - a).normalized();
   p.half_length = 0.5 * (b - a).norm();
   p.radius = radius;

@@ -265,11 +265,7 @@ std::vector<std::uint8_t> label_side(const Mesh& own, const std::vector<SurfaceP
   return lab;
 }
 
-std::string fmt(double x) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.4g", x);
-  return b;
-}
+std::string fmt(double x) { return format_number(x, 4); }
 
 }  // namespace
 

@@ -195,10 +195,8 @@ Mesh read_obj(const std::string& path) { return parse_obj(read_file(path), path)
 void write_obj(const std::string& path, const Mesh& m) {
   detail::check_mesh_writable(m, path);  // also rejects comments with line breaks
 
-  AtomicFile f(path);
-  constexpr std::size_t kChunk = 1 << 20;  // bounded buffer: a large mesh is not duplicated in memory
-  std::string buf;
-  buf.reserve(kChunk + 256);
+  BufferedAtomicFile f(path);
+  std::string& buf = f.buffer();
   for (const auto& c : m.comments) buf += "# " + c + "\n";
   const bool colors = m.has_colors();
   for (Eigen::Index i = 0; i < m.V.rows(); ++i) {
@@ -207,10 +205,7 @@ void write_obj(const std::string& path, const Mesh& m) {
     if (colors)
       for (int k = 0; k < 3; ++k) put_float(buf, m.C(i, k), true);
     buf += '\n';
-    if (buf.size() >= kChunk) {
-      f.write(buf);
-      buf.clear();
-    }
+    f.end_record();
   }
   for (Eigen::Index j = 0; j < m.F.rows(); ++j) {
     buf += 'f';
@@ -220,12 +215,8 @@ void write_obj(const std::string& path, const Mesh& m) {
       buf.append(tmp, std::to_chars(tmp, tmp + sizeof tmp, m.F(j, k) + 1).ptr);
     }
     buf += '\n';
-    if (buf.size() >= kChunk) {
-      f.write(buf);
-      buf.clear();
-    }
+    f.end_record();
   }
-  f.write(buf);
   f.commit();
 }
 

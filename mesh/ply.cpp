@@ -632,30 +632,21 @@ void write_ply(const std::string& path, const Mesh& m) {
   head += "element face " + std::to_string(m.F.rows()) + "\n";
   head += "property list uchar int vertex_indices\nend_header\n";
 
-  AtomicFile f(path);
-  f.write(head);
-  constexpr std::size_t kChunk = 1 << 20;  // bounded buffer: a large mesh is not duplicated in memory
-  std::string buf;
-  buf.reserve(kChunk + 256);
+  BufferedAtomicFile f(path);
+  std::string& buf = f.buffer();
+  buf += head;
   for (Eigen::Index i = 0; i < m.V.rows(); ++i) {
     for (int k = 0; k < 3; ++k) put(buf, m.V(i, k));
     if (colors)
       for (int k = 0; k < 4; ++k) put(buf, to_byte(m.C(i, k)));
     for (const auto& s : m.scalars) put(buf, s.second[std::size_t(i)]);
-    if (buf.size() >= kChunk) {
-      f.write(buf);
-      buf.clear();
-    }
+    f.end_record();
   }
   for (Eigen::Index j = 0; j < m.F.rows(); ++j) {
     put(buf, std::uint8_t(3));
     for (int k = 0; k < 3; ++k) put(buf, m.F(j, k));
-    if (buf.size() >= kChunk) {
-      f.write(buf);
-      buf.clear();
-    }
+    f.end_record();
   }
-  f.write(buf);
   f.commit();
 }
 

@@ -9,6 +9,7 @@
 
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
+#include <mneu/core/random.hpp>
 
 namespace mneu {
 
@@ -16,14 +17,8 @@ namespace {
 
 constexpr std::size_t kChunk = 4096;
 
-std::uint64_t splitmix64(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
-// Uniform in [0, 1) from 53 random bits.
-double unit(std::uint64_t x) { return double(x >> 11) * 0x1.0p-53; }
+std::uint64_t splitmix64(std::uint64_t x) { return splitmix64_mix(x + kSplitmixGamma); }
+double unit(std::uint64_t x) { return unit_double(x); }
 
 }  // namespace
 

@@ -5,6 +5,7 @@
 #include <mneu/autodiff/backward.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
+#include <mneu/core/random.hpp>
 #include <mneu/optim/adam.hpp>
 #include <mneu/optim/train_only.hpp>
 
@@ -21,14 +22,8 @@ struct Stream {
   std::uint64_t s;
   Stream(std::uint64_t seed, std::uint64_t stage, std::uint64_t step)
       : s(seed * 0x9E3779B97F4A7C15ull + stage * 0xD1B54A32D192ED03ull + step * 0xBF58476D1CE4E5B9ull + 1) {}
-  std::uint64_t next() {
-    s += 0x9E3779B97F4A7C15ull;
-    std::uint64_t z = s;
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
-  double uniform() { return double(next() >> 11) * 0x1.0p-53; }  // [0, 1)
+  std::uint64_t next() { return splitmix64_next(s); }
+  double uniform() { return unit_double(next()); }  // [0, 1)
   double normal() {                                                // Box-Muller
     const double u = 1.0 - uniform(), v = uniform();
     return std::sqrt(-2.0 * std::log(u)) * std::cos(6.283185307179586 * v);

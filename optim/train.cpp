@@ -9,6 +9,7 @@
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/atomic_file.hpp>
 #include <mneu/core/error.hpp>
+#include <mneu/core/random.hpp>
 #include <mneu/core/safetensors.hpp>
 #include <mneu/core/sysinfo.hpp>
 #include <mneu/optim/adam.hpp>
@@ -19,12 +20,7 @@ using Eigen::Index;
 
 namespace {
 
-std::uint64_t mix(std::uint64_t a, std::uint64_t b) {
-  std::uint64_t z = a * 0x9E3779B97F4A7C15ull + b + 0x632BE59BD9B4E019ull;
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
-}
+std::uint64_t mix(std::uint64_t a, std::uint64_t b) { return splitmix64_mix(a * kSplitmixGamma + b + 0x632BE59BD9B4E019ull); }
 
 // The image of iteration t: a permutation of the views per epoch, from (seed, epoch).
 int image_of(long t, std::size_t n, std::uint64_t seed) {
