@@ -52,4 +52,11 @@ class Random {
   std::uint64_t count_ = 0;
 };
 
+// A plain splitmix64 stream for callers that keep their own counter state (`state` advanced by the
+// golden-ratio increment, then mixed), and the [0, 1) double of a 64-bit word's top 53 bits.
+inline constexpr std::uint64_t kSplitmixGamma = Random::kGolden;
+inline std::uint64_t splitmix64_mix(std::uint64_t z) { return splitmix64(z); }
+inline std::uint64_t splitmix64_next(std::uint64_t& state) { return splitmix64(state += kSplitmixGamma); }
+inline double unit_double(std::uint64_t x) { return double(x >> 11) * 0x1.0p-53; }
+
 }  // namespace mneu
