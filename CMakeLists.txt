@@ -43,17 +43,23 @@ find_package(ZLIB REQUIRED)
 find_package(OpenEXR REQUIRED)
 
 add_library(mneu_options INTERFACE)
-target_compile_definitions(mneu_options INTERFACE EIGEN_DONT_PARALLELIZE)
-# Warnings and -O3 are this build's own (BUILD_INTERFACE): a project using the installed package keeps
-# its flags. -march=native is exported: Eigen's alignment of fixed-size members in mneu's headers must
-# match between the library and its users.
+# Eigen's alignment is part of the ABI of mneu's headers (fixed-size members such as ModelConfig's
+# scale_mat, and how Eigen allocates and frees heap arrays), and by default it follows the instruction
+# set (16 bytes for SSE, 32 for AVX, 64 for AVX-512). Fixing both bounds at 64 (Eigen's documented knobs
+# EIGEN_MAX_ALIGN_BYTES and EIGEN_MAX_STATIC_ALIGN_BYTES) gives the same layout for any -march, so a
+# program built with its own flags links a native mneu safely; on AVX-512 it is Eigen's own choice, so
+# the native build computes exactly what it did before. Exported with the package.
+target_compile_definitions(mneu_options INTERFACE EIGEN_DONT_PARALLELIZE EIGEN_MAX_ALIGN_BYTES=64
+                           EIGEN_MAX_STATIC_ALIGN_BYTES=64)
+# Warnings, -O3 and -march=native are this build's own (BUILD_INTERFACE): a project using the installed
+# package keeps its flags (tools/test_install.sh builds the example without -march=native).
 target_compile_options(mneu_options INTERFACE
   "$<BUILD_INTERFACE:-Wall;-Wextra;-Wno-unused-parameter;$<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>>")
 if(CMAKE_BUILD_TYPE STREQUAL "Release")
   target_compile_options(mneu_options INTERFACE $<BUILD_INTERFACE:-O3>)
 endif()
 if(MNEU_NATIVE)
-  target_compile_options(mneu_options INTERFACE -march=native)
+  target_compile_options(mneu_options INTERFACE $<BUILD_INTERFACE:-march=native>)
 endif()
 if(MNEU_SANITIZE OR MNEU_FUZZ)
   # -O1 after the build type's -O3: sanitized code stays debuggable and the suite fast enough for CI
@@ -146,8 +152,28 @@ add_executable(mneu_cli ${tool_srcs})
 set_target_properties(mneu_cli PROPERTIES OUTPUT_NAME mneu)
 mneu_unity(mneu_cli)
 target_link_libraries(mneu_cli PRIVATE mneu CLI11::CLI11)
-# The demo's shipped model (tests/data/models/README.md says how it was made).
-target_compile_definitions(mneu_cli PRIVATE MNEU_DEMO_MODEL="${CMAKE_CURRENT_SOURCE_DIR}/tests/data/models/scene_small.safetensors")
+# The demo's shipped model (tests/data/models/README.md says how it was made): installed under
+# share/mneu and found there relative to the binary; a binary in the build tree falls back to the source
+# tree's copy.
+include(GNUInstallDirs)
+file(RELATIVE_PATH MNEU_DATA_FROM_BIN ${CMAKE_INSTALL_FULL_BINDIR} ${CMAKE_INSTALL_FULL_DATADIR}/mneu)
+set(MNEU_DEMO_MODEL_FILE scene_small.safetensors)
+target_compile_definitions(mneu_cli PRIVATE
+  MNEU_DEMO_MODEL="${CMAKE_CURRENT_SOURCE_DIR}/tests/data/models/${MNEU_DEMO_MODEL_FILE}"
+  MNEU_DEMO_MODEL_FILE="${MNEU_DEMO_MODEL_FILE}" MNEU_DATA_FROM_BIN="${MNEU_DATA_FROM_BIN}"
+  MNEU_VERSION="${PROJECT_VERSION}")
+# `mneu --version` names the commit: a header regenerated at every build (rewritten only when the commit
+# changes; cmake/git_commit.cmake), included by tools/cli/version.cpp alone. MNEU_GIT_COMMIT overrides it
+# (a build outside git).
+set(MNEU_GIT_COMMIT "" CACHE STRING "commit id for mneu --version (empty: ask git)")
+set(MNEU_COMMIT_HEADER ${CMAKE_BINARY_DIR}/generated/mneu_commit.hpp)
+add_custom_target(mneu_commit
+  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_CURRENT_SOURCE_DIR} -DOUT=${MNEU_COMMIT_HEADER} -DCOMMIT=${MNEU_GIT_COMMIT}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/git_commit.cmake
+  BYPRODUCTS ${MNEU_COMMIT_HEADER} COMMENT "" VERBATIM)
+add_dependencies(mneu_cli mneu_commit)
+target_include_directories(mneu_cli PRIVATE ${CMAKE_BINARY_DIR}/generated)
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/tools/cli/version.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
 
 if(MNEU_BUILD_TESTS)
   enable_testing()
@@ -190,9 +216,10 @@ endif()
 #   find_package(mneu REQUIRED)  target_link_libraries(app PRIVATE mneu::mneu)
 # (tools/example, tools/test_install.sh). The headers of the seven layers are installed as they are
 # included inside the tree (<mneu/field/model.hpp>); none of them includes the CLI (tools/ is not installed).
-# mneu::mneu carries the compile definitions and flags the libraries were built with (EIGEN_DONT_PARALLELIZE,
-# -march=native when MNEU_NATIVE): Eigen's alignment must agree between mneu and its user.
-include(GNUInstallDirs)
+# mneu::mneu carries the compile definitions its headers need (EIGEN_DONT_PARALLELIZE and Eigen's alignment
+# bounds, which make the layout independent of -march) and no optimisation or architecture flag.
+# A pkg-config file (P/lib/pkgconfig/mneu.pc, relocatable) serves builds without CMake, and the demo's
+# model goes to P/share/mneu, where the installed `mneu demo` finds it.
 include(CMakePackageConfigHelpers)
 foreach(layer ${mneu_layers})
   install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mneu/${layer}
@@ -211,3 +238,12 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/mneuConfigVersion.c
                                  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/mneuConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/mneuConfigVersion.cmake
         DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mneu)
+install(FILES ${CMAKE_CURRENT_SOURCE_DIR}/tests/data/models/${MNEU_DEMO_MODEL_FILE} DESTINATION ${CMAKE_INSTALL_DATADIR}/mneu)
+# pkg-config: the layers in link order (each after the ones that use it), then the dependencies.
+set(MNEU_PC_LIBS "")
+foreach(layer optim extract field octree mesh autodiff core)
+  string(APPEND MNEU_PC_LIBS " -lmneu_${layer}")
+endforeach()
+file(RELATIVE_PATH MNEU_PC_PREFIX_FROM_PC ${CMAKE_INSTALL_FULL_LIBDIR}/pkgconfig ${CMAKE_INSTALL_PREFIX})
+configure_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/mneu.pc.in ${CMAKE_CURRENT_BINARY_DIR}/mneu.pc @ONLY)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/mneu.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)

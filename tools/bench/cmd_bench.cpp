@@ -17,6 +17,7 @@
 #include <mneu/mesh/chamfer.hpp>
 #include <mneu/extract/extract.hpp>
 #include "../cli/common.hpp"
+#include "../cli/options.hpp"
 
 namespace mneu::cli {
 namespace bench_cmd {  // named: the CLI is a unity build
@@ -204,18 +205,20 @@ int bench_extract(const ExtractOpts& o, const Globals& g) {
 RegisterBench reg_mlp("mlp", "NeuS SDF network: forward, forward+backward, Eikonal vs GEMM",
                       [](CLI::App& mlp, Globals& g) -> Runner {
                         auto o = std::make_shared<MlpOpts>();
-                        mlp.add_option("--batch", o->batch, "points per batch")->capture_default_str()->check(CLI::PositiveNumber);
-                        mlp.add_option("--reps", o->reps, "timed repetitions (median)")->capture_default_str()->check(CLI::PositiveNumber);
-                        mlp.add_flag("--json", o->json, "print JSON");
+                        opt(mlp, "--batch", o->batch, "points per batch").min(1);
+                        opt(mlp, "--reps", o->reps, "timed repetitions (median)").min(1);
+                        flag(mlp, "--json", o->json, "print JSON");
+                        examples(mlp, {"mneu --threads 2 bench mlp", "mneu --threads 2 bench mlp --batch 65536 --json"});
                         return [o, &g]() { return bench_mlp(*o, g); };
                       });
 
 RegisterBench reg_extract("extract", "reference network: grid evaluation, marching tets, one geometry step",
                           [](CLI::App& ex, Globals& g) -> Runner {
                             auto eo = std::make_shared<ExtractOpts>();
-                            ex.add_option("--res", eo->res, "grid resolutions")->capture_default_str();
-                            ex.add_flag("--json", eo->json, "print JSON");
-                            ex.add_flag("--full", eo->full, "evaluate every grid node (default: the narrow band, extract/extract.hpp)");
+                            opt(ex, "--res", eo->res, "grid resolutions").list().min(2);
+                            flag(ex, "--json", eo->json, "print JSON");
+                            flag(ex, "--full", eo->full, "evaluate every grid node (default: the narrow band, extract/extract.hpp)");
+                            examples(ex, {"mneu --threads 2 bench extract --res 64,128,256"});
                             return [eo, &g]() { return bench_extract(*eo, g); };
                           });
 
@@ -227,6 +230,7 @@ Register reg("bench", "benchmarks: figures printed, not tests", [](CLI::App& sub
     s->fallthrough();
     runners->emplace_back(s, b.setup(*s, g));
   }
+  examples(sub, {"mneu --threads 2 bench mlp", "mneu help bench edit"});
   return [runners]() -> int {
     for (auto& [s, run] : *runners)
       if (s->parsed()) return run();

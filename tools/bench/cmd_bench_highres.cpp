@@ -12,6 +12,8 @@
 #include <mneu/extract/highres.hpp>
 #include <mneu/mesh/topology.hpp>
 #include "../cli/common.hpp"
+#include "../cli/io_util.hpp"
+#include "../cli/options.hpp"
 
 namespace mneu::cli {
 namespace bench_highres_cmd {  // named: the CLI is a unity build
@@ -27,7 +29,7 @@ struct HighresBenchOpts {
 // Resolutions run in increasing order, so the peak RSS after each (the process peak so far) is that
 // resolution's peak. "extract peak" is read before the topology check, which needs memory of its own.
 int bench_highres(const HighresBenchOpts& o, const Globals& g) {
-  const NeusModel model = o.model.empty() ? NeusModel(ModelConfig::neus(), g.seed) : load_model(o.model);
+  const NeusModel model = o.model.empty() ? NeusModel(ModelConfig::neus(), g.seed) : load_model_arg(o.model, std::nullopt);
   std::vector<int> res = o.res;
   std::sort(res.begin(), res.end());
   nlohmann::json j;
@@ -71,14 +73,15 @@ int bench_highres(const HighresBenchOpts& o, const Globals& g) {
 RegisterBench reg_highres("highres", "high-resolution extraction in bounded memory: time, peak RSS, watertightness",
                           [](CLI::App& sub, Globals& g) -> Runner {
                             auto o = std::make_shared<HighresBenchOpts>();
-                            sub.add_option("--res", o->res, "grid resolutions (run in increasing order)")
-                                ->capture_default_str()->delimiter(',')->check(CLI::Range(2, 4096));
-                            sub.add_option("--model", o->model, "a model file instead of the reference network");
-                            sub.add_option("--coarse-step", o->coarse_step, "fine cells per coarse cell (0: 4 up to 1024, 8 above)")
-                                ->capture_default_str()->check(CLI::Range(0, 64));
-                            sub.add_flag("--json", o->json, "print JSON");
-                            sub.add_flag("--analytic", o->analytic, "an analytic sphere (radius 0.5) instead of the network: "
-                                         "the pipeline's own time and memory without the network's cost");
+                            opt(sub, "--res", o->res, "grid resolutions (run in increasing order)").list().range(2, 4096);
+                            opt(sub, "--model", o->model, "a model file instead of the reference network");
+                            opt(sub, "--coarse-step", o->coarse_step, "fine cells per coarse cell (0: 4 up to 1024, 8 above)")
+                                .range(0, 64);
+                            flag(sub, "--json", o->json, "print JSON");
+                            flag(sub, "--analytic", o->analytic, "an analytic sphere (radius 0.5) instead of the network: "
+                                 "the pipeline's own time and memory without the network's cost");
+                            examples(sub, {"mneu --threads 2 bench highres --res 512,1024,2048",
+                                           "mneu bench highres --res 1024 --analytic"});
                             return [o, &g]() { return bench_highres(*o, g); };
                           });
 

@@ -17,14 +17,18 @@
 #include <mneu/field/model.hpp>
 #include <mneu/field/scene.hpp>
 #include <mneu/optim/train.hpp>
+#include "../cli/bind.hpp"
 #include "../cli/common.hpp"
 #include "../cli/io_util.hpp"
+#include "../cli/options.hpp"
 #include "../cli/train_util.hpp"
 
 namespace mneu::cli {
 namespace bench_train_cmd {  // named: the CLI is a unity build
 
-struct Opts : TrainSettings {
+struct Opts {
+  optim::TrainOptions to = cli_training_options();  // `mneu train`'s recipe
+  int scene_views = TrainSettings{}.scene_views, scene_size = TrainSettings{}.scene_size;
   std::string preset = "small", out;
   int eval_views = 8, eval_every = 500;
   bool json = false, force = false;
@@ -38,16 +42,20 @@ Dataset held_out(int views, int size, std::uint64_t seed) {
 }
 
 int run(const Opts& o, const Globals& g) {
-  if (!o.out.empty()) check_output(o.out, {}, o.force);
+  check_render(o.to.render);
+  Outputs outs({}, o.force);
+  if (!o.out.empty()) outs.file(o.out, OutKind::Model);
+  outs.create_folders();
   const ProceduralScene scene;
-  const Dataset ds = builtin_dataset(o, g.seed);
+  const Dataset ds = builtin_dataset(o.scene_views, o.scene_size, g.seed, o.to.render.white_background);
   const Dataset eval = held_out(o.eval_views, o.scene_size, g.seed);
   Dataset eval_full = eval;
   eval_full.masks.clear();
   ModelConfig cfg = ModelConfig::preset(o.preset);
   cfg.scale_mat = ds.scale_mat;
   NeusModel model(cfg, g.seed);
-  optim::TrainOptions to = train_options(o, g.seed);
+  optim::TrainOptions to = o.to;
+  to.seed = g.seed;
   to.checkpoint_every = 0;
   RenderOptions ro = to.render;
   ro.perturb = false;
@@ -56,7 +64,8 @@ int run(const Opts& o, const Globals& g) {
   if (!o.json)
     std::printf("bench train: preset %s, %d views %dx%d, %d rays, %d+%d samples, lr %.1e; held-out %d views\n"
                 "%8s %10s %10s %12s %12s\n",
-                o.preset.c_str(), o.scene_views, o.scene_size, o.scene_size, o.rays, o.samples, o.importance, o.lr, o.eval_views,
+                o.preset.c_str(), o.scene_views, o.scene_size, o.scene_size, to.batch_rays, to.render.n_samples,
+                to.render.n_importance, to.lr, o.eval_views,
                 "iter", "train_s", "batch_dB", "masked_dB", "full_dB");
   float batch_psnr = 0;
   auto evaluate = [&](long it) {
@@ -71,11 +80,11 @@ int run(const Opts& o, const Globals& g) {
     const double now = now_seconds();
     t_train += now - t_last;
     batch_psnr = p.psnr;
-    if (p.iter % o.eval_every == 0 || p.iter == o.iters) evaluate(p.iter);
+    if (p.iter % o.eval_every == 0 || p.iter == to.iters) evaluate(p.iter);
     t_last = now_seconds();  // evaluation time is not training time
   });
   if (!o.out.empty()) save_model(model, o.out);
-  nlohmann::json j = {{"preset", o.preset}, {"iters", o.iters}, {"rays", o.rays}, {"lr", o.lr},
+  nlohmann::json j = {{"preset", o.preset}, {"iters", to.iters}, {"rays", to.batch_rays}, {"lr", to.lr},
                       {"views", o.scene_views}, {"size", o.scene_size}, {"rows", rows},
                       {"peak_rss_mb", double(peak_rss_bytes()) / 1048576.0}};
   if (o.json) std::printf("%s\n", j.dump(2).c_str());
@@ -87,21 +96,16 @@ int run(const Opts& o, const Globals& g) {
 RegisterBench reg("train", "train the small preset on the built-in scene: held-out PSNR against wall time",
                   [](CLI::App& sub, Globals& g) -> Runner {
                     auto o = std::make_shared<Opts>();
-                    sub.add_option("--preset", o->preset, "network sizes: small | neus")->capture_default_str();
-                    sub.add_option("--iters", o->iters, "iterations")->capture_default_str()->check(CLI::PositiveNumber);
-                    sub.add_option("--rays", o->rays, "rays per batch")->capture_default_str()->check(CLI::PositiveNumber);
-                    sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
-                    sub.add_option("--samples", o->samples, "coarse samples per ray")->capture_default_str();
-                    sub.add_option("--importance", o->importance, "up-sampled samples per ray")->capture_default_str();
-                    sub.add_option("--up-steps", o->upsteps, "up-sampling steps")->capture_default_str();
-                    sub.add_option("--views", o->scene_views, "training views")->capture_default_str();
-                    sub.add_option("--size", o->scene_size, "image width and height")->capture_default_str();
-                    sub.add_option("--eval-views", o->eval_views, "held-out views")->capture_default_str();
-                    sub.add_option("--eval-every", o->eval_every, "iterations between evaluations")
-                        ->capture_default_str()->check(CLI::PositiveNumber);
-                    sub.add_option("-o,--output", o->out, "also write the trained model");
-                    sub.add_flag("--force", o->force, "overwrite an existing output");
-                    sub.add_flag("--json", o->json, "print JSON");
+                    opt(sub, "--preset", o->preset, "network sizes").choices({{"small"}, {"neus"}});
+                    bind_train(sub, o->to, false);
+                    opt(sub, "--scene-views", o->scene_views, "training views").min(1).group("Built-in scene");
+                    opt(sub, "--scene-size", o->scene_size, "image width and height").min(1).group("Built-in scene");
+                    opt(sub, "--eval-views", o->eval_views, "held-out views").min(1);
+                    opt(sub, "--eval-every", o->eval_every, "iterations between evaluations").min(1);
+                    opt(sub, "-o,--output", o->out, "also write the trained model (.safetensors)");
+                    flag(sub, "--force", o->force, "overwrite an existing output");
+                    flag(sub, "--json", o->json, "print JSON");
+                    examples(sub, {"mneu --threads 2 bench train --iters 8000 --lr 4e-3 --eval-every 1000"});
                     return [o, &g]() { return run(*o, g); };
                   });
 

@@ -1,10 +1,15 @@
 // mneu extract: a triangle mesh of a model's SDF (or of any SDF volume in a .npy) by marching tetrahedra.
+// Order of work: every option checked, the output name checked, every input read (model, meshes,
+// dataset cameras), and only then the extraction.
 #include <cstdio>
 #include <cmath>
 #include <optional>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
 #include <mneu/core/npy.hpp>
+#include <mneu/core/sysinfo.hpp>
 #include <mneu/field/model.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/dataset.hpp>
@@ -19,27 +24,30 @@
 #include <mneu/mesh/topology.hpp>
 #include <mneu/octree/octree.hpp>
 #include <mneu/octree/octree_tets.hpp>
+#include "bind.hpp"
 #include "common.hpp"
 #include "io_util.hpp"
+#include "options.hpp"
 #include "progress.hpp"
 
 namespace mneu::cli {
 namespace extract_cmd {  // named: the CLI is a unity build
 
 struct Opts {
-  std::string model, grid, out, bounds = "-1,-1,-1,1,1,1";
+  ModelArg model;
+  std::string grid, out, bounds = "-1,-1,-1,1,1,1";
   int res = 128;
-  float threshold = 0.f;
-  bool force = false, full = false, colors = false;
+  bool force = false, full = false, colors = false, json = false;
   int views = 32;
-  int octree_depth = 0, octree_k = 8, octree_band = 1;
+  int octree_depth = 0;
+  OctreeOptions octree;
+  HighresOptions highres;
+  ColourExtractionOptions colour;
   std::vector<std::string> octree_from;
   std::string dataset, space = "world", up = "z";
-  float eps = 0.2f;
   // Clean-up (mesh/cleanup.hpp): whole components only.
   std::string keep, crop;
   std::int64_t min_component = 0;
-  int coarse_step = 0;  // 0: default_coarse_step(res)
 };
 
 std::vector<double> parse_six(const std::string& s, const std::string& opt) {
@@ -75,180 +83,229 @@ CropBox parse_crop(const std::string& s) {
 }
 
 void parse_bounds(const std::string& s, Eigen::Vector3f& lo, Eigen::Vector3f& hi) {
-  std::vector<float> v;
-  std::stringstream ss(s);
-  std::string tok;
-  while (std::getline(ss, tok, ',')) {
-    try {
-      std::size_t pos = 0;
-      v.push_back(std::stof(tok, &pos));
-      if (pos != tok.size()) throw std::invalid_argument(tok);
-    } catch (const std::exception&) {
-      throw UsageError("--bounds: '" + tok + "' is not a number (expected xmin,ymin,zmin,xmax,ymax,zmax)");
-    }
-  }
-  if (v.size() != 6) throw UsageError("--bounds needs 6 numbers: xmin,ymin,zmin,xmax,ymax,zmax");
-  lo << v[0], v[1], v[2];
-  hi << v[3], v[4], v[5];
+  const std::vector<double> v = parse_six(s, "--bounds");
+  lo << float(v[0]), float(v[1]), float(v[2]);
+  hi << float(v[3]), float(v[4]), float(v[5]);
   if (!(lo.array() < hi.array()).all()) throw UsageError("--bounds: each min must be below its max");
 }
 
-int run(const Opts& o, const Globals& g) {
-  if (o.model.empty() == o.grid.empty()) throw UsageError("give a MODEL or --grid sdf.npy (one of them)");
-  std::vector<std::string> inputs{o.model, o.grid};
-  inputs.insert(inputs.end(), o.octree_from.begin(), o.octree_from.end());
-  check_output(o.out, inputs, o.force);
+// What the options ask for, checked before any file is touched (UsageError).
+struct Plan {
   Eigen::Vector3f lo, hi;
-  parse_bounds(o.bounds, lo, hi);
-  const UpAxis up = parse_up_axis(o.up);
-  CleanupOptions co;
-  if (!o.crop.empty()) co.crop = parse_crop(o.crop);
-  if (!o.keep.empty() && o.keep != "largest") throw UsageError("--keep: expected 'largest'");
-  co.keep_largest = o.keep == "largest";
-  co.min_faces = o.min_component;
-  if (o.colors && o.model.empty()) throw UsageError("--colors needs a MODEL (colours come from its renders)");
-  std::vector<float> values;
-  RegularGrid grid;
-  std::optional<NeusModel> model;
-  if (!o.grid.empty()) {
-    const NpyArray a = read_npy(o.grid);
-    if (a.shape.size() != 3 || a.shape[0] != a.shape[1] || a.shape[1] != a.shape[2] || a.shape[0] < 2)
-      throw Error(o.grid, "shape", "expected an N x N x N array of SDF values (N >= 2)");
-    if (!a.is_float()) throw Error(o.grid, "dtype", "expected float32 or float64 values, got " + a.dtype);
-    values = a.values_f32();
-    grid = make_grid(int(a.shape[0]), lo, hi);
-  } else if (o.octree_depth > 0) {
-    model.emplace(load_model(o.model));
-  } else {
-    model.emplace(load_model(o.model));
-    grid = make_grid(o.res, lo, hi);
-    if (o.full) {
-      Progress pr("evaluate", 1, g.quiet);
-      values = evaluate_grid(*model, grid);
-      pr.done("(" + std::to_string(grid.num_nodes()) + " of " + std::to_string(grid.num_nodes()) + " nodes evaluated)");
-    }
-  }
+  UpAxis up;
+  CleanupOptions cleanup;
+};
+
+Plan plan(const Opts& o) {
+  if (o.model.path.empty() == o.grid.empty()) throw UsageError("give a MODEL or --grid sdf.npy (one of them)");
+  if (o.colors && o.model.path.empty()) throw UsageError("--colors needs a MODEL (colours come from its renders)");
+  if (o.octree_depth > 0 && o.model.path.empty()) throw UsageError("--octree-depth needs a MODEL");
+  if (o.octree_depth > 0 && o.octree_from.empty())
+    throw UsageError("--octree-depth needs --octree-from mesh.ply (one or more)");
+  if (!o.octree_from.empty() && o.octree_depth == 0)
+    throw UsageError("--octree-from refines the octree of --octree-depth L; give both");
+  if (!o.dataset.empty() && !o.colors) throw UsageError("--dataset gives the cameras of --colors; add --colors");
+  Plan p;
+  parse_bounds(o.bounds, p.lo, p.hi);
+  p.up = parse_up_axis(o.up);
+  if (!o.crop.empty()) p.cleanup.crop = parse_crop(o.crop);
+  p.cleanup.keep_largest = o.keep == "largest";
+  p.cleanup.min_faces = o.min_component;
+  return p;
+}
+
+// The extracted surface and how it was found.
+struct Surface {
   MarchingTetsResult r;
-  if (o.octree_depth > 0) {
-    // Octree grid refined where the given meshes' vertices are (paper Sec. 3.4); SDF only at its nodes.
-    if (!model) throw UsageError("--octree-depth needs a MODEL");
-    if (o.octree_from.empty()) throw UsageError("--octree-depth needs --octree-from mesh.ply (one or more)");
-    std::vector<Mesh> meshes;
-    for (const auto& f : o.octree_from) {
-      meshes.push_back(read_mesh(f));
-      to_neus_space(meshes.back(), model->config().scale_mat, f);
-    }
-    std::vector<const Tensorf*> sets;
-    for (const auto& mm : meshes) sets.push_back(&mm.V);
-    OctreeOptions oo;
-    oo.max_depth = o.octree_depth;
-    oo.min_points = o.octree_k;
-    oo.band = o.octree_band;
-    // The root cube is the grid box (it must be a cube for the octree): the largest side, centred.
-    const Eigen::Vector3f c = (lo + hi) * 0.5f;
-    const float side = (hi - lo).maxCoeff();
-    const Octree tree = Octree::build(sets, oo, (c.array() - side * 0.5f).matrix().cast<double>(), double(side));
-    OctreeStats st;
-    const TetMesh tm = octree_tets(tree, &st);
-    const std::vector<float> ov = evaluate_nodes(*model, tm.nodes);
-    r = marching_tets(tm, ov.data(), o.threshold);
+  int res = 0;
+  nlohmann::json stats = nlohmann::json::object();
+};
+
+Surface from_grid_file(const Opts& o, const Plan& p) {
+  const NpyArray a = read_npy(o.grid);
+  if (a.shape.size() != 3 || a.shape[0] != a.shape[1] || a.shape[1] != a.shape[2] || a.shape[0] < 2)
+    throw Error(o.grid, "shape", "expected an N x N x N array of SDF values (N >= 2)");
+  if (!a.is_float()) throw Error(o.grid, "dtype", "expected float32 or float64 values, got " + a.dtype);
+  const std::vector<float> values = a.values_f32();
+  const RegularGrid grid = make_grid(int(a.shape[0]), p.lo, p.hi);
+  Surface s;
+  s.r = marching_tets(grid, values.data(), o.highres.threshold);
+  s.res = grid.n;
+  s.stats = {{"grid", grid.n}, {"nodes", grid.num_nodes()}};
+  return s;
+}
+
+// Octree grid refined where the given meshes' vertices are (paper Sec. 3.4); SDF only at its nodes.
+Surface from_octree(const Opts& o, const Plan& p, const NeusModel& model, const std::vector<Mesh>& meshes, const Globals& g) {
+  std::vector<const Tensorf*> sets;
+  for (const auto& mm : meshes) sets.push_back(&mm.V);
+  OctreeOptions oo = o.octree;
+  oo.max_depth = o.octree_depth;
+  // The root cube is the grid box (it must be a cube for the octree): the largest side, centred.
+  const Eigen::Vector3f c = (p.lo + p.hi) * 0.5f;
+  const float side = (p.hi - p.lo).maxCoeff();
+  const Octree tree = Octree::build(sets, oo, (c.array() - side * 0.5f).matrix().cast<double>(), double(side));
+  OctreeStats st;
+  const TetMesh tm = octree_tets(tree, &st);
+  const std::vector<float> ov = evaluate_nodes(model, tm.nodes);
+  Surface s;
+  s.r = marching_tets(tm, ov.data(), o.highres.threshold);
+  const long long dense = (long long)std::pow((1LL << o.octree_depth) + 1, 3);
+  s.stats = {{"octree_depth", o.octree_depth}, {"octree_k", oo.min_points}, {"octree_band", oo.band},
+             {"leaves", st.leaves}, {"nodes", st.nodes}, {"tets", st.tets}, {"dense_nodes", dense}};
+  if (!g.quiet && !o.json)
     std::printf("octree depth %d, K %d, band %d: %lld leaves, %lld nodes, %lld tets (dense grid at this depth: %lld nodes)\n",
-                o.octree_depth, o.octree_k, o.octree_band, (long long)st.leaves, (long long)st.nodes, (long long)st.tets,
-                (long long)std::pow((1LL << o.octree_depth) + 1, 3));
-  } else if (model && !o.full) {
-    // Without --full: extract/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
-    // coarse step 4 (the default up to res 1024) the same mesh as the banded evaluation gave.
-    Progress pr("evaluate + marching tets", 1, g.quiet);
-    HighresOptions ho;
-    ho.coarse_step = o.coarse_step;
-    ho.threshold = o.threshold;
-    HighresStats hs;
-    r = extract_highres(*model, grid, ho, &hs);
-    pr.done("(" + std::to_string(hs.coarse_nodes + hs.fine_evaluated) + " of " + std::to_string(grid.num_nodes()) +
-            " nodes evaluated, coarse step " + std::to_string(hs.coarse_step) + ")");
-  } else {
-    r = marching_tets(grid, values.data(), o.threshold);
+                o.octree_depth, oo.min_points, oo.band, (long long)st.leaves, (long long)st.nodes, (long long)st.tets, dense);
+  return s;
+}
+
+Surface from_model_grid(const Opts& o, const Plan& p, const NeusModel& model, const Globals& g) {
+  const RegularGrid grid = make_grid(o.res, p.lo, p.hi);
+  Surface s;
+  s.res = grid.n;
+  if (o.full) {
+    Progress pr("evaluate", 1, g.quiet);
+    const std::vector<float> values = evaluate_grid(model, grid);
+    pr.done("(" + std::to_string(grid.num_nodes()) + " of " + std::to_string(grid.num_nodes()) + " nodes evaluated)");
+    s.r = marching_tets(grid, values.data(), o.highres.threshold);
+    s.stats = {{"grid", grid.n}, {"nodes", grid.num_nodes()}, {"evaluated", grid.num_nodes()}};
+    return s;
   }
-  if (r.F.rows() == 0) throw Error(o.model.empty() ? o.grid : o.model, "", "no surface at threshold " + std::to_string(o.threshold) + " inside the bounds");
+  // Without --full: extract/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
+  // coarse step 4 (the default up to res 1024) the same mesh as the banded evaluation gave.
+  Progress pr("evaluate + marching tets", 1, g.quiet);
+  HighresStats hs;
+  s.r = extract_highres(model, grid, o.highres, &hs);
+  const long long evaluated = (long long)(hs.coarse_nodes + hs.fine_evaluated);
+  pr.done("(" + std::to_string(evaluated) + " of " + std::to_string(grid.num_nodes()) + " nodes evaluated, coarse step " +
+          std::to_string(hs.coarse_step) + ")");
+  s.stats = {{"grid", grid.n}, {"nodes", grid.num_nodes()}, {"evaluated", evaluated}, {"coarse_step", hs.coarse_step}};
+  return s;
+}
+
+nlohmann::json clean(Mesh& m, const Opts& o, Plan& p, const Eigen::Matrix4d& S, const Globals& g) {
+  // Clean-up before colours (no work on floaters); the crop box is in the written file's frame.
+  p.cleanup.crop_transform = file_frame(o.space, S, p.up);
+  const CleanupReport cr = cleanup_mesh(m, p.cleanup);
+  if (m.F.rows() == 0)
+    throw Error(o.model.path.empty() ? o.grid : o.model.path, o.crop.empty() ? "clean-up" : "--crop " + o.crop,
+                "no component is left of the " + std::to_string(cr.components_before) + " extracted (crop removed " +
+                    std::to_string(cr.removed_by_crop) + ", --min-component " + std::to_string(cr.removed_by_size) +
+                    "); nothing written");
+  if (!g.quiet && !o.json)
+    std::printf("clean-up: %lld of %lld components kept (crop removed %lld, --min-component %lld, --keep largest %lld), "
+                "%lld faces and %lld vertices removed\n",
+                (long long)cr.components_after, (long long)cr.components_before, (long long)cr.removed_by_crop,
+                (long long)cr.removed_by_size, (long long)cr.removed_by_largest, (long long)cr.faces_removed,
+                (long long)cr.vertices_removed);
+  return {{"components_before", cr.components_before}, {"components_after", cr.components_after},
+          {"faces_removed", cr.faces_removed}, {"vertices_removed", cr.vertices_removed}};
+}
+
+nlohmann::json colour(Mesh& m, const Opts& o, const NeusModel& model, const std::vector<Camera>& cams, const Globals& g) {
+  Progress pr("colours", 1, g.quiet);
+  const ColourExtraction ce = colour_extraction(model, m.V, vertex_normals(m), cams, o.colour);
+  m.C = ce.C;
+  m.scalars.push_back({"views", ce.views});
+  long unseen = 0;
+  for (float v : ce.views) unseen += v == 0;
+  pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
+  return {{"cameras", cams.size()}, {"unseen_vertices", unseen}};
+}
+
+int run(const Opts& o, const Globals& g) {
+  Plan p = plan(o);
+  std::vector<std::string> inputs{o.model.path, o.grid, o.model.scale_mat, o.dataset};
+  inputs.insert(inputs.end(), o.octree_from.begin(), o.octree_from.end());
+  Outputs outs(inputs, o.force);
+  outs.file(o.out, OutKind::Mesh);
+  // Inputs, all read before the extraction.
+  const double t0 = now_seconds();
+  std::optional<Dataset> ds;
+  if (!o.dataset.empty()) ds = read_dataset(o.dataset, "train");
+  std::optional<NeusModel> model;
+  if (!o.model.path.empty())
+    model.emplace(o.model.load(g, ds ? std::optional<Eigen::Matrix4d>(ds->scale_mat) : std::nullopt, o.dataset));
+  std::vector<Mesh> meshes;
+  for (const auto& f : o.octree_from) {
+    meshes.push_back(read_mesh(f));
+    to_neus_space(meshes.back(), model->config().scale_mat, f);
+  }
+  const std::vector<Camera> cams = ds ? ds->cameras : sphere_cameras(o.views, 2.5, 400, 400, 0.9);
+  outs.create_folders();
+  Surface s = !model ? from_grid_file(o, p) : o.octree_depth > 0 ? from_octree(o, p, *model, meshes, g)
+                                                                 : from_model_grid(o, p, *model, g);
+  if (s.r.F.rows() == 0)
+    throw Error(o.model.path.empty() ? o.grid : o.model.path, "",
+                "no surface at threshold " + std::to_string(o.highres.threshold) + " inside the bounds");
   Mesh m;
-  m.V = std::move(r.V);
-  m.F = std::move(r.F);
-  r = MarchingTetsResult();
+  m.V = std::move(s.r.V);
+  m.F = std::move(s.r.F);
+  s.r = MarchingTetsResult();
   // Written in the scene's world (the model's scale_mat) unless --space neus, in --up's axes.
   const Eigen::Matrix4d S = model ? model->config().scale_mat : Eigen::Matrix4d::Identity();
-  if (co.any()) {
-    // Clean-up before colours (no work on floaters); the crop box is in the written file's frame.
-    co.crop_transform = file_frame(o.space, S, up);
-    const CleanupReport cr = cleanup_mesh(m, co);
-    if (m.F.rows() == 0)
-      throw Error(o.model.empty() ? o.grid : o.model, o.crop.empty() ? "clean-up" : "--crop " + o.crop,
-                  "no component is left of the " + std::to_string(cr.components_before) +
-                      " extracted (crop removed " + std::to_string(cr.removed_by_crop) + ", --min-component " +
-                      std::to_string(cr.removed_by_size) + "); nothing written");
-    if (!g.quiet)
-      std::printf("clean-up: %lld of %lld components kept (crop removed %lld, --min-component %lld, --keep largest %lld), "
-                  "%lld faces and %lld vertices removed\n",
-                  (long long)cr.components_after, (long long)cr.components_before, (long long)cr.removed_by_crop,
-                  (long long)cr.removed_by_size, (long long)cr.removed_by_largest, (long long)cr.faces_removed,
-                  (long long)cr.vertices_removed);
-  }
-  m.comments.push_back("mneu extract: marching tetrahedra, " + (o.octree_depth > 0 ? "octree depth " + std::to_string(o.octree_depth) : "res " + std::to_string(grid.n)) + ", threshold " + std::to_string(o.threshold));
-  if (o.colors) {
-    std::vector<Camera> cams;
-    if (!o.dataset.empty()) cams = read_nerf_synthetic(o.dataset, "train").cameras;
-    else cams = sphere_cameras(o.views, 2.5, 400, 400, 0.9);
-    Progress pr("colours", 1, g.quiet);
-    ColourExtractionOptions copt;
-    copt.eps = o.eps;
-    const ColourExtraction ce = colour_extraction(*model, m.V, vertex_normals(m), cams, copt);
-    m.C = ce.C;
-    m.scalars.push_back({"views", ce.views});
-    long unseen = 0;
-    for (float v : ce.views) unseen += v == 0;
-    pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
-  }
+  nlohmann::json report{{"output", o.out}, {"extraction", s.stats}, {"space", o.space}, {"up", o.up}};
+  if (p.cleanup.any()) report["cleanup"] = clean(m, o, p, S, g);
+  m.comments.push_back("mneu extract: marching tetrahedra, " +
+                       (o.octree_depth > 0 ? "octree depth " + std::to_string(o.octree_depth) : "res " + std::to_string(s.res)) +
+                       ", threshold " + std::to_string(o.highres.threshold));
+  if (o.colors) report["colours"] = colour(m, o, *model, cams, g);
   // The comments record space, scale_mat and up (extract/space.hpp), so edit/motion/grad map it back.
-  to_file_frame(m, o.space, S, up);
+  to_file_frame(m, o.space, S, p.up);
   write_mesh(o.out, m);
   const TopologyReport t = topology_report(m.V, m.F);
+  report.update({{"vertices", m.V.rows()}, {"faces", m.F.rows()}, {"components", t.components},
+                 {"watertight", t.watertight}, {"euler", t.euler}, {"seconds", now_seconds() - t0}});
+  if (o.json) {
+    std::printf("%s\n", report.dump(2).c_str());
+    return 0;
+  }
   std::printf("wrote %s: %lld vertices, %lld faces, %lld components, watertight %s, Euler characteristic %lld\n",
               o.out.c_str(), (long long)m.V.rows(), (long long)m.F.rows(), (long long)t.components,
               t.watertight ? "yes" : "no", (long long)t.euler);
   return 0;
 }
 
+void declare(CLI::App& sub, Opts& o) {
+  bind_model(sub, o.model, "model", false);
+  opt(sub, "--grid", o.grid, "an N x N x N .npy of SDF values instead of a model");
+  opt(sub, "-o,--output", o.out, "mesh to write (.ply or .obj)").required();
+  flag(sub, "--force", o.force, "overwrite an existing output");
+  flag(sub, "--json", o.json, "print what was written (counts, times) as one JSON object");
+  opt(sub, "--res", o.res, "grid nodes per axis").range(2, 4096).group("Grid");
+  opt(sub, "--bounds", o.bounds, "grid box in NeuS space: xmin,ymin,zmin,xmax,ymax,zmax").group("Grid");
+  flag(sub, "--full", o.full, "evaluate every grid node, not only the band near the surface (default: "
+       "extract/highres.hpp, slab by slab in bounded memory)").group("Grid");
+  bind_highres(sub, o.highres);
+  opt(sub, "--octree-depth", o.octree_depth, "extract on an octree of this depth L instead of a grid (0: grid)")
+      .range(0, 12).group("Octree");
+  opt(sub, "--octree-from", o.octree_from, "octree: meshes whose vertices refine it (source and edited)").list().group("Octree");
+  bind_octree(sub, o.octree);
+  flag(sub, "--colors", o.colors, "colour vertices by volume rendering (normal and depth tests)").group("Colours");
+  opt(sub, "--views", o.views, "--colors: cameras on a sphere of radius 2.5").min(1).group("Colours");
+  opt(sub, "--dataset", o.dataset, "--colors: use this dataset's cameras (NeRF-synthetic train split, or NeuS/IDR); "
+      "a .pth also takes its scale_mat from a NeuS/IDR folder").group("Colours");
+  bind_colour_extraction(sub, o.colour);
+  const std::string w = "Written frame and clean-up";
+  opt(sub, "--space", o.space, "coordinates of the written mesh: world (the model's scale_mat) or neus")
+      .choices({{"world"}, {"neus"}}).group(w);
+  opt(sub, "--up", o.up, "axes of the written mesh: z (Blender PLY, the scene's world) or y (x' = x, y' = z, z' = -y)")
+      .choices({{"z"}, {"y"}}).group(w);
+  opt(sub, "--keep", o.keep, "clean-up: 'largest' keeps only the largest connected component").choices({{"largest"}}).group(w);
+  opt(sub, "--min-component", o.min_component, "clean-up: drop connected components under N triangles").min(0).group(w);
+  opt(sub, "--crop", o.crop, "clean-up: keep the components with a vertex in this box of the written frame (space "
+      "and up): xmin,ymin,zmin,xmax,ymax,zmax").group(w);
+}
+
 Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) by marching tetrahedra",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("model", o->model, "model file (.safetensors or NeuS .pth)");
-               sub.add_option("--grid", o->grid, "an N x N x N .npy of SDF values instead of a model");
-               sub.add_option("-o,--output", o->out, "mesh to write (.ply or .obj)")->required();
-               sub.add_option("--res", o->res, "grid nodes per axis")->capture_default_str()->check(CLI::Range(2, 4096));
-               sub.add_option("--bounds", o->bounds, "grid box in NeuS space: xmin,ymin,zmin,xmax,ymax,zmax")->capture_default_str();
-               sub.add_option("--threshold", o->threshold, "sign threshold s (sdf > s is outside)")->capture_default_str();
-               sub.add_flag("--force", o->force, "overwrite an existing output");
-               sub.add_flag("--colors", o->colors, "colour vertices by volume rendering (normal and depth tests)");
-               sub.add_option("--views", o->views, "--colors: cameras on a sphere of radius 2.5")->capture_default_str();
-               sub.add_option("--dataset", o->dataset, "--colors: use this NeRF-synthetic dataset's cameras");
-               sub.add_option("--eps", o->eps, "--colors: depth-test tolerance (NeuS units)")->capture_default_str();
-               sub.add_option("--octree-depth", o->octree_depth, "extract on an octree of this depth L instead of a grid (0: grid)")->capture_default_str()->check(CLI::Range(0, 12));
-               sub.add_option("--octree-k", o->octree_k, "octree: a cell with at least K vertices splits")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--octree-band", o->octree_band, "octree: rings of full-depth cells around those holding vertices")->capture_default_str()->check(CLI::NonNegativeNumber);
-               sub.add_option("--octree-from", o->octree_from, "octree: meshes whose vertices refine it (source and edited)");
-               sub.add_option("--space", o->space, "coordinates of the written mesh: world (the model's scale_mat) or neus")
-                   ->capture_default_str()->check(CLI::IsMember({"world", "neus"}));
-               sub.add_flag("--full", o->full, "evaluate every grid node, not only the band near the surface (default: "
-                            "extract/highres.hpp, slab by slab in bounded memory)");
-               sub.add_option("--coarse-step", o->coarse_step, "without --full: fine cells per coarse cell (0: 4 up to res 1024, 8 above)")
-                   ->capture_default_str()->check(CLI::Range(0, 64));
-               sub.add_option("--up", o->up, "axis convention of the written mesh: z (Blender PLY, the scene's world) or y "
-                              "(x' = x, y' = z, z' = -y)")->capture_default_str()->check(CLI::IsMember({"z", "y"}));
-               sub.add_option("--keep", o->keep, "clean-up: 'largest' keeps only the largest connected component")
-                   ->check(CLI::IsMember({"largest"}));
-               sub.add_option("--min-component", o->min_component, "clean-up: drop connected components under N triangles")
-                   ->capture_default_str()->check(CLI::NonNegativeNumber);
-               sub.add_option("--crop", o->crop, "clean-up: keep the components with a vertex in this box of the written "
-                              "frame (space and up): xmin,ymin,zmin,xmax,ymax,zmax");
+               declare(sub, *o);
+               examples(sub, {"mneu extract model.safetensors -o source.ply --res 256 --colors --views 32",
+                              "mneu extract ckpt_300000.pth --scale-mat data/case -o source.ply --res 512 --colors "
+                              "--dataset data/case --keep largest",
+                              "mneu extract model.safetensors -o oct.ply --octree-depth 8 --octree-from source.ply,edited.ply",
+                              "mneu extract --grid sdf.npy --bounds -1,-1,-1,1,1,1 -o mesh.ply"});
                return [o, &g] { return run(*o, g); };
              });
 

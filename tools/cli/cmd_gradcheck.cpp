@@ -4,6 +4,7 @@
 #include <mneu/autodiff/gradcheck.hpp>
 #include <mneu/core/error.hpp>
 #include "common.hpp"
+#include "options.hpp"
 
 namespace mneu::cli {
 namespace gradcheck_cmd {  // named: the CLI is a unity build
@@ -40,11 +41,12 @@ int run(const Opts& o, const Globals& g) {
 Register reg("gradcheck", "check every op's gradient (and gradient of gradient) against finite differences",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("--op", o->op, "run only this op (or op family, e.g. 'matmul')");
-               sub.add_flag("--list", o->list, "list the op checks");
-               sub.add_option("--eps", o->eps, "finite-difference step")->capture_default_str();
-               sub.add_option("--atol", o->atol, "absolute tolerance")->capture_default_str();
-               sub.add_option("--rtol", o->rtol, "relative tolerance")->capture_default_str();
+               opt(sub, "--op", o->op, "run only this op (or op family, e.g. 'matmul'; --list shows them)");
+               flag(sub, "--list", o->list, "list the op checks");
+               opt(sub, "--eps", o->eps, "finite-difference step").above(0);
+               opt(sub, "--atol", o->atol, "absolute tolerance").min(0);
+               opt(sub, "--rtol", o->rtol, "relative tolerance").min(0);
+               examples(sub, {"mneu gradcheck", "mneu gradcheck --op fused_mlp", "mneu gradcheck --list"});
                return [o, &g] { return run(*o, g); };
              });
 

@@ -24,8 +24,11 @@
 #include <mneu/field/render.hpp>
 #include <mneu/extract/motion.hpp>
 #include <mneu/extract/space.hpp>
+#include "bind.hpp"
 #include "common.hpp"
 #include "io_util.hpp"
+#include "options.hpp"
+#include "progress.hpp"
 #include "render_util.hpp"
 
 namespace mneu::cli {
@@ -34,10 +37,12 @@ namespace motion_cmd {  // named: the CLI is a unity build
 namespace fs = std::filesystem;
 
 struct Opts {
-  std::string model, source, target, sequence, dataset, split = "test", output, size, up = "file";
-  int orbit = 0, samples = 64, importance = 64, neighbours = 16;
-  double radius = kOrbitRadius, fov = kOrbitFov, elevation = kOrbitElevation, shell = 0;
-  bool white = false, force = false;
+  ModelArg model;
+  std::string source, target, sequence, output, up = "file";
+  ViewOptions views;
+  RenderOptions render;
+  MotionOptions warp;
+  bool force = false;
 };
 
 // The files matching a glob in its directory part's folder (the pattern applies to the file name),
@@ -65,120 +70,89 @@ Mesh read_posed(const std::string& path, const Mesh& source_raw, const Eigen::Ma
   return m;
 }
 
-int run(const Opts& o, const Globals& g) {
-  if ((o.orbit > 0) == !o.dataset.empty()) throw UsageError("give exactly one of --orbit K or --dataset DIR");
-  if (o.target.empty() == o.sequence.empty()) throw UsageError("give exactly one of --target posed.ply or --sequence 'posed_*.ply'");
-  if (o.samples < 2) throw UsageError("--samples must be at least 2");
-  if (o.importance < 0 || o.importance % 4 != 0)
-    throw UsageError("--importance must be a non-negative multiple of 4 (4 up-sampling steps)");
-  if (o.shell < 0) throw UsageError("--shell must be >= 0 (0: 6 mean edge lengths)");
-  if (o.neighbours < 4 || o.neighbours > 64) throw UsageError("--neighbours must be in [4, 64]");
-  int w = 200, h = 150;
-  if (!o.size.empty() && !parse_size(o.size, w, h))
-    throw UsageError("--size must be WxH with positive integers, e.g. 320x240 (got '" + o.size + "')");
-  if (o.orbit > 0) {
-    if (!(o.radius > 1.0)) throw UsageError("--radius must exceed 1 (the cameras must be outside the unit sphere)");
-    if (!(o.fov > 0 && o.fov < 3.1)) throw UsageError("--fov must be in (0, 3.1) radians");
-  }
-  const std::vector<std::string> targets = o.sequence.empty() ? std::vector<std::string>{o.target} : glob_files(o.sequence);
-  std::vector<std::string> inputs{o.model, o.source};
-  inputs.insert(inputs.end(), targets.begin(), targets.end());
-
-  // Cameras.
-  std::vector<Camera> cams;
-  std::string cam_source;
-  if (o.orbit > 0) {
-    cams = orbit_cameras(o.orbit, o.radius, o.elevation, w, h, o.fov);
-    cam_source = "orbit";
-  } else {
-    cams = read_dataset(o.dataset, o.split).cameras;
-    if (!o.size.empty()) resample_cameras(cams, w, h);
-    cam_source = o.dataset + " (" + o.split + ")";
-  }
-
-  // Every output name, before anything is read at length or written.
-  const fs::path dir(o.output);
-  std::error_code ec;
-  if (fs::exists(dir, ec) && !fs::is_directory(dir, ec)) throw Error(o.output, "", "exists and is not a directory");
-  auto frame_dir = [&](std::size_t f) {
-    if (o.sequence.empty()) return dir;
-    char buf[32];
+std::string frame_file(const std::string& dir, bool sequence, std::size_t f, int view) {
+  fs::path d(dir);
+  char buf[40];
+  if (sequence) {
     std::snprintf(buf, sizeof buf, "frame_%04zu", f);
-    return dir / buf;
-  };
-  auto name = [&](std::size_t f, std::size_t i) {
-    char buf[32];
-    std::snprintf(buf, sizeof buf, "view_%03zu.png", i);
-    return (frame_dir(f) / buf).string();
-  };
+    d /= buf;
+  }
+  std::snprintf(buf, sizeof buf, "view_%03d.png", view);
+  return (d / buf).string();
+}
+
+int run(const Opts& o, const Globals& g) {
+  if (o.target.empty() == o.sequence.empty()) throw UsageError("give exactly one of --target posed.ply or --sequence 'posed_*.ply'");
+  check_render(o.render);
+  const std::vector<std::string> targets = o.sequence.empty() ? std::vector<std::string>{o.target} : glob_files(o.sequence);
+  std::vector<std::string> inputs{o.model.path, o.model.scale_mat, o.source, o.views.dataset};
+  inputs.insert(inputs.end(), targets.begin(), targets.end());
+  // Every output name, before anything is read at length or written.
+  Outputs outs(inputs, o.force);
+  outs.folder(o.output);
+  const Views v = make_views(o.views);
   for (std::size_t f = 0; f < targets.size(); ++f)
-    for (std::size_t i = 0; i < cams.size(); ++i) check_output(name(f, i), inputs, o.force);
+    for (int i : v.index) outs.file_in_folder(frame_file(o.output, !o.sequence.empty(), f, i));
 
   // Inputs: the model, the source mesh and every posed mesh, each checked against the source.
-  const NeusModel model = load_model_arg(o.model, std::nullopt);
+  const NeusModel model = o.model.load(g, v.scale_mat, o.views.dataset);
   const Eigen::Matrix4d S = model.config().scale_mat;
   const Mesh source_raw = read_mesh(o.source);
   Mesh source = source_raw;
   to_neus_space(source, S, o.source);
   validate_mesh(source, o.source);
-  MotionOptions mo;
-  mo.neighbours = o.neighbours;
-  mo.shell = o.shell;
   std::vector<std::unique_ptr<MotionWarp>> warps;
   for (const std::string& t : targets) {
     const Mesh posed = read_posed(t, source_raw, S, parse_up_axis(o.up));
-    warps.push_back(std::make_unique<MotionWarp>(source, posed, mo, o.source, t));
+    warps.push_back(std::make_unique<MotionWarp>(source, posed, o.warp, o.source, t));
   }
+  outs.create_folders();
 
-  RenderOptions ro;
-  ro.n_samples = o.samples;
-  ro.n_importance = o.importance;
-  ro.white_background = o.white;
+  RenderOptions ro = o.render;
   const double t_all = now_seconds();
   for (std::size_t f = 0; f < targets.size(); ++f) {
-    fs::create_directories(frame_dir(f), ec);
-    if (ec) throw Error(frame_dir(f).string(), "", "cannot create directory: " + ec.message());
     ro.warp = warps[f].get();
-    for (std::size_t i = 0; i < cams.size(); ++i) {
-      const Camera& c = cams[i];
+    for (std::size_t k = 0; k < v.cams.size(); ++k) {
+      const Camera& c = v.cams[k];
+      const int i = v.index[k];
+      const std::string file = frame_file(o.output, !o.sequence.empty(), f, i);
+      std::error_code ec;
+      fs::create_directories(fs::path(file).parent_path(), ec);
       const double t0 = now_seconds();
-      const RenderResult r = render_rays(model, camera_rays(c), ro, g.seed + i);
-      write_png(name(f, i), to_png(r.rgb, c.width, c.height));
+      Progress pr("frame " + std::to_string(f + 1) + " view " + std::to_string(k + 1), long(c.width) * c.height, g.quiet);
+      const RenderResult r = render_view(model, camera_rays(c), ro, g.seed + std::uint64_t(i), &pr);
+      pr.clear();
+      write_png(file, to_png(r.rgb, c.width, c.height));
       if (!g.quiet) {
-        std::printf("frame %zu/%zu (%s) view %zu/%zu (%s): %dx%d in %.1f s -> %s\n", f + 1, targets.size(),
-                    targets[f].c_str(), i + 1, cams.size(), cam_source.c_str(), c.width, c.height, now_seconds() - t0,
-                    name(f, i).c_str());
+        std::printf("frame %zu/%zu (%s) view %zu/%zu (%s, camera %d): %dx%d in %.1f s -> %s\n", f + 1, targets.size(),
+                    targets[f].c_str(), k + 1, v.cams.size(), v.source.c_str(), i, c.width, c.height, now_seconds() - t0,
+                    file.c_str());
         std::fflush(stdout);
       }
     }
   }
   std::printf("rendered %zu pose%s x %zu views in %.1f s -> %s (shell %.4g NeuS units)\n", targets.size(),
-              targets.size() == 1 ? "" : "s", cams.size(), now_seconds() - t_all, o.output.c_str(), warps[0]->shell());
+              targets.size() == 1 ? "" : "s", v.cams.size(), now_seconds() - t_all, o.output.c_str(), warps[0]->shell());
   return 0;
 }
 
 Register reg("motion", "render the model in the pose of a posed copy of its mesh (same vertices and faces), by bending rays",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("model", o->model, "model file (.safetensors, or an official .pth)")->required();
-               sub.add_option("--source", o->source, "the mesh mneu extracted (.ply or .obj)")->required();
-               sub.add_option("--target", o->target, "the posed mesh: same vertices and faces, moved");
-               sub.add_option("--up", o->up, "posed meshes' axes: file (their mneu comment, else the source's), z, or y")->capture_default_str()->check(CLI::IsMember({"file", "z", "y"}));
-               sub.add_option("--sequence", o->sequence, "a glob of posed meshes ('posed_*.ply'): one frame each, sorted by name");
-               sub.add_option("-o,--output", o->output, "output directory (view_NNN.png, or frame_NNNN/view_NNN.png)")->required();
-               sub.add_option("--orbit", o->orbit, "render K views on a circle around the object")->check(CLI::PositiveNumber);
-               sub.add_option("--dataset", o->dataset, "render the cameras of a dataset directory");
-               sub.add_option("--split", o->split, "dataset split (transforms_<split>.json)")->capture_default_str();
-               sub.add_option("--size", o->size, "image size WxH (orbit default 200x150; dataset default: its own size)");
-               sub.add_option("--radius", o->radius, "orbit camera distance from the centre, NeuS units")->capture_default_str();
-               sub.add_option("--elevation", o->elevation, "orbit elevation above the xy plane, degrees")->capture_default_str();
-               sub.add_option("--fov", o->fov, "orbit horizontal field of view, radians")->capture_default_str();
-               sub.add_option("--shell", o->shell, "warp shell width r, NeuS units (0: 6 mean edge lengths)")->capture_default_str();
-               sub.add_option("--neighbours", o->neighbours, "vertices per moving-least-squares fit")->capture_default_str();
-               sub.add_flag("--white", o->white, "white background (colour += 1 - weight sum)");
-               sub.add_option("--samples", o->samples, "uniform samples per ray")->capture_default_str();
-               sub.add_option("--importance", o->importance, "up-sampled samples per ray (4 steps)")->capture_default_str();
-               sub.add_flag("--force", o->force, "overwrite existing output files");
+               bind_model(sub, o->model);
+               opt(sub, "--source", o->source, "the mesh mneu extracted (.ply or .obj)").required();
+               opt(sub, "--target", o->target, "the posed mesh: same vertices and faces, moved");
+               opt(sub, "--sequence", o->sequence, "a glob of posed meshes ('posed_*.ply'): one frame each, sorted by name");
+               opt(sub, "--up", o->up, "posed meshes' axes: file (their mneu comment, else the source's), z, or y")
+                   .choices({{"file"}, {"z"}, {"y"}});
+               opt(sub, "-o,--output", o->output, "output folder (view_NNN.png, or frame_NNNN/view_NNN.png)").required();
+               bind_views(sub, o->views, "--orbit-up");
+               bind_motion(sub, o->warp);
+               bind_render(sub, o->render);
+               flag(sub, "--force", o->force, "overwrite existing output files");
+               examples(sub, {"mneu motion model.safetensors --source source.ply --target posed.ply --orbit 8 -o posed/",
+                              "mneu motion model.safetensors --source source.ply --sequence 'walk_*.ply' --dataset data/case "
+                              "--cameras 0 -o walk/"});
                return [o, &g] { return run(*o, g); };
              });
 

@@ -1,45 +1,53 @@
-// mneu train: fit a NeuS model to posed images (a NeRF-synthetic folder, or the built-in scene).
+// mneu train: fit a NeuS model to posed images (a NeRF-synthetic or NeuS/IDR folder, or the built-in scene).
 #include <cstdio>
 #include <filesystem>
 
+#include <nlohmann/json.hpp>
+
+#include <mneu/core/sysinfo.hpp>
 #include <mneu/field/dataset.hpp>
 #include <mneu/field/model.hpp>
 #include <mneu/field/scene.hpp>
 #include <mneu/optim/train.hpp>
+#include "bind.hpp"
 #include "common.hpp"
 #include "io_util.hpp"
+#include "options.hpp"
 #include "progress.hpp"
 #include "train_util.hpp"
 
 namespace mneu::cli {
 namespace train_cmd {  // named: the CLI is a unity build
 
-struct Opts : TrainSettings {
+struct Opts {
   std::string dataset, out, preset = "small";
-  long checkpoint_every = 500;
-  long stop_after = -1;
-  bool resume = false, force = false, white = false;
+  optim::TrainOptions to = cli_training_options();
+  int scene_views = TrainSettings{}.scene_views, scene_size = TrainSettings{}.scene_size;
+  bool resume = false, force = false, json = false;
 };
 
 Dataset load_dataset(const Opts& o, const Globals& g) {
-  if (o.dataset == "builtin") return builtin_dataset(o, g.seed, o.white);
+  if (o.dataset == "builtin") return builtin_dataset(o.scene_views, o.scene_size, g.seed, o.to.render.white_background);
   return read_dataset(o.dataset, "train");  // NeRF-synthetic or NeuS/IDR
 }
 
 int run(const Opts& o, const Globals& g) {
-  if (!o.resume) check_output(o.out, {o.dataset}, o.force);
-  else if (!std::filesystem::exists(o.out + ".adam"))
+  check_render(o.to.render);
+  Outputs outs({o.dataset}, o.force || o.resume);
+  outs.file(o.out, OutKind::Model);
+  outs.file_in_folder(o.out + ".adam");
+  if (o.resume && !std::filesystem::exists(o.out + ".adam"))
     throw Error(o.out + ".adam", "", "no such file: --resume needs the checkpoint a previous run wrote (model and .adam)");
-  const Dataset ds = load_dataset(o, g);
+  const Dataset ds = load_dataset(o, g);  // every image read and checked before training
+  outs.create_folders();
   ModelConfig cfg = ModelConfig::preset(o.preset);
   cfg.scale_mat = ds.scale_mat;
   NeusModel model(cfg, g.seed);
-  optim::TrainOptions to = train_options(o, g.seed);
-  to.render.white_background = o.white;
-  to.checkpoint_every = o.checkpoint_every;
+  optim::TrainOptions to = o.to;
+  to.seed = g.seed;
   to.checkpoint_path = o.out;
-  to.stop_after = o.stop_after;
-  Progress pr("train", o.iters, g.quiet);
+  const double t0 = now_seconds();
+  Progress pr("train", to.iters, g.quiet);
   optim::TrainProgress last;
   const long done = optim::train(model, ds, to, [&](const optim::TrainProgress& p) {
     last = p;
@@ -48,29 +56,33 @@ int run(const Opts& o, const Globals& g) {
     pr.update(p.iter, d);
   }, o.resume);
   pr.done();
-  std::printf("wrote %s (iteration %ld, last batch psnr %.2f dB)\n", o.out.c_str(), done, last.psnr);
+  if (o.json) {
+    const nlohmann::json j{{"output", o.out}, {"optimizer_state", o.out + ".adam"}, {"dataset", o.dataset},
+                           {"images", ds.images.size()}, {"preset", o.preset}, {"iteration", done},
+                           {"last_batch_psnr", last.psnr}, {"last_loss", last.loss}, {"seconds", now_seconds() - t0}};
+    std::printf("%s\n", j.dump(2).c_str());
+  } else {
+    std::printf("wrote %s (iteration %ld, last batch psnr %.2f dB)\n", o.out.c_str(), done, last.psnr);
+  }
   return 0;
 }
 
 Register reg("train", "train a NeuS model from posed images", [](CLI::App& sub, Globals& g) -> Runner {
   auto o = std::make_shared<Opts>();
-  sub.add_option("dataset", o->dataset, "NeRF-synthetic or NeuS/IDR folder, or 'builtin' for the built-in procedural scene")->required();
-  sub.add_option("-o,--output", o->out, "model file to write (.safetensors)")->required();
-  sub.add_option("--preset", o->preset, "network sizes: small | neus")->capture_default_str();
-  sub.add_option("--iters", o->iters, "iterations")->capture_default_str()->check(CLI::PositiveNumber);
-  sub.add_option("--rays", o->rays, "rays per batch")->capture_default_str()->check(CLI::PositiveNumber);
-  sub.add_option("--lr", o->lr, "Adam learning rate (warm-up then cosine to 5%)")->capture_default_str();
-  sub.add_option("--samples", o->samples, "coarse samples per ray")->capture_default_str()->check(CLI::PositiveNumber);
-  sub.add_option("--importance", o->importance, "up-sampled samples per ray")->capture_default_str();
-  sub.add_option("--up-steps", o->upsteps, "up-sampling steps")->capture_default_str();
-  sub.add_option("--checkpoint-every", o->checkpoint_every, "write the model every N iterations (0: at the end)")->capture_default_str();
-  sub.add_option("--stop-after", o->stop_after, "stop after this iteration, writing its checkpoint (continue with --resume)")
-      ->check(CLI::PositiveNumber);
-  sub.add_flag("--resume", o->resume, "continue from the model file and its .adam state");
-  sub.add_flag("--white", o->white, "white background");
-  sub.add_flag("--force", o->force, "overwrite an existing output");
-  sub.add_option("--scene-views", o->scene_views, "builtin: number of training views")->capture_default_str();
-  sub.add_option("--scene-size", o->scene_size, "builtin: image width and height")->capture_default_str();
+  opt(sub, "dataset", o->dataset, "NeRF-synthetic or NeuS/IDR folder, or 'builtin' for the built-in procedural scene").required();
+  opt(sub, "-o,--output", o->out, "model file to write (.safetensors; its Adam state goes beside it, .adam)").required();
+  opt(sub, "--preset", o->preset, "network sizes: small (SDF 4 x 64, colour 2 x 64, no background) or neus (NeuS's 8 x 256)")
+      .choices({{"small"}, {"neus"}});
+  bind_train(sub, o->to);
+  flag(sub, "--resume", o->resume, "continue from the model file and its .adam state");
+  flag(sub, "--force", o->force, "overwrite an existing output");
+  flag(sub, "--json", o->json, "print what was written as one JSON object");
+  opt(sub, "--scene-views", o->scene_views, "builtin: number of training views").min(1).group("Built-in scene");
+  opt(sub, "--scene-size", o->scene_size, "builtin: image width and height").min(1).group("Built-in scene");
+  examples(sub, {"mneu train builtin -o model.safetensors --iters 8000 --lr 4e-3     # the demo's model",
+                 "mneu train data/case -o case.safetensors --preset neus --iters 300000 --lr 5e-4 --batch-rays 512 "
+                 "--samples 64 --importance 64 --up-steps 4 --checkpoint-every 5000",
+                 "mneu train data/case -o case.safetensors --resume    # after a stop or a kill"});
   return [o, &g] { return run(*o, g); };
 });
 

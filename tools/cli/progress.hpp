@@ -19,6 +19,11 @@ inline bool stderr_is_tty() { return stderr_tty_state() < 0 ? isatty(fileno(stde
 
 // One line per stage: "stage done/total detail rate/s eta T". On a terminal the line updates in place
 // (at most 5 times a second); otherwise a plain line every 10 s and at the end; nothing with --quiet.
+// Any long step can use it:
+//   Progress pr("evaluate", nodes, g.quiet);
+//   for (...) pr.update(done, "chamfer 1.2e-3");   // cheap: prints only when due
+//   pr.done("(123 of 456 nodes evaluated)");         // "evaluate done in 12s (...)"; or pr.clear()
+// render_view (render_util.hpp) reports a view's rays to one.
 class Progress {
  public:
   Progress(std::string stage, long total, bool quiet)
@@ -39,6 +44,10 @@ class Progress {
     else
       std::fprintf(stderr, "%s\n", buf);
     std::fflush(stderr);
+  }
+  // Removes the terminal line and prints nothing (the caller prints its own summary).
+  void clear() {
+    if (!quiet_ && tty_) std::fprintf(stderr, "\r\033[K");
   }
   void done(const std::string& detail = "") {
     if (quiet_) return;

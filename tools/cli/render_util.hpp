@@ -1,8 +1,12 @@
 #pragma once
-// tools/cli/render_util.hpp: what `mneu render` and `mneu motion` share about image renders: the orbit
-// defaults, --size parsing, dataset cameras resampled to a size, and colour -> PNG.
-#include <algorithm>
-#include <cmath>
+// tools/cli/render_util.hpp: what the commands that render images share: the cameras (an orbit about
+// any axis, or a dataset's cameras, all or some), --size, rendering a view in blocks with a progress line,
+// and colour -> PNG.
+//
+//   ViewOptions v;  bind_views(sub, v, "--up");          // --orbit --dataset --cameras --size ...
+//   const Views views = make_views(v);                   // after parsing: checks, reads the dataset
+//   render_view(model, camera_rays(views.cams[i]), ro, seed, progress)
+#include <CLI/CLI.hpp>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -11,6 +15,9 @@
 #include <mneu/core/tensor.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/dataset.hpp>
+#include <mneu/field/model.hpp>
+#include <mneu/field/render.hpp>
+#include "progress.hpp"
 
 namespace mneu::cli {
 
@@ -20,41 +27,50 @@ namespace mneu::cli {
 constexpr double kOrbitRadius = kNeusCameraDistance;  // 2.5 NeuS units
 constexpr double kOrbitFov = 0.9;                     // radians, horizontal
 constexpr double kOrbitElevation = 30.0;              // degrees
+constexpr int kOrbitWidth = 200, kOrbitHeight = 150;
 
-// "WxH" with positive integers up to 16384; false otherwise.
-inline bool parse_size(const std::string& s, int& w, int& h) {
-  const auto x = s.find('x');
-  if (x == std::string::npos) return false;
-  try {
-    std::size_t a = 0, b = 0;
-    w = std::stoi(s.substr(0, x), &a);
-    h = std::stoi(s.substr(x + 1), &b);
-    return a == x && b == s.size() - x - 1 && w > 0 && h > 0 && w <= 16384 && h <= 16384;
-  } catch (const std::exception&) {
-    return false;
-  }
-}
+// Which cameras a render uses: an orbit, or a dataset's cameras; --cameras picks some of them.
+struct ViewOptions {
+  int orbit = 0;
+  double radius = kOrbitRadius, elevation = kOrbitElevation, fov = kOrbitFov;
+  std::string up = "z";  // the orbit's axis: x, y, z, -x, -y, -z
+  std::string dataset, split = "test", size, cameras;
+};
+// Declares --orbit, --radius, --elevation, --fov, the orbit axis option (`up_name`: "--up" where the
+// command reads no mesh, "--orbit-up" where --up names a mesh's axes), --dataset, --split, --cameras
+// and --size.
+void bind_views(CLI::App& sub, ViewOptions& v, const std::string& up_name);
+
+struct Views {
+  std::vector<Camera> cams;
+  std::vector<int> index;   // each camera's index in the orbit or the dataset (file names keep it)
+  std::string source;       // "orbit about +z" or "DIR (split)"
+  std::optional<Eigen::Matrix4d> scale_mat;  // a dataset's NeuS -> world
+};
+// Checks the options (UsageError) and reads the dataset (Error naming its files) if one is given.
+Views make_views(const ViewOptions& v);
+
+// "0,5,10" or ranges "0-3,8" -> indices below `count`; UsageError otherwise.
+std::vector<int> parse_indices(const std::string& s, int count, const std::string& what);
+
+// k orbit cameras about the axis `up` (x, y, z, -x, -y, -z): on the circle of `radius` at `elevation_deg`
+// above the plane through the origin perpendicular to it, looking at the origin with that axis up. +z is
+// the library's orbit_cameras.
+std::vector<Camera> orbit_cameras_about(const std::string& up, int k, double radius, double elevation_deg, int width,
+                                        int height, double fov_x);
+
+// Renders rays in blocks (whole chunks of ro.chunk_rays, so the result is that of one render_rays call)
+// and reports the rays done to `pr` (may be null).
+RenderResult render_view(const NeusModel& model, const Tensorf& rays, const RenderOptions& ro, std::uint64_t seed,
+                         Progress* pr);
+
+// "WxH" or "N" (N x N) with positive integers up to 16384; false otherwise.
+bool parse_size(const std::string& s, int& w, int& h);
 
 // The same cameras on a w x h pixel grid (intrinsics scaled).
-inline void resample_cameras(std::vector<Camera>& cams, int w, int h) {
-  for (Camera& c : cams) {
-    const double sx = double(w) / c.width, sy = double(h) / c.height;
-    c.fx *= sx, c.cx *= sx, c.fy *= sy, c.cy *= sy;
-    c.width = w, c.height = h;
-  }
-}
+void resample_cameras(std::vector<Camera>& cams, int w, int h);
 
 // N x 3 colours in [0,1] (row-major pixels) -> 8-bit RGB.
-inline Image8 to_png(const Tensorf& rgb, int w, int h) {
-  Image8 img;
-  img.width = w;
-  img.height = h;
-  img.channels = 3;
-  img.data.resize(std::size_t(w) * h * 3);
-  for (Eigen::Index i = 0; i < rgb.rows(); ++i)
-    for (int c = 0; c < 3; ++c)
-      img.data[std::size_t(i) * 3 + c] = std::uint8_t(std::lround(std::clamp(rgb(i, c), 0.f, 1.f) * 255.f));
-  return img;
-}
+Image8 to_png(const Tensorf& rgb, int w, int h);
 
 }  // namespace mneu::cli

@@ -29,11 +29,22 @@ inline optim::TrainOptions train_options(const TrainSettings& t, std::uint64_t s
   return to;
 }
 
+// The CLI's training recipe (TrainSettings) as the library's options: what `mneu train` binds.
+// `mneu train` also checkpoints every 500 iterations.
+inline optim::TrainOptions cli_training_options() {
+  optim::TrainOptions to = train_options(TrainSettings{}, 0);
+  to.checkpoint_every = 500;
+  return to;
+}
+
 // The built-in scene's training views, as `mneu train builtin` renders them.
-inline Dataset builtin_dataset(const TrainSettings& t, std::uint64_t seed, bool white_background = false) {
+inline Dataset builtin_dataset(int views, int size, std::uint64_t seed, bool white_background = false) {
   SceneDatasetOptions so;
   so.white_background = white_background;
-  return make_scene_dataset(ProceduralScene(), t.scene_views, t.scene_size, t.scene_size, seed + 1, so);
+  return make_scene_dataset(ProceduralScene(), views, size, size, seed + 1, so);
+}
+inline Dataset builtin_dataset(const TrainSettings& t, std::uint64_t seed, bool white_background = false) {
+  return builtin_dataset(t.scene_views, t.scene_size, seed, white_background);
 }
 
 }  // namespace mneu::cli

@@ -1,0 +1,62 @@
+#include "bind.hpp"
+
+#include <mneu/core/error.hpp>
+#include "options.hpp"
+
+namespace mneu::cli {
+
+void bind_render(CLI::App& sub, RenderOptions& ro, const std::string& group) {
+  opt(sub, "--samples", ro.n_samples, "uniform samples per ray (NeuS: 64)").min(2).group(group);
+  opt(sub, "--importance", ro.n_importance, "up-sampled samples per ray, spread over the up-sampling steps (NeuS: 64)")
+      .min(0).group(group);
+  opt(sub, "--up-steps", ro.up_sample_steps, "up-sampling steps (NeuS: 4); --importance must be a multiple of it")
+      .min(1).group(group);
+  opt(sub, "--outside", ro.n_outside, "background NeRF samples per ray (-1: 32 if the model has one, else 0)")
+      .min(0).allow("-1").group(group);
+  flag(sub, "--white", ro.white_background, "white background (colour += 1 - weight sum)").group(group);
+}
+
+void check_render(const RenderOptions& ro) {
+  if (ro.n_importance % ro.up_sample_steps != 0)
+    throw UsageError("--importance (" + std::to_string(ro.n_importance) + ") must be a multiple of --up-steps (" +
+                     std::to_string(ro.up_sample_steps) + ")");
+}
+
+void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints) {
+  const std::string g = "Training";
+  opt(sub, "--iters", to.iters, "training iterations in all (learning rate: linear warm-up, then cosine to 5%)").min(1).group(g);
+  opt(sub, "--batch-rays", to.batch_rays, "rays per batch, from one image").min(1).group(g);
+  opt(sub, "--lr", to.lr, "Adam learning rate (peak)").above(0).group(g);
+  opt(sub, "--eikonal", to.eikonal_weight, "Eikonal loss weight (NeuS: 0.1)").min(0).group(g);
+  opt(sub, "--mask-weight", to.mask_weight, "mask loss weight where the dataset has masks (NeuS: 0.1)").min(0).group(g);
+  if (checkpoints) {
+    opt(sub, "--checkpoint-every", to.checkpoint_every, "write the model every N iterations (0: at the end)").min(0).group(g);
+    opt(sub, "--stop-after", to.stop_after, "stop after this iteration, writing its checkpoint (continue with --resume)")
+        .min(1).allow("-1").group(g);
+  }
+  bind_render(sub, to.render, "Training rays");
+}
+
+void bind_octree(CLI::App& sub, OctreeOptions& oo, const std::string& group) {
+  opt(sub, "--octree-k", oo.min_points, "a cell holding at least K mesh vertices splits").min(1).group(group);
+  opt(sub, "--octree-band", oo.band, "rings of full-depth cells around the cells holding vertices").min(0).group(group);
+}
+
+void bind_highres(CLI::App& sub, HighresOptions& ho) {
+  opt(sub, "--threshold", ho.threshold, "the level set extracted (sdf > threshold is outside)");
+  opt(sub, "--coarse-step", ho.coarse_step,
+      "without --full: fine cells per coarse cell of the band search (0: 4 up to res 1024, 8 above)")
+      .range(0, 64);
+}
+
+void bind_colour_extraction(CLI::App& sub, ColourExtractionOptions& co, const std::string& group) {
+  opt(sub, "--depth-tol", co.eps, "depth test: a vertex is seen when within this of the rendered depth (NeuS units)")
+      .above(0).group(group);
+}
+
+void bind_motion(CLI::App& sub, MotionOptions& mo, const std::string& group) {
+  opt(sub, "--shell", mo.shell, "warp shell width, NeuS units (0: 6 mean edge lengths)").min(0).group(group);
+  opt(sub, "--neighbours", mo.neighbours, "vertices per moving-least-squares fit").range(4, 64).group(group);
+}
+
+}  // namespace mneu::cli

@@ -1,0 +1,43 @@
+#pragma once
+// tools/cli/bind.hpp: command-line options bound to the library's option structs, one helper per
+// struct. Each registers the struct's fields (their current values are the defaults --help shows, so a
+// default-constructed struct gives the library's defaults, never a copy of them) with their help and
+// bounds; a new library option is one line here and appears in every command that binds the struct.
+//
+//   RenderOptions ro;                  // the library's defaults
+//   bind_render(sub, ro);              // --samples --importance --up-steps --outside --white
+//   ... after parsing: check_render(ro) for what spans two options.
+#include <CLI/CLI.hpp>
+#include <string>
+
+#include <mneu/extract/colour_extraction.hpp>
+#include <mneu/extract/highres.hpp>
+#include <mneu/extract/motion.hpp>
+#include <mneu/field/render.hpp>
+#include <mneu/octree/octree.hpp>
+#include <mneu/optim/train.hpp>
+
+namespace mneu::cli {
+
+// NeuS's renderer (field/render.hpp): samples per ray, up-sampling, background samples, white background.
+void bind_render(CLI::App& sub, RenderOptions& ro, const std::string& group = "Rendering");
+// The rules that span options (UsageError): --importance a multiple of --up-steps.
+void check_render(const RenderOptions& ro);
+
+// Training (optim/train.hpp): iterations, rays per batch, learning rate, loss weights, checkpoints (when
+// `checkpoints`), and the training render's sampling (bind_render on to.render).
+void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints = true);
+
+// The octree's refinement (octree/octree.hpp): --octree-k and --octree-band (the depth is the command's).
+void bind_octree(CLI::App& sub, OctreeOptions& oo, const std::string& group = "Octree");
+
+// Extraction in bounded memory (extract/highres.hpp): --coarse-step, --threshold.
+void bind_highres(CLI::App& sub, HighresOptions& ho);
+
+// Vertex colours by volume rendering (extract/colour_extraction.hpp): --depth-tol.
+void bind_colour_extraction(CLI::App& sub, ColourExtractionOptions& co, const std::string& group = "Colours");
+
+// The motion warp (extract/motion.hpp): --shell, --neighbours.
+void bind_motion(CLI::App& sub, MotionOptions& mo, const std::string& group = "Warp");
+
+}  // namespace mneu::cli
