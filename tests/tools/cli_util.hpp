@@ -12,9 +12,10 @@ struct CliResult {
   std::string out;
 };
 
-inline CliResult run_cli(const std::string& args) {
+// `cwd`: the folder the command runs in (default: the test's).
+inline CliResult run_cli(const std::string& args, const std::string& cwd = "") {
   CliResult r;
-  const std::string cmd = std::string(MNEU_CLI) + " " + args + " 2>&1";
+  const std::string cmd = (cwd.empty() ? "" : "cd '" + cwd + "' && ") + std::string(MNEU_CLI) + " " + args + " 2>&1";
   FILE* p = popen(cmd.c_str(), "r");
   if (!p) return r;
   std::array<char, 4096> buf;

@@ -168,7 +168,7 @@ Surface from_model_grid(const Opts& o, const Plan& p, const NeusModel& model, co
     const std::vector<float> values = evaluate_grid(model, grid);
     pr.done("(" + std::to_string(grid.num_nodes()) + " of " + std::to_string(grid.num_nodes()) + " nodes evaluated)");
     s.r = marching_tets(grid, values.data(), o.highres.threshold);
-    s.stats = {{"grid", grid.n}, {"nodes", grid.num_nodes()}, {"evaluated", grid.num_nodes()}};
+    s.stats = {{"grid", grid.n}, {"nodes", grid.num_nodes()}, {"evaluations", grid.num_nodes()}};
     return s;
   }
   // Without --full: extract/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
@@ -179,7 +179,8 @@ Surface from_model_grid(const Opts& o, const Plan& p, const NeusModel& model, co
   const long long evaluated = (long long)(hs.coarse_nodes + hs.fine_evaluated);
   pr.done("(" + std::to_string(evaluated) + " of " + std::to_string(grid.num_nodes()) + " nodes evaluated, coarse step " +
           std::to_string(hs.coarse_step) + ")");
-  s.stats = {{"grid", grid.n}, {"nodes", grid.num_nodes()}, {"evaluated", evaluated}, {"coarse_step", hs.coarse_step}};
+  // Evaluations: the coarse nodes and the fine nodes of active cells (a node can be both).
+  s.stats = {{"grid", grid.n}, {"nodes", grid.num_nodes()}, {"evaluations", evaluated}, {"coarse_step", hs.coarse_step}};
   return s;
 }
 

@@ -138,8 +138,10 @@ int render_views(const RenderOpts& o, const Globals& g) {
       write_exr(view_file(o.output, i, "_normal.exr"), to_exr(r.normal, c.width, c.height));
     }
     const double dt = now_seconds() - t0;
+    const Eigen::Vector3d eye = c.centre(), up = -c.c2w.block<3, 1>(0, 1);
     written.push_back({{"camera", i}, {"file", view_file(o.output, i, ".png")}, {"width", c.width},
-                       {"height", c.height}, {"seconds", dt}});
+                       {"height", c.height}, {"eye", {eye.x(), eye.y(), eye.z()}}, {"up", {up.x(), up.y(), up.z()}},
+                       {"seconds", dt}});
     if (!g.quiet && !o.json) {
       std::printf("view %zu/%zu (%s, camera %d): %dx%d in %.1f s (%.0f rays/s) -> %s\n", k + 1, v.cams.size(),
                   v.source.c_str(), i, c.width, c.height, dt, double(rays.rows()) / std::max(dt, 1e-9),

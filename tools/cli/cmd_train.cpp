@@ -35,7 +35,9 @@ int run(const Opts& o, const Globals& g) {
   check_render(o.to.render);
   Outputs outs({o.dataset}, o.force || o.resume);
   outs.file(o.out, OutKind::Model);
-  outs.file_in_folder(o.out + ".adam");
+  // The optimizer state beside it: without its model (checked above) an old one is of no use, so only a
+  // folder in the way stops the run.
+  if (std::filesystem::is_directory(o.out + ".adam")) throw Error(o.out + ".adam", "", "is a folder, expected a file name");
   if (o.resume && !std::filesystem::exists(o.out + ".adam"))
     throw Error(o.out + ".adam", "", "no such file: --resume needs the checkpoint a previous run wrote (model and .adam)");
   const Dataset ds = load_dataset(o, g);  // every image read and checked before training

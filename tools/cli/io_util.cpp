@@ -189,6 +189,22 @@ bool is_official_checkpoint(const std::string& path) {
   return f.read(magic, 2) && magic[0] == 'P' && magic[1] == 'K';
 }
 
+std::string demo_model_path() {
+#if defined(MNEU_DATA_FROM_BIN) && defined(MNEU_DEMO_MODEL_FILE)
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const fs::path installed = (exe.parent_path() / MNEU_DATA_FROM_BIN / MNEU_DEMO_MODEL_FILE).lexically_normal();
+    if (fs::is_regular_file(installed, ec)) return installed.string();
+  }
+#endif
+#ifdef MNEU_DEMO_MODEL
+  std::error_code ec2;
+  if (fs::is_regular_file(MNEU_DEMO_MODEL, ec2)) return MNEU_DEMO_MODEL;
+#endif
+  return "";
+}
+
 void note(const Globals& g, const std::string& text) {
   if (!g.quiet) std::fprintf(stderr, "mneu: note: %s\n", text.c_str());
 }

@@ -80,6 +80,10 @@ NeusModel load_model_arg(const std::string& path, std::optional<float> scale);
 // The --scale option of commands that take a model.
 void add_scale_option(CLI::App& sub, std::optional<float>& scale);
 
+// The demo's shipped model: <binary>/../share/mneu/scene_small.safetensors where installed, else the
+// source tree's copy (a binary in the build tree); "" when neither exists.
+std::string demo_model_path();
+
 // "mneu: note: ..." on stderr unless --quiet.
 void note(const Globals& g, const std::string& text);
 

@@ -15,6 +15,7 @@
 #include <mneu/core/atomic_file.hpp>
 #include "common.hpp"
 #include "config.hpp"
+#include "io_util.hpp"
 #include "options.hpp"
 #include "progress.hpp"
 #include "usage.hpp"
@@ -38,7 +39,8 @@ using namespace mneu::cli;
 // The global options and the subcommands, grouped by workflow in --help.
 void build_app(CLI::App& app, Globals& g, bool& check_numerics, std::map<CLI::App*, Runner>& runners) {
   app.formatter(std::make_shared<HelpFormatter>());
-  app.set_version_flag("--version", version_text());
+  const std::string demo = demo_model_path();
+  app.set_version_flag("--version", version_text() + "\ndemo model: " + (demo.empty() ? "not found" : demo));
   app.require_subcommand(1);
   app.option_defaults()->always_capture_default();  // --help and config.json show every default
   app.set_config("--config", "", "read options from this JSON (or flat .toml) file: keys are the command's long options "
