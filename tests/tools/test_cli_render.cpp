@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <regex>
 
 #include <nlohmann/json.hpp>
 
@@ -89,9 +90,9 @@ TEST_CASE("render --orbit --up circles the given axis: every camera at the same 
   CHECK(read_bytes(s / "plain/view_003.png") != read_bytes(s / "oy/view_003.png"));
 }
 
-TEST_CASE("a view larger than a block renders in blocks, with a progress line on a terminal, and the same pixels") {
+TEST_CASE("a view reports progress within it on a terminal, and renders the pixels of the same rays in a ray file") {
   const Scratch s("blocks");
-  // 128 x 128 = 16384 rays; with 2 threads a block is 16 chunks of 256 rays: 4 blocks.
+  // 128 x 128 = 16384 rays in chunks of 256: the library reports each chunk done.
   const std::string cmd = std::string(MNEU_CLI) + " --threads 2 render " + kModel +
                           " --orbit 1 --size 128x128 --exr -o " + s / "v" + kCheap;
   // On a terminal (script(1) gives the command one), the line updates within the view.
@@ -102,7 +103,7 @@ TEST_CASE("a view larger than a block renders in blocks, with a progress line on
   for (std::size_t n; (n = fread(buf, 1, sizeof buf, p)) > 0;) out.append(buf, n);
   CHECK(pclose(p) == 0);
   INFO(out);
-  CHECK(out.find("view 1/1 4096/16384 rays") != std::string::npos);
+  CHECK(std::regex_search(out, std::regex("view 1/1 [0-9]+/16384 rays")));
   // The same rays in one call (render --rays): the depth of every pixel is bit-identical.
   const Camera cam = orbit_cameras(1, 2.5, 30.0, 128, 128, 0.9)[0];
   const RayBatch rays = camera_rays(cam);

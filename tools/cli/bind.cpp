@@ -5,15 +5,27 @@
 
 namespace mneu::cli {
 
-void bind_render(CLI::App& sub, RenderOptions& ro, const std::string& group) {
+void bind_sampler(CLI::App& sub, Sampler& s, const std::string& group) {
+  opt_enum(sub, "--sampler", s, {{"fast", Sampler::fast}, {"exact", Sampler::exact}},
+           "fast: NeuS's sample distances bit for bit, the networks evaluated only where a sample can matter; exact: "
+           "NeuS's renderer bit for bit")
+      .group(group);
+}
+
+void bind_ray_samples(CLI::App& sub, RenderOptions& ro, const std::string& group) {
   opt(sub, "--samples", ro.n_samples, "uniform samples per ray (NeuS: 64)").min(2).group(group);
   opt(sub, "--importance", ro.n_importance, "up-sampled samples per ray, spread over the up-sampling steps (NeuS: 64)")
       .min(0).group(group);
   opt(sub, "--up-steps", ro.up_sample_steps, "up-sampling steps (NeuS: 4); --importance must be a multiple of it")
       .min(1).group(group);
+  flag(sub, "--white", ro.white_background, "white background (colour += 1 - weight sum)").group(group);
+}
+
+void bind_render(CLI::App& sub, RenderOptions& ro, const std::string& group) {
+  bind_sampler(sub, ro.sampler, group);
+  bind_ray_samples(sub, ro, group);
   opt(sub, "--outside", ro.n_outside, "background NeRF samples per ray (-1: 32 if the model has one, else 0)")
       .min(0).allow("-1").group(group);
-  flag(sub, "--white", ro.white_background, "white background (colour += 1 - weight sum)").group(group);
 }
 
 void check_render(const RenderOptions& ro) {
@@ -34,7 +46,7 @@ void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints) {
     opt(sub, "--stop-after", to.stop_after, "stop after this iteration, writing its checkpoint (continue with --resume)")
         .min(1).allow("-1").group(g);
   }
-  bind_render(sub, to.render, "Training rays");
+  bind_ray_samples(sub, to.render, "Training rays");  // rendered with the tape: no sampler choice
 }
 
 void bind_octree(CLI::App& sub, OctreeOptions& oo, const std::string& group) {
@@ -50,6 +62,7 @@ void bind_highres(CLI::App& sub, HighresOptions& ho) {
 }
 
 void bind_colour_extraction(CLI::App& sub, ColourExtractionOptions& co, const std::string& group) {
+  bind_sampler(sub, co.render.sampler, group);
   opt(sub, "--depth-tol", co.eps, "depth test: a vertex is seen when within this of the rendered depth (NeuS units)")
       .above(0).group(group);
 }

@@ -19,7 +19,13 @@
 
 namespace mneu::cli {
 
-// NeuS's renderer (field/render.hpp): samples per ray, up-sampling, background samples, white background.
+// The renderer's sampler (field/render.hpp: Sampler): --sampler fast|exact.
+void bind_sampler(CLI::App& sub, Sampler& s, const std::string& group = "Rendering");
+
+// Samples along a ray (field/render.hpp): --samples, --importance, --up-steps, and --white.
+void bind_ray_samples(CLI::App& sub, RenderOptions& ro, const std::string& group = "Rendering");
+
+// NeuS's renderer (field/render.hpp): the sampler, the samples along a ray, background samples.
 void bind_render(CLI::App& sub, RenderOptions& ro, const std::string& group = "Rendering");
 // The rules that span options (UsageError): --importance a multiple of --up-steps.
 void check_render(const RenderOptions& ro);

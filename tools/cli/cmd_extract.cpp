@@ -204,13 +204,15 @@ nlohmann::json clean(Mesh& m, const Opts& o, Plan& p, const Eigen::Matrix4d& S, 
 }
 
 nlohmann::json colour(Mesh& m, const Opts& o, const NeusModel& model, const std::vector<Camera>& cams, const Globals& g) {
-  Progress pr("colours", 1, g.quiet);
-  const ColourExtraction ce = colour_extraction(model, m.V, vertex_normals(m), cams, o.colour);
+  CountProgress pr("colours", "vertex-camera rays", g.quiet || o.json);
+  ColourExtractionOptions co = o.colour;
+  co.render.progress = pr.callback();
+  const ColourExtraction ce = colour_extraction(model, m.V, vertex_normals(m), cams, co);
   m.C = ce.C;
   m.scalars.push_back({"views", ce.views});
   long unseen = 0;
   for (float v : ce.views) unseen += v == 0;
-  pr.done("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
+  pr.finish("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
   return {{"cameras", cams.size()}, {"unseen_vertices", unseen}};
 }
 

@@ -119,9 +119,8 @@ int run(const Opts& o, const Globals& g) {
       std::error_code ec;
       fs::create_directories(fs::path(file).parent_path(), ec);
       const double t0 = now_seconds();
-      Progress pr("frame " + std::to_string(f + 1) + " view " + std::to_string(k + 1), long(c.width) * c.height, g.quiet);
-      const RenderResult r = render_view(model, camera_rays(c), ro, g.seed + std::uint64_t(i), &pr);
-      pr.clear();
+      const RenderResult r = render_view(model, camera_rays(c), ro, g.seed + std::uint64_t(i),
+                                         "frame " + std::to_string(f + 1) + " view " + std::to_string(k + 1), g.quiet);
       write_png(file, to_png(r.rgb, c.width, c.height));
       if (!g.quiet) {
         std::printf("frame %zu/%zu (%s) view %zu/%zu (%s, camera %d): %dx%d in %.1f s -> %s\n", f + 1, targets.size(),

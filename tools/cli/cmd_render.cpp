@@ -129,9 +129,8 @@ int render_views(const RenderOpts& o, const Globals& g) {
     const int i = v.index[k];
     const double t0 = now_seconds();
     const Tensorf rays = camera_rays(c);
-    Progress pr("view " + std::to_string(k + 1) + "/" + std::to_string(v.cams.size()), long(rays.rows()), g.quiet || o.json);
-    const RenderResult r = render_view(m, rays, o.render, g.seed + std::uint64_t(i), &pr);
-    pr.clear();
+    const RenderResult r = render_view(m, rays, o.render, g.seed + std::uint64_t(i),
+                                       "view " + std::to_string(k + 1) + "/" + std::to_string(v.cams.size()), g.quiet || o.json);
     write_png(view_file(o.output, i, ".png"), to_png(r.rgb, c.width, c.height));
     if (o.exr) {
       write_exr(view_file(o.output, i, "_depth.exr"), to_exr(r.depth, c.width, c.height));

@@ -241,6 +241,7 @@ const std::vector<Rename>& renames() {
       {"demo", "--depths", "--octree-depths"},
       {"demo", "--iters", "--iters-per-depth"},
       {"bench edit", "--depths", "--octree-depths"},
+      {"bench render", "--views", "--orbit"},
       {"grad", "--samples", "--target-samples"},
   };
   return r;

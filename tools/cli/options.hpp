@@ -95,6 +95,28 @@ Opt opt(CLI::App& app, const std::string& names, T& var, const std::string& help
   return detail::finish(app, o, std::move(rule));
 }
 
+// An option naming one value of an enum: `values` are its spellings (the first of each listed in help).
+template <class E>
+Opt opt_enum(CLI::App& app, const std::string& names, E& var, std::vector<std::pair<std::string, E>> values,
+             const std::string& help) {
+  std::string current;
+  std::vector<Choice> choices;
+  for (const auto& [text, v] : values) {
+    if (v == var && current.empty()) current = text;
+    choices.push_back({text});
+  }
+  CLI::Option* o = app.add_option_function<std::string>(
+      detail::all_names(app, names),
+      [&var, values](const std::string& s) {
+        for (const auto& [text, v] : values)
+          if (text == s) var = v;
+      },
+      help);
+  Opt r = detail::finish(app, o, std::make_shared<ValueRule>());
+  o->default_str(current);
+  return r.choices(std::move(choices));
+}
+
 // An option without a value (given: true).
 Opt flag(CLI::App& app, const std::string& names, bool& var, const std::string& help);
 

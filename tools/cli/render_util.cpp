@@ -5,7 +5,6 @@
 #include <sstream>
 
 #include <Eigen/Geometry>
-#include <tbb/task_arena.h>
 
 #include <mneu/core/error.hpp>
 #include "options.hpp"
@@ -118,27 +117,13 @@ Views make_views(const ViewOptions& v) {
 }
 
 RenderResult render_view(const NeusModel& model, const Tensorf& rays, const RenderOptions& ro, std::uint64_t seed,
-                         Progress* pr) {
-  const Eigen::Index n = rays.rows();
-  // Whole chunks per block: the chunks, and so the results, are those of one call.
-  const Eigen::Index chunks = std::max(16, 4 * tbb::this_task_arena::max_concurrency());
-  const Eigen::Index block = chunks * ro.chunk_rays;
-  if (n <= block || ro.perturb) return render_rays(model, rays, ro, seed);
-  RenderResult out;
-  out.rgb.resize(n, 3);
-  out.depth.resize(n, 1);
-  out.weight_sum.resize(n, 1);
-  out.normal.resize(n, 3);
-  for (Eigen::Index b = 0; b < n; b += block) {
-    const Eigen::Index len = std::min(block, n - b);
-    const RenderResult r = render_rays(model, rays.middleRows(b, len), ro, seed);
-    out.rgb.middleRows(b, len) = r.rgb;
-    out.depth.middleRows(b, len) = r.depth;
-    out.weight_sum.middleRows(b, len) = r.weight_sum;
-    out.normal.middleRows(b, len) = r.normal;
-    if (pr && b + len < n) pr->update(long(b + len), "rays");  // the caller reports the whole view
-  }
-  return out;
+                         const std::string& stage, bool quiet) {
+  CountProgress pr(stage, "rays", quiet);
+  RenderOptions rv = ro;
+  rv.progress = pr.callback();
+  RenderResult r = render_rays(model, rays, rv, seed);
+  pr.clear();
+  return r;
 }
 
 bool parse_size(const std::string& s, int& w, int& h) {

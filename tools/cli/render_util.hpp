@@ -5,7 +5,7 @@
 //
 //   ViewOptions v;  bind_views(sub, v, "--up");          // --orbit --dataset --cameras --size ...
 //   const Views views = make_views(v);                   // after parsing: checks, reads the dataset
-//   render_view(model, camera_rays(views.cams[i]), ro, seed, progress)
+//   render_view(model, camera_rays(views.cams[i]), ro, seed, "view 1/8", g.quiet)
 #include <CLI/CLI.hpp>
 #include <cstdint>
 #include <string>
@@ -59,10 +59,10 @@ std::vector<int> parse_indices(const std::string& s, int count, const std::strin
 std::vector<Camera> orbit_cameras_about(const std::string& up, int k, double radius, double elevation_deg, int width,
                                         int height, double fov_x);
 
-// Renders rays in blocks (whole chunks of ro.chunk_rays, so the result is that of one render_rays call)
-// and reports the rays done to `pr` (may be null).
+// Renders one view's rays with a progress line within it ("view 2/8 4096/30000 rays ..."; the library
+// reports each chunk of rays, RenderOptions::progress), removed when the view is done.
 RenderResult render_view(const NeusModel& model, const Tensorf& rays, const RenderOptions& ro, std::uint64_t seed,
-                         Progress* pr);
+                         const std::string& stage, bool quiet);
 
 // "WxH" or "N" (N x N) with positive integers up to 16384; false otherwise.
 bool parse_size(const std::string& s, int& w, int& h);
