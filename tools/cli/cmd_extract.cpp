@@ -173,11 +173,13 @@ Surface from_model_grid(const Opts& o, const Plan& p, const NeusModel& model, co
   }
   // Without --full: extract/highres.hpp, slab by slab on the active coarse cells, in O(surface) memory; for
   // coarse step 4 (the default up to res 1024) the same mesh as the banded evaluation gave.
-  Progress pr("evaluate + marching tets", 1, g.quiet);
+  CountProgress pr("evaluate + marching tets", "slabs", g.quiet);
+  HighresOptions ho = o.highres;
+  ho.progress = pr.callback();
   HighresStats hs;
-  s.r = extract_highres(model, grid, o.highres, &hs);
+  s.r = extract_highres(model, grid, ho, &hs);
   const long long evaluated = (long long)(hs.coarse_nodes + hs.fine_evaluated);
-  pr.done("(" + std::to_string(evaluated) + " of " + std::to_string(grid.num_nodes()) + " nodes evaluated, coarse step " +
+  pr.finish("(" + std::to_string(evaluated) + " of " + std::to_string(grid.num_nodes()) + " nodes evaluated, coarse step " +
           std::to_string(hs.coarse_step) + ")");
   // Evaluations: the coarse nodes and the fine nodes of active cells (a node can be both).
   s.stats = {{"grid", grid.n}, {"nodes", grid.num_nodes()}, {"evaluations", evaluated}, {"coarse_step", hs.coarse_step}};
