@@ -1,7 +1,10 @@
 #pragma once
 // Runs the built mneu binary and captures its exit status and output (stdout and stderr together).
+#include <unistd.h>
+
 #include <array>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -33,3 +36,20 @@ inline std::string read_bytes(const std::string& path) {
   ss << in.rdbuf();
   return ss.str();
 }
+
+// A scratch folder for one test case (a fresh temp_directory/mneu_test_<tag>_<pid>), removed at the end.
+struct Scratch {
+  std::filesystem::path dir;
+  explicit Scratch(const std::string& tag) {
+    dir = std::filesystem::temp_directory_path() / ("mneu_test_" + tag + "_" + std::to_string(getpid()));
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir);
+  }
+  ~Scratch() {
+    std::error_code ec;
+    std::filesystem::remove_all(dir, ec);
+  }
+  Scratch(const Scratch&) = delete;
+  Scratch& operator=(const Scratch&) = delete;
+  std::string operator/(const std::string& name) const { return (dir / name).string(); }
+};

@@ -9,6 +9,7 @@
 #include <map>
 
 #include "cli_util.hpp"
+#include "neus_case.hpp"
 #include <mneu/core/image.hpp>
 #include <mneu/core/npy.hpp>
 #include <mneu/core/atomic_file.hpp>
@@ -28,25 +29,7 @@ fs::path tmpdir() {
 }
 
 // A valid NeuS/IDR folder of 3 views, 16 x 16 (cameras_sphere.npz, image/, mask/).
-void write_neus(const fs::path& dir) {
-  fs::remove_all(dir);
-  fs::create_directories(dir / "image");
-  fs::create_directories(dir / "mask");
-  const auto cams = sphere_cameras(3, 2.5, 16, 16, 0.9);
-  std::map<std::string, NpyArray> npz;
-  for (std::size_t i = 0; i < cams.size(); ++i) {
-    Eigen::Matrix4d K4 = Eigen::Matrix4d::Identity();
-    K4.topLeftCorner<3, 3>() = cams[i].K();
-    const Tensor<double> W = K4 * cams[i].c2w.inverse();
-    npz["world_mat_" + std::to_string(i)] = npy_array(W);
-    npz["scale_mat_" + std::to_string(i)] = npy_array(Tensor<double>(Eigen::Matrix4d::Identity()));
-    write_png((dir / "image" / ("00" + std::to_string(i) + ".png")).string(),
-              Image8{16, 16, 3, std::vector<std::uint8_t>(16 * 16 * 3, std::uint8_t(90))});
-    write_png((dir / "mask" / ("00" + std::to_string(i) + ".png")).string(),
-              Image8{16, 16, 3, std::vector<std::uint8_t>(16 * 16 * 3, 255)});
-  }
-  write_npz((dir / "cameras_sphere.npz").string(), npz);
-}
+void write_neus(const fs::path& dir) { write_neus_case(dir, 3, 16); }
 
 std::string model_file() {
   const std::string m = (tmpdir() / "m.safetensors").string();

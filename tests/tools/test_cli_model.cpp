@@ -29,21 +29,6 @@ namespace {
 const std::string kData = std::string(MNEU_TEST_DATA) + "/neus/";
 const std::string kCkpt = kData + "ckpt_001000.pth";
 
-// A scratch directory for one test case, removed at the end.
-struct Scratch {
-  fs::path dir;
-  explicit Scratch(const std::string& tag) {
-    dir = fs::temp_directory_path() / ("mneu_cli_model_" + tag + "_" + std::to_string(getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-  std::string operator/(const std::string& name) const { return (dir / name).string(); }
-};
-
 std::string q(const std::string& s) { return "'" + s + "'"; }
 
 double rel_err_cols(const Tensorf& out, int c0, int nc, const std::vector<double>& ref) {

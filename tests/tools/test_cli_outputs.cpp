@@ -25,20 +25,6 @@ const std::string kData = std::string(MNEU_TEST_DATA);
 const std::string kModel = kData + "/models/scene_small.safetensors";
 const std::string kCkpt = kData + "/neus/ckpt_001000.pth";
 
-struct Scratch {
-  fs::path dir;
-  Scratch() {
-    dir = fs::temp_directory_path() / ("mneu_cli_outputs_" + std::to_string(getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-  std::string operator/(const std::string& n) const { return (dir / n).string(); }
-};
-
 std::string subst(std::string a, const Scratch& s) {
   for (std::size_t p; (p = a.find("{d}")) != std::string::npos;) a.replace(p, 3, s.dir.string());
   return a;
@@ -62,7 +48,7 @@ struct Case {
 }  // namespace
 
 TEST_CASE("outputs are checked before any work: wrong extensions, parents that are files, inputs as outputs") {
-  const Scratch s;
+  const Scratch s("outputs");
   { std::ofstream(s / "file.txt") << "a file, not a folder"; }
   mneu::write_npy(s / "rays.npy", mneu::Tensorf(mneu::Tensorf::Ones(3, 6)));
   mneu::write_npy(s / "pts.npy", mneu::Tensorf(mneu::Tensorf::Zero(3, 3)));
@@ -113,7 +99,7 @@ TEST_CASE("outputs are checked before any work: wrong extensions, parents that a
 }
 
 TEST_CASE("a missing parent folder of an output is created, once every check has passed") {
-  const Scratch s;
+  const Scratch s("outputs");
   CHECK(run_cli("-q import " + kCkpt + " -o " + s / "new/deeper/m.safetensors").status == 0);
   CHECK(fs::exists(s / "new/deeper/m.safetensors"));
   CHECK(run_cli("-q extract " + kModel + " -o " + s / "meshes/m.ply --res 16").status == 0);

@@ -21,6 +21,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
+#include "neus_case.hpp"
 #include <mneu/core/image.hpp>
 #include <mneu/core/npy.hpp>
 #include <mneu/field/camera.hpp>
@@ -34,19 +35,6 @@ using namespace mneu;
 namespace {
 
 const fs::path kSource = fs::path(MNEU_TEST_DATA).parent_path().parent_path();
-
-struct Scratch {
-  fs::path dir;
-  explicit Scratch(const std::string& tag) {
-    dir = fs::temp_directory_path() / ("mneu_cli_readme_" + tag + "_" + std::to_string(getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-};
 
 // The indented code lines of the README section titled `title` ("## title").
 std::vector<std::string> section_code(const std::string& title) {
@@ -120,33 +108,17 @@ std::vector<std::string> run_section(const std::string& title, const fs::path& d
 }
 
 // A NeuS/IDR folder of 12 views (16 x 16), with scale_mat = [2 I | (0.5, -1, 3)] for every camera.
-void write_neus_case(const fs::path& dir) {
-  fs::create_directories(dir / "image");
-  fs::create_directories(dir / "mask");
+void write_case(const fs::path& dir) {
   Eigen::Matrix4d S = Eigen::Matrix4d::Identity();
   S.topLeftCorner<3, 3>() *= 2.0;
   S.block<3, 1>(0, 3) << 0.5, -1.0, 3.0;
-  const auto cams = sphere_cameras(12, 2.5, 16, 16, 0.9);
-  std::map<std::string, NpyArray> npz;
-  for (std::size_t i = 0; i < cams.size(); ++i) {
-    Eigen::Matrix4d K4 = Eigen::Matrix4d::Identity();
-    K4.topLeftCorner<3, 3>() = cams[i].K();
-    // NeuS: P = world_mat @ scale_mat projects NeuS-space points, so world_mat = K [R|t]_neus scale_mat^-1.
-    const Tensor<double> W = K4 * cams[i].c2w.inverse() * S.inverse();
-    npz["world_mat_" + std::to_string(i)] = npy_array(W);
-    npz["scale_mat_" + std::to_string(i)] = npy_array(Tensor<double>(S));
-    char name[16];
-    std::snprintf(name, sizeof name, "%03zu.png", i);
-    write_png((dir / "image" / name).string(), Image8{16, 16, 3, std::vector<std::uint8_t>(16 * 16 * 3, 120)});
-    write_png((dir / "mask" / name).string(), Image8{16, 16, 3, std::vector<std::uint8_t>(16 * 16 * 3, 255)});
-  }
-  write_npz((dir / "cameras_sphere.npz").string(), npz);
+  write_neus_case(dir, 12, 16, S, 120);
 }
 
 }  // namespace
 
 TEST_CASE("README: the tour's commands run as written") {
-  const Scratch s("tour");
+  const Scratch s("readme_tour");
   const auto outs = run_section("A five-minute tour", s.dir, {});
   CHECK(outs.size() >= 7);
   for (const char* f : {"views/view_003.png", "source.ply", "edited.safetensors", "m.json", "views_edited/view_000.png",
@@ -155,8 +127,8 @@ TEST_CASE("README: the tour's commands run as written") {
 }
 
 TEST_CASE("README: \"Your NeuS checkpoint\" runs as written on a PyTorch checkpoint and its NeuS/IDR folder") {
-  const Scratch s("ckpt");
-  write_neus_case(s.dir / "case");
+  const Scratch s("readme_ckpt");
+  write_case(s.dir / "case");
   const auto outs = run_section("Your NeuS checkpoint", s.dir,
                                 {{"CKPT", std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth"},
                                  {"DATA", (s.dir / "case").string()},

@@ -1,4 +1,4 @@
-// tests/tools/test_cli_render.cpp: render's camera choices (--cameras, an orbit about any axis with --up),
+// tests/tools/test_cli_render.cpp: render's camera choices (--cameras, an orbit about any axis with --orbit-up),
 // a view rendered in blocks with a progress line (the same pixels as one call), and --json on the
 // commands that write (import, train, extract, render).
 #include <doctest/doctest.h>
@@ -27,20 +27,6 @@ const std::string kModel = std::string(MNEU_TEST_DATA) + "/models/scene_small.sa
 const std::string kCkpt = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
 const std::string kCheap = " --samples 8 --importance 0";  // the renderer's work, cut for tests
 
-struct Scratch {
-  fs::path dir;
-  explicit Scratch(const std::string& tag) {
-    dir = fs::temp_directory_path() / ("mneu_cli_render_" + tag + "_" + std::to_string(getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-  std::string operator/(const std::string& n) const { return (dir / n).string(); }
-};
-
 json run_json(const std::string& args) {
   const CliResult r = run_cli(args);
   INFO(r.out);
@@ -54,7 +40,7 @@ json run_json(const std::string& args) {
 }  // namespace
 
 TEST_CASE("render --cameras picks views by index and names the files after them; a bad index is bad usage") {
-  const Scratch s("cams");
+  const Scratch s("render_cams");
   const json j = run_json("render " + kModel + " --orbit 6 --cameras 1,4-5 --size 8x6 --json -o " + s / "v" + kCheap);
   REQUIRE(j["views"].size() == 3);
   CHECK(j["views"][0]["camera"] == 1);
@@ -68,11 +54,11 @@ TEST_CASE("render --cameras picks views by index and names the files after them;
   CHECK_FALSE(fs::exists(s / "w"));
 }
 
-TEST_CASE("render --orbit --up circles the given axis: every camera at the same height along it, that axis up") {
-  const Scratch s("up");
+TEST_CASE("render --orbit --orbit-up circles the given axis: every camera at the same height along it, that axis up") {
+  const Scratch s("render_up");
   for (const std::string axis : {"z", "y", "-y", "x", "-z"}) {
     CAPTURE(axis);
-    const json j = run_json("render " + kModel + " --orbit 5 --up " + axis + " --elevation 30 --size 4x4 --json -o " +
+    const json j = run_json("render " + kModel + " --orbit 5 --orbit-up " + axis + " --elevation 30 --size 4x4 --json -o " +
                             s / ("o" + axis) + kCheap);
     Eigen::Vector3d u = Eigen::Vector3d::Zero();
     u[axis.back() - 'x'] = axis[0] == '-' ? -1 : 1;
@@ -91,7 +77,7 @@ TEST_CASE("render --orbit --up circles the given axis: every camera at the same 
 }
 
 TEST_CASE("a view reports progress within it on a terminal, and renders the pixels of the same rays in a ray file") {
-  const Scratch s("blocks");
+  const Scratch s("render_blocks");
   // 128 x 128 = 16384 rays in chunks of 256: the library reports each chunk done.
   const std::string cmd = std::string(MNEU_CLI) + " --threads 2 render " + kModel +
                           " --orbit 1 --size 128x128 --exr -o " + s / "v" + kCheap;
@@ -118,7 +104,7 @@ TEST_CASE("a view reports progress within it on a terminal, and renders the pixe
 }
 
 TEST_CASE("--json on import, train, extract and render reports what was written") {
-  const Scratch s("json");
+  const Scratch s("render_json");
   const json imp = run_json("import " + kCkpt + " --scale 1.5 --json -o " + s / "m.safetensors");
   CHECK(imp["output"] == s / "m.safetensors");
   CHECK(imp["scale"] == 1.5);

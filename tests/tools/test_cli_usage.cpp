@@ -36,13 +36,27 @@ bool mneu_voice(const std::string& out) {
 
 const std::string kModel = std::string(MNEU_TEST_DATA) + "/models/scene_small.safetensors";
 
+struct Case {
+  std::string args, expect;
+};
+
+// Each: exit 2, the expected words, every line in mneu's voice, and none of CLI11's 300-digit ranges.
+void check_usage_errors(const std::vector<Case>& cases) {
+  for (const Case& c : cases) {
+    CAPTURE(c.args);
+    const CliResult r = run_cli(c.args);
+    INFO(r.out);
+    CHECK(r.status == 2);
+    CHECK(has(r.out, c.expect));
+    CHECK(mneu_voice(r.out));
+    CHECK_FALSE(has(r.out, "000000"));
+  }
+}
+
 }  // namespace
 
 TEST_CASE("a mistyped command or option is named with the nearest one, in mneu's voice, exit 2") {
-  struct Case {
-    std::string args, expect;
-  };
-  for (const Case& c : {Case{"trian", "unknown command 'trian'; did you mean 'train'?"},
+  check_usage_errors({Case{"trian", "unknown command 'trian'; did you mean 'train'?"},
                         Case{"--threads 2 extrct", "did you mean 'extract'?"},
                         Case{"bench mpl", "unknown command 'bench mpl'; did you mean 'bench mlp'?"},
                         Case{"help rendr", "did you mean 'render'?"},
@@ -51,22 +65,12 @@ TEST_CASE("a mistyped command or option is named with the nearest one, in mneu's
                         Case{"extract m.safetensors -o m.ply --colours --veiws 8", "did you mean --views?"},
                         Case{"info", "`mneu info` needs model"},
                         Case{"import ckpt.pth", "`mneu import` needs -o,--output"},
-                        Case{"", "give a command: demo, train, import"}}) {
-    CAPTURE(c.args);
-    const CliResult r = run_cli(c.args);
-    INFO(r.out);
-    CHECK(r.status == 2);
-    CHECK(has(r.out, c.expect));
-    CHECK(mneu_voice(r.out));
-  }
+                      Case{"", "give a command: demo, train, import"}});
 }
 
 TEST_CASE("values are checked with readable messages: whole numbers, bounds, finite numbers, fixed choices") {
-  struct Case {
-    std::string args, expect;
-  };
   const std::string t = "train builtin -o x.safetensors ";
-  for (const Case& c : {Case{t + "--iters abc", "--iters must be a whole number >= 1, got 'abc'"},
+  check_usage_errors({Case{t + "--iters abc", "--iters must be a whole number >= 1, got 'abc'"},
                         Case{t + "--iters 0", "--iters must be a whole number >= 1, got 0"},
                         Case{t + "--iters 2.5", "--iters must be a whole number >= 1, got '2.5'"},
                         Case{t + "--lr -1", "--lr must be a number > 0, got -1"},
@@ -76,15 +80,7 @@ TEST_CASE("values are checked with readable messages: whole numbers, bounds, fin
                         Case{"extract m.safetensors -o m.ply --res 1", "--res must be a whole number in [2, 4096], got 1"},
                         Case{"extract m.safetensors -o m.ply --space wrld", "--space must be one of world, neus, got 'wrld' "
                                                                             "(did you mean world?)"},
-                        Case{"render m.safetensors --orbit 2 --up w -o v", "--up must be one of z, y, x, -z, -y, -x"}}) {
-    CAPTURE(c.args);
-    const CliResult r = run_cli(c.args);
-    INFO(r.out);
-    CHECK(r.status == 2);
-    CHECK(has(r.out, c.expect));
-    CHECK(mneu_voice(r.out));
-    CHECK_FALSE(has(r.out, "000000"));  // no CLI11 range of 300 digits
-  }
+                      Case{"render m.safetensors --orbit 2 --orbit-up w -o v", "--orbit-up must be one of z, y, x, -z, -y, -x"}});
 }
 
 TEST_CASE("help: fixed choices and bounds listed, required options marked, defaults shown") {

@@ -7,6 +7,7 @@
 #include <map>
 
 #include "cli_util.hpp"
+#include "neus_case.hpp"
 #include <mneu/core/image.hpp>
 #include <mneu/core/npy.hpp>
 #include <mneu/field/camera.hpp>
@@ -36,28 +37,8 @@ Eigen::Matrix4d world_mat() {
   return S;
 }
 
-// A tiny NeuS/IDR dataset (cameras_sphere.npz with world_mat_i and scale_mat_i, image/, mask/), as
-// tests/field/test_dataset_neus.cpp writes it.
-void write_neus_dataset(const fs::path& dir, const Eigen::Matrix4d& S) {
-  fs::remove_all(dir);
-  fs::create_directories(dir / "image");
-  fs::create_directories(dir / "mask");
-  const auto cams = sphere_cameras(3, 2.5, 24, 24, 0.9);
-  std::map<std::string, NpyArray> npz;
-  for (std::size_t i = 0; i < cams.size(); ++i) {
-    Eigen::Matrix4d K4 = Eigen::Matrix4d::Identity();
-    K4.topLeftCorner<3, 3>() = cams[i].K();
-    const Tensor<double> W = K4 * (S * cams[i].c2w).inverse();
-    const Tensor<double> Sm = S;
-    npz["world_mat_" + std::to_string(i)] = npy_array(W);
-    npz["scale_mat_" + std::to_string(i)] = npy_array(Sm);
-    Image8 im{24, 24, 3, std::vector<std::uint8_t>(24 * 24 * 3, std::uint8_t(100))};
-    write_png((dir / "image" / ("00" + std::to_string(i) + ".png")).string(), im);
-    Image8 mk{24, 24, 3, std::vector<std::uint8_t>(24 * 24 * 3, 255)};
-    write_png((dir / "mask" / ("00" + std::to_string(i) + ".png")).string(), mk);
-  }
-  write_npz((dir / "cameras_sphere.npz").string(), npz);
-}
+// A tiny NeuS/IDR dataset (cameras_sphere.npz with world_mat_i and scale_mat_i, image/, mask/).
+void write_neus_dataset(const fs::path& dir, const Eigen::Matrix4d& S) { write_neus_case(dir, 3, 24, S, 100); }
 
 std::string model_with_scale_mat() {
   const fs::path d = tmpdir();

@@ -94,18 +94,6 @@ void check_checkpoint(const std::string& model) {
   }
 }
 
-struct Scratch {
-  fs::path dir;
-  explicit Scratch(const std::string& tag) {
-    dir = fs::temp_directory_path() / ("mneu_crash_" + tag + "_" + std::to_string(getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-};
 
 // Runs (and resumes) training, killing it `kills` times at random moments after its first checkpoint,
 // then (with `finish`) lets the last resume finish. Returns how many kills interrupted a write (left a
@@ -161,7 +149,7 @@ int train_with_kills(const std::string& model, long iters, int kills, std::mt199
 }  // namespace
 
 TEST_CASE("crash safety: SIGKILL during checkpoint writes leaves the old or the complete new file") {
-  const Scratch s("kill");
+  const Scratch s("crash_kill");
   const std::string model = (s.dir / "m.safetensors").string();
   std::mt19937 rng(20240607);
   // A run far too long to finish: only the kills matter here (each checked by check_checkpoint).
@@ -173,7 +161,7 @@ TEST_CASE("crash safety: SIGKILL during checkpoint writes leaves the old or the 
 }
 
 TEST_CASE("crash safety: killed and resumed training ends byte-identical to an uninterrupted run") {
-  const Scratch s("resume");
+  const Scratch s("crash_resume");
   const long iters = 30;
   const std::string ref = (s.dir / "ref.safetensors").string();
   REQUIRE(run_cli(train_args(ref, iters, false)).status == 0);

@@ -20,22 +20,16 @@ namespace {
 
 const std::string kCkpt = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
 
-struct Scratch {
-  fs::path dir;
-  explicit Scratch(const std::string& tag) {
-    dir = fs::temp_directory_path() / ("mneu_determinism_" + tag + "_" + std::to_string(getpid()));
-    fs::remove_all(dir);
+// A scratch folder with t1/ and t2/, one per thread count.
+struct ThreadScratch : Scratch {
+  explicit ThreadScratch(const std::string& tag) : Scratch("determinism_" + tag) {
     fs::create_directories(dir / "t1");
     fs::create_directories(dir / "t2");
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
   }
 };
 
 // Runs `args` (with {out} replaced by the thread count's folder) for 1 and 2 threads; returns both folders.
-void run_both(const Scratch& s, const std::string& args) {
+void run_both(const ThreadScratch& s, const std::string& args) {
   for (int t : {1, 2}) {
     std::string a = args;
     const std::string key = "{out}", out = (s.dir / ("t" + std::to_string(t))).string();
@@ -48,7 +42,7 @@ void run_both(const Scratch& s, const std::string& args) {
 }
 
 // Every file of t1 exists in t2 with the same bytes (and the other way round); returns the file count.
-int compare_folders(const Scratch& s) {
+int compare_folders(const ThreadScratch& s) {
   int n = 0;
   for (const auto& e : fs::directory_iterator(s.dir / "t1")) {
     const fs::path other = s.dir / "t2" / e.path().filename();
@@ -66,7 +60,7 @@ int compare_folders(const Scratch& s) {
 }  // namespace
 
 TEST_CASE("determinism: mneu extract, with and without --colors, is byte-identical for 1 and 2 threads") {
-  const Scratch s("extract");
+  const ThreadScratch s("extract");
   run_both(s, "extract " + kCkpt + " -o {out}/plain.ply --res 40");
   run_both(s, "extract " + kCkpt + " -o {out}/full.ply --res 24 --full");
   run_both(s, "extract " + kCkpt + " -o {out}/colors.ply --res 32 --colors --views 3");
@@ -75,20 +69,20 @@ TEST_CASE("determinism: mneu extract, with and without --colors, is byte-identic
 }
 
 TEST_CASE("determinism: mneu render --orbit (PNG and EXR) is byte-identical for 1 and 2 threads") {
-  const Scratch s("render");
+  const ThreadScratch s("render");
   run_both(s, "render " + kCkpt + " --orbit 2 --size 24x16 --samples 16 --importance 16 --exr -o {out}");
   CHECK(compare_folders(s) == 6);  // view_000.png, _depth.exr, _normal.exr per view
 }
 
 TEST_CASE("determinism: a few training iterations are byte-identical for 1 and 2 threads (model and Adam state)") {
-  const Scratch s("train");
+  const ThreadScratch s("train");
   run_both(s, "train builtin -o {out}/m.safetensors --iters 3 --rays 64 --samples 8 --importance 8 --scene-views 3 "
               "--scene-size 16 --checkpoint-every 0");
   CHECK(compare_folders(s) == 2);
 }
 
 TEST_CASE("determinism: a short geometry edit is byte-identical for 1 and 2 threads") {
-  const Scratch s("edit");
+  const ThreadScratch s("edit");
   const std::string src = (s.dir / "source.ply").string(), tgt = (s.dir / "target.ply").string();
   REQUIRE(run_cli("-q extract " + kCkpt + " -o " + src + " --res 32").status == 0);
   Mesh m = read_mesh(src);

@@ -145,7 +145,7 @@ Register reg("motion", "render the model in the pose of a posed copy of its mesh
                opt(sub, "--up", o->up, "posed meshes' axes: file (their mneu comment, else the source's), z, or y")
                    .choices({{"file"}, {"z"}, {"y"}});
                opt(sub, "-o,--output", o->output, "output folder (view_NNN.png, or frame_NNNN/view_NNN.png)").required();
-               bind_views(sub, o->views, "--orbit-up");
+               bind_views(sub, o->views);
                bind_motion(sub, o->warp);
                bind_render(sub, o->render);
                flag(sub, "--force", o->force, "overwrite existing output files");

@@ -179,14 +179,14 @@ Register reg_render(
       opt(sub, "-o,--output", o->output, "output: .npy file for --rays, folder for --orbit/--dataset").required();
       opt(sub, "--rays", o->rays, "N x 6 float32/float64 .npy: origin xyz, direction xyz in NeuS space; writes "
           "N x 8 float32 (r g b depth weight_sum nx ny nz)");
-      bind_views(sub, o->views, "--up");
+      bind_views(sub, o->views);
       flag(sub, "--exr", o->exr, "also write view_NNN_depth.exr (1 channel) and view_NNN_normal.exr (3 channels)");
       bind_render(sub, o->render);
       flag(sub, "--force", o->force, "overwrite existing output files");
       flag(sub, "--json", o->json, "print what was written (files, sizes, times) as one JSON object");
       examples(sub, {"mneu render model.safetensors --orbit 8 --size 320x240 -o views/",
                      "mneu render ckpt_300000.pth --dataset data/case --cameras 0,5,10 --size 400x300 -o views/",
-                     "mneu render ckpt_300000.pth --scale-mat data/case --orbit 24 --up -y --exr -o orbit/",
+                     "mneu render ckpt_300000.pth --scale-mat data/case --orbit 24 --orbit-up -y --exr -o orbit/",
                      "mneu render model.safetensors --rays rays.npy -o out.npy"});
       return [o, &g] { return run_render(*o, g); };
     });

@@ -126,26 +126,15 @@ std::string ValueRule::check(std::string& value) const {
 
 Opt::Opt(CLI::Option* o, std::shared_ptr<ValueRule> rule) : o_(o), rule_(std::move(rule)) {}
 
-Opt& Opt::min(double v) {
-  rule_->lo = v;
-  rule_->lo_open = false;
+Opt& Opt::bound(bool upper, double v, bool open) {
+  (upper ? rule_->hi : rule_->lo) = v;
+  (upper ? rule_->hi_open : rule_->lo_open) = open;
   return *this;
 }
-Opt& Opt::above(double v) {
-  rule_->lo = v;
-  rule_->lo_open = true;
-  return *this;
-}
-Opt& Opt::max(double v) {
-  rule_->hi = v;
-  rule_->hi_open = false;
-  return *this;
-}
-Opt& Opt::below(double v) {
-  rule_->hi = v;
-  rule_->hi_open = true;
-  return *this;
-}
+Opt& Opt::min(double v) { return bound(false, v, false); }
+Opt& Opt::above(double v) { return bound(false, v, true); }
+Opt& Opt::max(double v) { return bound(true, v, false); }
+Opt& Opt::below(double v) { return bound(true, v, true); }
 Opt& Opt::allow(const std::string& value) {
   rule_->extra = value;
   return *this;

@@ -65,7 +65,7 @@ class Opt {
   CLI::Option* get() const { return o_; }
 
  private:
-  void refresh();
+  Opt& bound(bool upper, double v, bool open);
   CLI::Option* o_;
   std::shared_ptr<ValueRule> rule_;
 };

@@ -31,14 +31,14 @@ Eigen::Matrix3d rotation_to(const std::string& up) {
 
 }  // namespace
 
-void bind_views(CLI::App& sub, ViewOptions& v, const std::string& up_name) {
+void bind_views(CLI::App& sub, ViewOptions& v) {
   const std::string g = "Cameras";
   opt(sub, "--orbit", v.orbit, "render K views on a circle around the object (view_NNN.png)").min(1).group(g);
   opt(sub, "--radius", v.radius, "orbit: camera distance from the centre, NeuS units (the unit sphere is the object's)")
       .above(1).group(g);
   opt(sub, "--elevation", v.elevation, "orbit: degrees above the plane perpendicular to the up axis").range(-90, 90).group(g);
   opt(sub, "--fov", v.fov, "orbit: horizontal field of view, radians").above(0).below(3.1).group(g);
-  opt(sub, up_name, v.up, "orbit: the world's up axis, which the orbit circles and the cameras keep up")
+  opt(sub, "--orbit-up", v.up, "orbit: the world's up axis, which the orbit circles and the cameras keep up")
       .choices(axis_choices()).group(g);
   opt(sub, "--dataset", v.dataset, "render the cameras of a dataset folder (NeRF-synthetic, or NeuS/IDR with "
       "cameras_sphere.npz)").group(g);

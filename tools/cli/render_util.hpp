@@ -3,7 +3,7 @@
 // any axis, or a dataset's cameras, all or some), --size, rendering a view in blocks with a progress line,
 // and colour -> PNG.
 //
-//   ViewOptions v;  bind_views(sub, v, "--up");          // --orbit --dataset --cameras --size ...
+//   ViewOptions v;  bind_views(sub, v);                  // --orbit --dataset --cameras --size ...
 //   const Views views = make_views(v);                   // after parsing: checks, reads the dataset
 //   render_view(model, camera_rays(views.cams[i]), ro, seed, "view 1/8", g.quiet)
 #include <CLI/CLI.hpp>
@@ -36,10 +36,9 @@ struct ViewOptions {
   std::string up = "z";  // the orbit's axis: x, y, z, -x, -y, -z
   std::string dataset, split = "test", size, cameras;
 };
-// Declares --orbit, --radius, --elevation, --fov, the orbit axis option (`up_name`: "--up" where the
-// command reads no mesh, "--orbit-up" where --up names a mesh's axes), --dataset, --split, --cameras
-// and --size.
-void bind_views(CLI::App& sub, ViewOptions& v, const std::string& up_name);
+// Declares --orbit, --radius, --elevation, --fov, --orbit-up, --dataset, --split, --cameras and --size.
+// (--orbit-up, not --up: --up names the axes of a mesh file wherever a command reads or writes one.)
+void bind_views(CLI::App& sub, ViewOptions& v);
 
 struct Views {
   std::vector<Camera> cams;

@@ -178,7 +178,7 @@ int command_rank(const std::string& name) {
 }
 
 std::optional<int> help_or_unknown_command(CLI::App& app, std::vector<std::string>& args) {
-  // A negative axis after an option ("--up -y") is its value, not a short option.
+  // A negative axis after an option ("--orbit-up -y") is its value, not a short option.
   for (std::size_t k = 0; k + 1 < args.size(); ++k)
     if (args[k].rfind("--", 0) == 0 && args[k].find('=') == std::string::npos && args[k + 1].size() == 2 &&
         args[k + 1][0] == '-' && (args[k + 1][1] == 'x' || args[k + 1][1] == 'y' || args[k + 1][1] == 'z')) {
