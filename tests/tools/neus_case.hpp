@@ -26,7 +26,7 @@ inline void write_neus_case(const std::filesystem::path& dir, int views, int siz
     K4.topLeftCorner<3, 3>() = cams[i].K();
     npz["world_mat_" + std::to_string(i)] = mneu::npy_array(mneu::Tensor<double>(K4 * cams[i].c2w.inverse() * S.inverse()));
     npz["scale_mat_" + std::to_string(i)] = mneu::npy_array(mneu::Tensor<double>(S));
-    char name[16];
+    char name[32];
     std::snprintf(name, sizeof name, "%03zu.png", i);
     const std::size_t n = std::size_t(size) * std::size_t(size) * 3;
     mneu::write_png((dir / "image" / name).string(), mneu::Image8{size, size, 3, std::vector<std::uint8_t>(n, grey)});

@@ -60,7 +60,7 @@ void expect_refused(const Fixture& fx, const fs::path& target, const std::string
   fs::remove(met);
   const std::string model_before = bytes(fx.model);
   const auto r = run_cli("edit " + fx.model.string() + " --source " + fx.source.string() + " --target " + target.string() +
-                         " -o " + out.string() + " --metrics " + met.string() + " --depths 4 --iters 1 " + extra);
+                         " -o " + out.string() + " --metrics " + met.string() + " --octree-depths 4 --iters-per-depth 1 " + extra);
   CAPTURE(r.out);
   CHECK(r.status == 1);
   CHECK(r.out.find(needle) != std::string::npos);
@@ -113,7 +113,7 @@ TEST_CASE("mneu edit --metrics writes Chamfer before/after, colour errors and th
   fs::remove(met);
   const auto r = run_cli("edit " + fx.model.string() + " --source " + fx.source.string() + " --target " + tp.string() +
                          " -o " + out.string() + " --metrics " + met.string() +
-                         " --mode both --depths 4 --iters 2 --color-iters 5 --color-batch 64 --views 4 --metrics-views 1"
+                         " --mode both --octree-depths 4 --iters-per-depth 2 --color-iters 5 --color-batch 64 --views 4 --metrics-views 1"
                          " --metrics-size 16 -q");
   CAPTURE(r.out);
   REQUIRE(r.status == 0);

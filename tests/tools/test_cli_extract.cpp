@@ -80,7 +80,7 @@ TEST_CASE("mneu edit --mode geometry moves the model's surface onto the edited m
   REQUIRE(run_cli("extract " + model + " -o " + src + " --res 40 -q").status == 0);
   if (!fs::exists(tgt)) REQUIRE(run_cli("extract --grid " + (d / "s.npy").string() + " -o " + tgt).status == 0);
   auto r = run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out +
-                   " --depths 5,6 --iters 20 --metrics-views 1 --metrics-size 16 --metrics " + met);
+                   " --octree-depths 5,6 --iters-per-depth 20 --metrics-views 1 --metrics-size 16 --metrics " + met);
   CHECK(r.status == 0);
   CHECK(r.out.find("added") != std::string::npos);  // the edit summary is printed first
   REQUIRE(fs::exists(met));
@@ -91,7 +91,11 @@ TEST_CASE("mneu edit --mode geometry moves the model's surface onto the edited m
     return std::stod(text.substr(p + key.size() + 4));
   };
   CHECK(num("chamfer_after") * 5 < num("chamfer_before"));
-  CHECK(run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out + " --mode colour").status == 2);
+  // --mode colour is --mode color: a colour edit, refused here since the target has no vertex colours.
+  const CliResult c = run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out + " --force --mode colour");
+  CHECK(c.status == 1);
+  CHECK(c.out.find("has no vertex colours") != std::string::npos);
+  CHECK(run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + out + " --mode paint").status == 2);
 }
 
 }  // namespace test_cli_extract

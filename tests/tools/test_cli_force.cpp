@@ -66,10 +66,10 @@ TEST_CASE("--force: every writing subcommand refuses an existing output, and ove
       {"render --rays", "render {dir}/model.safetensors --rays {dir}/rays.npy -o {out}", "rendered.npy", true},
       {"render --orbit", "render {dir}/model.safetensors --orbit 1 --size 8x8 -o {dir}/orbit", "orbit/view_000.png", true},
       {"query", "query {dir}/model.safetensors --points {dir}/pts.npy -o {out}", "query.npy", true},
-      {"edit", "edit {dir}/model.safetensors --source {dir}/source.ply --target {dir}/target.ply -o {out} --depths 4 --iters 1",
+      {"edit", "edit {dir}/model.safetensors --source {dir}/source.ply --target {dir}/target.ply -o {out} --octree-depths 4 --iters-per-depth 1",
        "edited.safetensors", false},
       {"edit --metrics", "edit {dir}/model.safetensors --source {dir}/source.ply --target {dir}/target.ply -o {dir}/e2.safetensors "
-                         "--metrics {out} --depths 4 --iters 1", "metrics.json", false},
+                         "--metrics {out} --octree-depths 4 --iters-per-depth 1", "metrics.json", false},
   };
   for (const Row& row : rows) {
     CAPTURE(row.what);
@@ -97,7 +97,7 @@ TEST_CASE("--force: every writing subcommand refuses an existing output, and ove
   {
     const std::string before = read_file(d + "/target.ply");
     const CliResult r = run_cli("edit " + d + "/model.safetensors --source " + d + "/source.ply --target " + d +
-                                "/target.ply -o " + d + "/target.ply --force --depths 4 --iters 1");
+                                "/target.ply -o " + d + "/target.ply --force --octree-depths 4 --iters-per-depth 1");
     INFO(r.out);
     CHECK(r.status == 1);
     CHECK(r.out.find("is also an input") != std::string::npos);

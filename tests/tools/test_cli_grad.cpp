@@ -90,7 +90,7 @@ TEST_CASE("mneu grad: the per-vertex gradient written equals dChamfer/dV by fini
   mneu::write_ply((d / "t.ply").string(), target);
   const std::string out = (d / "g.ply").string(), tr = (d / "trace.txt").string();
   // --samples 0: the target samples are the target's vertices, so the test knows them.
-  auto r = run_cli("grad " + model + " --target " + (d / "t.ply").string() + " -o " + out + " --space neus --samples 0" +
+  auto r = run_cli("grad " + model + " --target " + (d / "t.ply").string() + " -o " + out + " --space neus --target-samples 0" +
                    " --octree-depth 5 --eikonal-points 64 --trace " + tr + " --json");
   REQUIRE(r.status == 0);
   const mneu::Mesh g = mneu::read_ply(out);
@@ -137,7 +137,7 @@ TEST_CASE("mneu grad: the per-vertex gradient written equals dChamfer/dV by fini
   mneu::write_ply((d / "ty.ply").string(), ty);
   const std::string outy = (d / "gy.ply").string();
   REQUIRE(run_cli("grad " + model + " --target " + (d / "ty.ply").string() + " -o " + outy +
-                  " --space neus --samples 0 --octree-depth 5 --eikonal-points 64 --up y -q").status == 0);
+                  " --space neus --target-samples 0 --octree-depth 5 --eikonal-points 64 --up y -q").status == 0);
   const mneu::Mesh y = mneu::read_ply(outy);
   REQUIRE(y.V.rows() == g.V.rows());
   const auto &yx = scalar(y, "gx"), &yy = scalar(y, "gy"), &yz = scalar(y, "gz");

@@ -1,9 +1,10 @@
 // tests/tools/test_cli_outputs.cpp: every writing command checks its outputs and reads its inputs before
 // any long work. Each case below asks for work that takes minutes to hours (a 4096^3 extraction, 10^6
-// training iterations, thousands of views); a bad output name or a bad input must fail at once with
-// nothing written, so each case also bounds the time a generous 15 s (sanitizer builds included). An
-// extension must match what the command writes (exit 2), a parent that is a file is an error (exit 1),
-// a missing parent folder is created.
+// training iterations, thousands of views, geometry edits at octree depth 11); a bad output name or a
+// bad input must fail at once with nothing written, so each case also bounds the time a generous 15 s
+// (sanitizer builds included; a plain build takes a fraction of a second). An extension must match what
+// the command writes (exit 2), a parent that is a file is an error (exit 1), a missing parent folder is
+// created.
 #include <doctest/doctest.h>
 
 #include <unistd.h>
@@ -53,7 +54,11 @@ TEST_CASE("outputs are checked before any work: wrong extensions, parents that a
   mneu::write_npy(s / "rays.npy", mneu::Tensorf(mneu::Tensorf::Ones(3, 6)));
   mneu::write_npy(s / "pts.npy", mneu::Tensorf(mneu::Tensorf::Zero(3, 3)));
   REQUIRE(run_cli("-q extract " + kModel + " -o " + s / "source.ply --res 16").status == 0);
+  { std::ofstream(s / "jobs.jsonl") << "{\"id\": \"a\", \"argv\": [\"info\", \"" + kModel + "\"]}\n"; }
   const std::string big = " --res 4096 --full";  // hours of grid evaluation if it ran
+  const std::string edit = "edit " + kModel + " --source {d}/source.ply --target {d}/source.ply --octree-depths 11 "
+                           "--iters-per-depth 100000";  // hours of optimisation if it ran
+  const std::string grad = "grad " + kModel + " --source {d}/source.ply --target {d}/source.ply --octree-depth 11";
   const std::vector<Case> cases = {
       {"import -o .ply", "import " + kCkpt + " -o {d}/m.ply", 2, "must end in .safetensors (.ply is a mesh)"},
       {"import -o .pth", "import " + kCkpt + " -o {d}/m.pth", 2, "must end in .safetensors"},
@@ -79,6 +84,21 @@ TEST_CASE("outputs are checked before any work: wrong extensions, parents that a
                          "2000x2000 -o {d}/file.txt", 1, "exists and is not a folder"},
       {"motion missing pose", "motion " + kModel + " --source {d}/source.ply --target {d}/posed.ply --orbit 5000 --size "
                               "2000x2000 -o {d}/motion", 1, "posed.ply"},
+      {"edit -o .ply", edit + " -o {d}/e.ply", 2, "must end in .safetensors (.ply is a mesh)"},
+      {"edit parent is a file", edit + " -o {d}/file.txt/e.safetensors", 1, "is a file, not a folder"},
+      {"edit --metrics .txt", edit + " -o {d}/e.safetensors --metrics {d}/m.txt", 2, "must end in .json"},
+      {"edit missing target", "edit " + kModel + " --source {d}/source.ply --target {d}/edited.ply -o {d}/e.safetensors "
+                              "--octree-depths 11", 1, "edited.ply"},
+      {"edit missing dataset", edit + " --mode both --dataset {d}/no_such -o {d}/e.safetensors", 1, "no_such"},
+      {"edit model is a mesh", "edit {d}/source.ply --source {d}/source.ply --target {d}/source.ply -o {d}/e.safetensors",
+       1, "is a PLY mesh, not a model"},
+      {"grad -o .safetensors", grad + " -o {d}/g.safetensors", 2, "must end in .ply or .obj"},
+      {"grad -o = input", grad + " -o {d}/source.ply --force", 1, "is also an input"},
+      {"grad --trace parent is a file", grad + " -o {d}/g.ply --trace {d}/file.txt/t.txt", 1, "is a file, not a folder"},
+      {"demo -o file", "demo -o {d}/file.txt --octree-depths 11 --iters-per-depth 100000", 1, "exists and is not a folder"},
+      {"demo model is a mesh", "demo --model {d}/source.ply -o {d}/demo", 1, "is a PLY mesh, not a model"},
+      {"batch missing manifest", "batch {d}/no_such.jsonl -o {d}/runs", 1, "no_such.jsonl"},
+      {"batch -o file", "batch {d}/jobs.jsonl -o {d}/file.txt", 1, "exists and is not a folder"},
       {"bench train -o .ply", "bench train --iters 1000000 -o {d}/m.ply", 2, "must end in .safetensors"},
   };
   const std::size_t files_before = count_files(s.dir);
@@ -96,6 +116,8 @@ TEST_CASE("outputs are checked before any work: wrong extensions, parents that a
   }
   CHECK_FALSE(fs::exists(s / "views.png"));
   CHECK_FALSE(fs::exists(s / "motion"));
+  CHECK_FALSE(fs::exists(s / "demo"));
+  CHECK_FALSE(fs::exists(s / "runs"));
 }
 
 TEST_CASE("a missing parent folder of an output is created, once every check has passed") {

@@ -36,17 +36,29 @@ namespace {
 
 const fs::path kSource = fs::path(MNEU_TEST_DATA).parent_path().parent_path();
 
-// The indented code lines of the README section titled `title` ("## title").
-std::vector<std::string> section_code(const std::string& title) {
+// The README section titled `title` ("## title"): its indented code blocks, each a list of lines.
+std::vector<std::vector<std::string>> section_blocks(const std::string& title) {
   std::ifstream in(kSource / "README.md");
   std::string line;
-  bool inside = false;
-  std::vector<std::string> code;
+  bool inside = false, in_block = false;
+  std::vector<std::vector<std::string>> blocks;
   while (std::getline(in, line)) {
     if (line.rfind("## ", 0) == 0) inside = line == "## " + title;
-    else if (inside && line.rfind("    ", 0) == 0 && line.find_first_not_of(' ') != std::string::npos)
-      code.push_back(line.substr(4));
+    const bool code = inside && line.rfind("    ", 0) == 0 && line.find_first_not_of(' ') != std::string::npos;
+    if (code && !in_block) blocks.emplace_back();
+    if (code) blocks.back().push_back(line.substr(4));
+    in_block = code || (in_block && line.empty());  // a blank line inside a block continues it
   }
+  return blocks;
+}
+
+// The section's command lines: those of every block that starts with a command or a variable (a block
+// listing files, such as the demo's outputs, is not one).
+std::vector<std::string> section_code(const std::string& title) {
+  std::vector<std::string> code;
+  for (const auto& b : section_blocks(title))
+    if (b.front().rfind("build/bin/mneu ", 0) == 0 || std::regex_search(b.front(), std::regex("^[A-Z_]+=")))
+      code.insert(code.end(), b.begin(), b.end());
   return code;
 }
 

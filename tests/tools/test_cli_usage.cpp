@@ -80,7 +80,15 @@ TEST_CASE("values are checked with readable messages: whole numbers, bounds, fin
                         Case{"extract m.safetensors -o m.ply --res 1", "--res must be a whole number in [2, 4096], got 1"},
                         Case{"extract m.safetensors -o m.ply --space wrld", "--space must be one of world, neus, got 'wrld' "
                                                                             "(did you mean world?)"},
-                      Case{"render m.safetensors --orbit 2 --orbit-up w -o v", "--orbit-up must be one of z, y, x, -z, -y, -x"}});
+                      Case{"render m.safetensors --orbit 2 --orbit-up w -o v", "--orbit-up must be one of z, y, x, -z, -y, -x"},
+                      Case{"edit m.safetensors --source s.ply --target t.ply -o e.safetensors --mode paint",
+                           "--mode must be one of geometry, color, both"},
+                      Case{"edit m.safetensors --source s.ply --target t.ply -o e.safetensors --octree-depths 7,13",
+                           "--octree-depths must be a whole number in [1, 12], got 13"},
+                      Case{"edit m.safetensors --target t.ply -o e.safetensors", "`mneu edit` needs --source"},
+                      Case{"grad m.safetensors --target t.ply -o g.ply --mode both", "--mode must be one of geometry, color"},
+                      Case{"demo --iters-per-depth 0", "--iters-per-depth must be a whole number >= 1, got 0"},
+                      Case{"batch jobs.jsonl --shrad 0/2", "did you mean --shard?"}});
 }
 
 TEST_CASE("help: fixed choices and bounds listed, required options marked, defaults shown") {
@@ -100,6 +108,12 @@ TEST_CASE("help: fixed choices and bounds listed, required options marked, defau
   CHECK(has(r.out, "{z,y,x,-z,-y,-x}"));
   CHECK(has(r.out, "Cameras:"));    // options grouped
   CHECK(has(r.out, "Rendering:"));
+  const CliResult ed = run_cli("edit --help");
+  for (const char* s : {"Geometry:", "Colour:", "Metrics:", "--mode {geometry,color,both}", "--source TEXT REQUIRED",
+                        "--octree-depths N,...", "in [1, 12]; default 7,8,9", "--iters-per-depth N"}) {
+    CAPTURE(s);
+    CHECK(has(ed.out, s));
+  }
 }
 
 TEST_CASE("mneu --help lists the commands by workflow; every command's help ends with examples") {
@@ -147,9 +161,8 @@ TEST_CASE("mneu help CMD is CMD --help; mneu help bench mlp reaches a benchmark"
 }
 
 TEST_CASE("old option names still work and print a note; colour and color are both accepted") {
-  const fs::path d = fs::temp_directory_path() / ("mneu_cli_usage_" + std::to_string(getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
+  const Scratch s("usage_old_names");
+  const fs::path d = s.dir;
   const std::string common = " --iters 1 --samples 4 --importance 4 --up-steps 2 --scene-views 2 --scene-size 8";
   const CliResult old = run_cli("train builtin -o " + (d / "a.safetensors").string() + common + " --rays 8");
   INFO(old.out);
@@ -167,7 +180,6 @@ TEST_CASE("old option names still work and print a note; colour and color are bo
   CHECK(c2.status == 0);
   CHECK(read_bytes(m + "1.ply") == read_bytes(m + "2.ply"));
   CHECK(has(run_cli("extract --help").out, "also works spelled \"colour\""));
-  fs::remove_all(d);
 }
 
 TEST_CASE("mneu --version names the project version and the commit") {

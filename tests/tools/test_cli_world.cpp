@@ -113,7 +113,7 @@ TEST_CASE("round trip: extract in world space, edit the PLY by a world offset, t
   }
   CAPTURE(variant);
   const auto r = run_cli("edit " + model + " --source " + src + " --target " + tgt + " -o " + edited +
-                         " --mode geometry --depths 5,6 --iters 30 -q" + extra);
+                         " --mode geometry --octree-depths 5,6 --iters-per-depth 30 -q" + extra);
   REQUIRE_MESSAGE(r.status == 0, r.out);
   REQUIRE(run_cli("extract " + edited + " -o " + out + " --res 40 --keep largest -q").status == 0);
   const Mesh o = read_ply(out);

@@ -93,7 +93,7 @@ TEST_CASE("determinism: a short geometry edit is byte-identical for 1 and 2 thre
     if (m.V(i, 2) > zmin + 0.7f * (zmax - zmin)) m.V(i, 2) += 0.1f * (zmax - zmin);
   write_mesh(tgt, m);
   run_both(s, "edit " + kCkpt + " --source " + src + " --target " + tgt +
-                  " -o {out}/edited.safetensors --depths 5 --iters 3 --metrics {out}/metrics.json"
+                  " -o {out}/edited.safetensors --octree-depths 5 --iters-per-depth 3 --metrics {out}/metrics.json"
                   " --metrics-views 1 --metrics-size 16");
   CHECK(compare_folders(s) == 2);
 }

@@ -8,7 +8,7 @@
 //     reference architecture to the scene first, optim/fit_scene.hpp, and --save-model keeps it):
 //     source mesh extracted at --res with colours from --views sphere cameras, written to PLY and read
 //     back, each edited target likewise (as a user's files would be); add / remove / deform run the
-//     geometry edit at --depths, paint the colour edit; reports Chamfer before/after (and the cut),
+//     geometry edit at --octree-depths, paint the colour edit; reports Chamfer before/after (and the cut),
 //     painted colour error before/after, preservation PSNR, and wall time.
 #include <algorithm>
 #include <cstdio>
@@ -34,6 +34,7 @@
 #include <mneu/optim/metrics.hpp>
 #include <mneu/optim/scripted_edits.hpp>
 #include "../cli/common.hpp"
+#include "../cli/options.hpp"
 
 namespace mneu::cli {
 namespace bench_edit_cmd {  // named: the CLI is a unity build
@@ -238,30 +239,36 @@ int bench_edit(const Opts& o, const Globals& g) {
   return 0;
 }
 
+void declare(CLI::App& sub, Opts& o) {
+  opt(sub, "--model", o.model, "a model of the built-in scene (default tests/data/models/scene_small.safetensors), or "
+      "`reference`: fit the reference architecture to the scene first");
+  opt(sub, "--save-model", o.save_model, "with --model reference: save the fitted model here");
+  opt(sub, "--fit-sdf-iters", o.fit_sdf_iters, "with --model reference: SDF fitting iterations").min(0);
+  opt(sub, "--fit-color-iters", o.fit_color_iters, "with --model reference: colour fitting iterations").min(0);
+  opt(sub, "--octree-depths", o.depths, "octree depths, coarse to fine").list().range(1, 12);
+  opt(sub, "--depth-iters", o.depth_iters, "timed iterations per depth (reference network)").min(1);
+  opt(sub, "--iters-per-depth", o.iters, "geometry iterations per depth (scripted edits)").min(1);
+  opt(sub, "--color-iters", o.color_iters, "colour iterations (paint)").min(0);
+  opt(sub, "--lr", o.lr, "geometry edits' Adam learning rate (scripted edits)").above(0);
+  opt(sub, "--timing-lr", o.timing_lr, "Adam learning rate of the per-depth timing (reference network at its "
+      "initialisation, where 1e-3 diverges)").above(0);
+  opt(sub, "--only", o.only, "scripted edits to run (default all)").list()
+      .choices({{"add"}, {"remove"}, {"deform"}, {"paint"}});
+  opt(sub, "--res", o.res, "source mesh grid resolution").range(2, 4096);
+  opt(sub, "--views", o.views, "cameras for colours").min(1);
+  opt(sub, "--metrics-views", o.metrics_views, "preservation views").min(1);
+  opt(sub, "--metrics-size", o.metrics_size, "preservation image size").min(1);
+  flag(sub, "--skip-reference", o.skip_reference, "skip the per-depth timing");
+  flag(sub, "--skip-edits", o.skip_edits, "skip the scripted edits");
+  flag(sub, "--json", o.json, "also print JSON");
+  examples(sub, {"mneu bench edit --skip-reference --octree-depths 6,7 --iters-per-depth 40",
+                 "mneu bench edit --model reference --skip-edits --octree-depths 7,8,9"});
+}
+
 RegisterBench reg("edit", "editing: time per iteration and peak RSS per octree depth (reference network); the four scripted edits end to end",
                   [](CLI::App& sub, Globals& g) -> Runner {
                     auto o = std::make_shared<Opts>();
-                    sub.add_option("--model", o->model, "a model of the built-in scene (default tests/data/models/scene_small.safetensors), "
-                                   "or `reference`: fit the reference architecture to the scene first");
-                    sub.add_option("--save-model", o->save_model, "with --model reference: save the fitted model here");
-                    sub.add_option("--fit-sdf-iters", o->fit_sdf_iters, "with --model reference: SDF fitting iterations")->capture_default_str();
-                    sub.add_option("--fit-color-iters", o->fit_color_iters, "with --model reference: colour fitting iterations")->capture_default_str();
-                    sub.add_option("--depths", o->depths, "octree depths")->delimiter(',')->capture_default_str();
-                    sub.add_option("--depth-iters", o->depth_iters, "timed iterations per depth (reference network)")->capture_default_str();
-                    sub.add_option("--iters", o->iters, "geometry iterations per depth (scripted edits)")->capture_default_str();
-                    sub.add_option("--color-iters", o->color_iters, "colour iterations (paint)")->capture_default_str();
-                    sub.add_option("--lr", o->lr, "geometry edits' Adam learning rate (scripted edits)")->capture_default_str();
-                    sub.add_option("--timing-lr", o->timing_lr, "Adam learning rate of the per-depth timing (reference network at "
-                                   "its initialisation, where 1e-3 diverges)")->capture_default_str();
-                    sub.add_option("--only", o->only, "scripted edits to run: add, remove, deform, paint (default all)")
-                        ->delimiter(',')->check(CLI::IsMember({"add", "remove", "deform", "paint"}));
-                    sub.add_option("--res", o->res, "source mesh grid resolution")->capture_default_str();
-                    sub.add_option("--views", o->views, "cameras for colours")->capture_default_str();
-                    sub.add_option("--metrics-views", o->metrics_views, "preservation views")->capture_default_str();
-                    sub.add_option("--metrics-size", o->metrics_size, "preservation image size")->capture_default_str();
-                    sub.add_flag("--skip-reference", o->skip_reference, "skip the per-depth timing");
-                    sub.add_flag("--skip-edits", o->skip_edits, "skip the scripted edits");
-                    sub.add_flag("--json", o->json, "also print JSON");
+                    declare(sub, *o);
                     return [o, &g] { return bench_edit(*o, g); };
                   });
 

@@ -54,6 +54,21 @@ void bind_octree(CLI::App& sub, OctreeOptions& oo, const std::string& group) {
   opt(sub, "--octree-band", oo.band, "rings of full-depth cells around the cells holding vertices").min(0).group(group);
 }
 
+void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group) {
+  opt(sub, "--octree-depths", eo.depths, "octree depths, coarse to fine").list().range(1, 12).group(group);
+  opt(sub, "--iters-per-depth", eo.iters_per_depth, "Adam steps at each octree depth").min(1).group(group);
+  opt(sub, "--lr", eo.lr, "Adam learning rate (the paper's 1e-3)").above(0).group(group);
+  opt(sub, "--eikonal", eo.eikonal_weight, "Eikonal loss weight (the paper's 1e-4)").min(0).group(group);
+  opt(sub, "--preserve", eo.preserve_weight, "weight holding the SDF network's output (sdf, features) at the unedited "
+      "surface to the source model's, so its colours stay (0: the paper's loss)").min(0).group(group);
+  opt(sub, "--preserve-clearance", eo.preserve_clearance, "--preserve holds only surface farther than this from every "
+      "changed vertex (NeuS units)").min(0).group(group);
+  opt(sub, "--refresh-every", eo.refresh_every, "evaluate every octree node every N steps, between them only nodes near "
+      "the surface and the target (1: every node every step)").min(1).group(group);
+  opt(sub, "--octree-k", eo.octree_k, "a cell holding at least K mesh vertices splits").min(1).group(group);
+  opt(sub, "--octree-band", eo.band, "rings of full-depth cells around the cells holding vertices").min(0).group(group);
+}
+
 void bind_highres(CLI::App& sub, HighresOptions& ho) {
   opt(sub, "--threshold", ho.threshold, "the level set extracted (sdf > threshold is outside)");
   opt(sub, "--coarse-step", ho.coarse_step,

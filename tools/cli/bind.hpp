@@ -15,6 +15,7 @@
 #include <mneu/extract/motion.hpp>
 #include <mneu/field/render.hpp>
 #include <mneu/octree/octree.hpp>
+#include <mneu/optim/geometry_edit.hpp>
 #include <mneu/optim/train.hpp>
 
 namespace mneu::cli {
@@ -36,6 +37,10 @@ void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints = true)
 
 // The octree's refinement (octree/octree.hpp): --octree-k and --octree-band (the depth is the command's).
 void bind_octree(CLI::App& sub, OctreeOptions& oo, const std::string& group = "Octree");
+
+// The geometry edit (optim/geometry_edit.hpp): octree depths, iterations per depth, Adam's rate, the
+// Eikonal and preservation weights, incremental evaluation, the octree's refinement.
+void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group = "Geometry");
 
 // Extraction in bounded memory (extract/highres.hpp): --coarse-step, --threshold.
 void bind_highres(CLI::App& sub, HighresOptions& ho);

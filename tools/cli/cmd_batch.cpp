@@ -34,6 +34,8 @@
 #include <mneu/core/atomic_file.hpp>
 #include <mneu/core/error.hpp>
 #include "common.hpp"
+#include "io_util.hpp"
+#include "options.hpp"
 
 namespace mneu::cli {
 namespace batch_cmd {  // named: the CLI is a unity build
@@ -179,11 +181,12 @@ int run_child(const std::string& exe, const std::vector<std::string>& argv) {
 int run(const Opts& o, const Globals& g) {
   long si = 0, sn = 1;
   parse_shard(o.shard, si, sn);
+  Outputs outs({o.manifest}, false);  // the folder is reused by a re-run (done jobs are skipped)
+  outs.folder(o.out);
   const std::vector<Job> jobs = read_manifest(o.manifest);
   const std::string exe = self_exe();
   std::error_code ec;
-  fs::create_directories(o.out, ec);
-  if (!fs::is_directory(o.out)) throw Error(o.out, "", "cannot create the batch output directory");
+  outs.create_folders();
   json summary{{"manifest", o.manifest}, {"shard", o.shard}, {"jobs", json::array()}};
   long n_done = 0, n_failed = 0, n_skipped = 0;
   std::printf("batch %s: %zu jobs, shard %ld/%ld\n", o.manifest.c_str(), jobs.size(), si, sn);
@@ -268,10 +271,12 @@ int run(const Opts& o, const Globals& g) {
 Register reg("batch", "run the jobs of a JSON-lines manifest, one child process and output directory per job",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("manifest", o->manifest, "one job per line: {\"id\", \"argv\": [...]} or {\"id\", \"cmd\", \"args\": {...}}")
-                   ->required();
-               sub.add_option("-o,--output", o->out, "directory of the job directories (DIR/<id>/) and the summary");
-               sub.add_option("--shard", o->shard, "run the jobs j with j % n == i (j: 0-based line index of the job)");
+               opt(sub, "manifest", o->manifest, "one job per line: {\"id\", \"argv\": [...]} or {\"id\", \"cmd\", "
+                   "\"args\": {...}}").required();
+               opt(sub, "-o,--output", o->out, "folder of the job folders (DIR/<id>/) and the summary");
+               opt(sub, "--shard", o->shard, "i/n: run the jobs j with j % n == i (j: 0-based line index of the job)");
+               examples(sub, {"mneu batch jobs.jsonl -o runs/",
+                              "mneu batch jobs.jsonl -o runs/ --shard $SLURM_ARRAY_TASK_ID/8"});
                return [o, &g] { return run(*o, g); };
              });
 

@@ -40,6 +40,7 @@
 #include <mneu/optim/train.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
+#include "options.hpp"
 #include "progress.hpp"
 #include "render_util.hpp"
 #include "sheet.hpp"
@@ -55,7 +56,8 @@ namespace demo_cmd {  // named: the CLI is a unity build
 namespace fs = std::filesystem;
 
 struct Opts {
-  std::string out = "mneu-demo", model;
+  std::string out = "mneu-demo";
+  ModelArg model;  // --model: instead of the shipped one
   bool train = false, force = false;
   long train_iters = 8000;   // with train_lr: the recipe of the shipped model (tests/data/models/README.md)
   double train_lr = 4e-3;
@@ -103,18 +105,56 @@ void write_mesh_neus(const std::string& path, Mesh m, const Eigen::Matrix4d& S) 
   write_mesh(path, m);
 }
 
+// The model the demo starts from: --model, else the shipped one (unless --train); null: none, train one.
+std::unique_ptr<NeusModel> given_model(const Opts& o, const Globals& g, std::string& from) {
+  const std::string shipped = demo_model_path();  // installed: share/mneu beside the binary's prefix
+  from = !o.model.path.empty() ? o.model.path : o.train ? "" : shipped;
+  if (!o.model.path.empty()) return std::make_unique<NeusModel>(o.model.load(g));
+  if (!from.empty()) return std::make_unique<NeusModel>(load_model(from));
+  if (!o.train && !g.quiet)
+    std::printf("shipped model %s not found: training one (8000 iterations, about 15 minutes on 2 cores; --model M to "
+                "use another)\n", MNEU_DEMO_MODEL_FILE);
+  return nullptr;
+}
+
+// A small-preset model trained on the built-in scene as `mneu train builtin` trains it, saved to `file`.
+std::unique_ptr<NeusModel> trained_model(const Opts& o, const Globals& g, const std::string& file) {
+  TrainSettings ts;  // `mneu train builtin`'s defaults
+  ts.iters = o.train_iters;
+  ts.lr = o.train_lr;
+  const Dataset ds = builtin_dataset(ts, g.seed);
+  ModelConfig cfg = ModelConfig::small();
+  cfg.scale_mat = ds.scale_mat;
+  auto model = std::make_unique<NeusModel>(cfg, g.seed);
+  const optim::TrainOptions to = train_options(ts, g.seed);
+  Progress pr("train", to.iters, g.quiet);
+  optim::train(*model, ds, to, [&](const optim::TrainProgress& p) {
+    char d[96];
+    std::snprintf(d, sizeof d, "loss %.4f psnr %.2f", p.loss, p.psnr);
+    pr.update(p.iter, d);
+  });
+  pr.done();
+  save_model(*model, file);
+  return model;
+}
+
 int run(const Opts& o, const Globals& g) {
   const double t_start = now_seconds();
   std::setvbuf(stdout, nullptr, _IOLBF, 0);  // each step's line shows as it finishes, also in a log file
+  // The model is read and the folder checked before anything is written.
+  std::string model_from;
+  std::unique_ptr<NeusModel> model = given_model(o, g, model_from);
+  Outputs outs({o.model.path, o.model.scale_mat}, o.force);
+  outs.folder(o.out);
   std::error_code ec;
-  if (fs::exists(o.out, ec) && !fs::is_directory(o.out, ec)) throw Error(o.out, "", "exists and is not a directory");
   if (fs::exists(fs::path(o.out) / "summary.png", ec) && !o.force)
-    throw Error(o.out, "", "already holds a demo (summary.png); pass --force to overwrite it or -o another directory");
+    throw Error(o.out, "", "already holds a demo (summary.png); pass --force to overwrite it or -o another folder");
+  outs.create_folders();
   fs::create_directories(fs::path(o.out) / "scene", ec);
-  if (ec) throw Error(o.out, "", "cannot create the output directory: " + ec.message());
+  if (ec) throw Error(o.out, "", "cannot create the output folder: " + ec.message());
   const std::string dir = o.out;
   auto path = [&](const std::string& f) { return (fs::path(dir) / f).string(); };
-  // The output directory is the run's record too: config.json (resolved options) and log.txt.
+  // The output folder is the run's record too: config.json (resolved options) and log.txt.
   if (g.run_dir.empty() && g.record_run) g.record_run(dir);
   nlohmann::json metrics;
 
@@ -127,34 +167,8 @@ int run(const Opts& o, const Globals& g) {
   }
 
   // 2. The model.
-  std::unique_ptr<NeusModel> model;
-  std::string model_from;
-  if (!o.model.empty()) {
-    model = std::make_unique<NeusModel>(load_model_arg(o.model, std::nullopt));
-    model_from = o.model;
-  } else if (!o.train && std::string(MNEU_DEMO_MODEL).size() && fs::exists(MNEU_DEMO_MODEL, ec)) {
-    model = std::make_unique<NeusModel>(load_model(MNEU_DEMO_MODEL));
-    model_from = MNEU_DEMO_MODEL;
-  } else {
-    if (!o.train && !g.quiet)
-      std::printf("shipped model %s not found: training one (8000 iterations, about 15 minutes on 2 cores; --model M to use another)\n",
-                  MNEU_DEMO_MODEL);
-    TrainSettings ts;  // `mneu train builtin`'s defaults
-    ts.iters = o.train_iters;
-    ts.lr = o.train_lr;
-    const Dataset ds = builtin_dataset(ts, g.seed);
-    ModelConfig cfg = ModelConfig::small();
-    cfg.scale_mat = ds.scale_mat;
-    model = std::make_unique<NeusModel>(cfg, g.seed);
-    const optim::TrainOptions to = train_options(ts, g.seed);
-    Progress pr("train", to.iters, g.quiet);
-    optim::train(*model, ds, to, [&](const optim::TrainProgress& p) {
-      char d[96];
-      std::snprintf(d, sizeof d, "loss %.4f psnr %.2f", p.loss, p.psnr);
-      pr.update(p.iter, d);
-    });
-    pr.done();
-    save_model(*model, path("model.safetensors"));
+  if (!model) {
+    model = trained_model(o, g, path("model.safetensors"));
     model_from = path("model.safetensors");
   }
   const Eigen::Matrix4d S = model->config().scale_mat;
@@ -275,22 +289,32 @@ int run(const Opts& o, const Globals& g) {
   return 0;
 }
 
+void declare(CLI::App& sub, Opts& o) {
+  opt(sub, "-o,--output", o.out, "output folder");
+  flag(sub, "--force", o.force, "overwrite a previous demo in the output folder");
+  const std::string m = "Model";
+  bind_model(sub, o.model, "--model", false);
+  flag(sub, "--train", o.train, "train the model here instead of loading the shipped one").group(m);
+  opt(sub, "--train-iters", o.train_iters, "iterations for --train").min(1).group(m);
+  opt(sub, "--train-lr", o.train_lr, "learning rate for --train").above(0).group(m);
+  const std::string e = "Edits";
+  opt(sub, "--res", o.res, "marching-tetrahedra grid resolution of the source mesh").range(2, 4096).group(e);
+  opt(sub, "--views", o.views, "cameras for vertex colours and colour editing").min(1).group(e);
+  opt(sub, "--octree-depths", o.depths, "octree depths of the geometry edits, coarse to fine").list().range(1, 12).group(e);
+  opt(sub, "--iters-per-depth", o.iters, "geometry-edit Adam steps at each octree depth").min(1).group(e);
+  opt(sub, "--color-iters", o.color_iters, "colour-edit iterations").min(0).group(e);
+  opt(sub, "--color-lr", o.color_lr, "colour-edit Adam learning rate (mneu edit: 1e-3, the paper's)").above(0).group(e);
+  opt(sub, "--size", o.size, "render and tile size (pixels)").min(8).group(e);
+  examples(sub, {"mneu demo -o mneu-demo",
+                 "mneu demo -o quick --octree-depths 5,6 --iters-per-depth 40 --color-iters 200",
+                 "mneu demo -o paper --octree-depths 7,8,9 --iters-per-depth 100",
+                 "mneu demo --train -o trained"});
+}
+
 Register reg("demo", "the whole method on the built-in scene: model, coloured mesh, four edits, renders, summary",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("-o,--output", o->out, "output directory")->capture_default_str();
-               sub.add_option("--model", o->model, "use this model instead of the shipped one (.safetensors or .pth)");
-               sub.add_flag("--train", o->train, "train the model here instead of loading the shipped one");
-               sub.add_option("--train-iters", o->train_iters, "iterations for --train")->capture_default_str();
-               sub.add_option("--train-lr", o->train_lr, "learning rate for --train")->capture_default_str();
-               sub.add_option("--res", o->res, "marching-tetrahedra grid resolution")->capture_default_str();
-               sub.add_option("--size", o->size, "render and tile size (pixels)")->capture_default_str();
-               sub.add_option("--views", o->views, "cameras for vertex colours and colour editing")->capture_default_str();
-               sub.add_option("--depths", o->depths, "octree depths of the geometry edits")->capture_default_str();
-               sub.add_option("--iters", o->iters, "geometry-edit iterations per depth")->capture_default_str();
-               sub.add_option("--color-iters", o->color_iters, "colour-edit iterations")->capture_default_str();
-               sub.add_option("--color-lr", o->color_lr, "colour-edit Adam learning rate (mneu edit: 1e-3, the paper's)")->capture_default_str();
-               sub.add_flag("--force", o->force, "overwrite a previous demo in the output directory");
+               declare(sub, *o);
                return [o, &g]() { return run(*o, g); };
              });
 

@@ -19,26 +19,21 @@
 #include <mneu/optim/geometry_edit.hpp>
 #include <mneu/optim/metrics.hpp>
 #include "common.hpp"
+#include "bind.hpp"
 #include "io_util.hpp"
+#include "options.hpp"
 #include "progress.hpp"
 
 namespace mneu::cli {
 namespace edit_cmd {  // named: the CLI is a unity build
 
 struct Opts {
-  std::string model, target, source, out, mode = "geometry", metrics;
-  std::vector<int> depths{7, 8, 9};
-  int iters = 100, k = 8, band = 1, views = 32;
-  int color_iters = optim::ColourEditOptions{}.iters, color_batch = optim::ColourEditOptions{}.batch;
-  double color_lr = optim::ColourEditOptions{}.lr;
-  int metrics_views = 6, metrics_size = 64;
-  float metrics_margin = 0.1f;
-  std::string dataset;
-  double lr = 1e-3;
-  float eikonal = 1e-4f;
-  float preserve = optim::GeometryEditOptions{}.preserve_weight;
-  float preserve_clearance = optim::GeometryEditOptions{}.preserve_clearance;
-  int refresh_every = optim::GeometryEditOptions{}.refresh_every;
+  ModelArg model;
+  std::string target, source, out, mode = "geometry", metrics, dataset;
+  int views = 32;
+  optim::GeometryEditOptions geo;      // the library's defaults (the paper's: depths 7, 8, 9; 100 iterations)
+  optim::ColourEditOptions colour;
+  optim::PreservationOptions preservation;
   std::string up = "file", space = "file";
   bool force = false;
 };
@@ -62,13 +57,14 @@ void check_inside(const Mesh& m, const std::string& name) {
 }
 
 int run(const Opts& o, const Globals& g) {
-  if (o.mode != "geometry" && o.mode != "color" && o.mode != "both")
-    throw UsageError("--mode must be geometry, color or both");
-  if (o.source.empty()) throw UsageError("--source source.ply is required (the mesh mneu extracted, before the edit)");
-  if (o.depths.empty()) throw UsageError("--depths needs at least one octree depth");
-  check_output(o.out, {o.model, o.target, o.source}, o.force);
-  if (!o.metrics.empty()) check_output(o.metrics, {o.model, o.target, o.source, o.out}, o.force);
-  NeusModel model = load_model(o.model);
+  Outputs outs({o.model.path, o.model.scale_mat, o.target, o.source, o.dataset}, o.force);
+  outs.file(o.out, OutKind::Model);
+  if (!o.metrics.empty()) outs.file(o.metrics, OutKind::Json, "--metrics");
+  const bool geometry = o.mode != "color", colour = o.mode != "geometry";
+  // Every input read before any work: the dataset (its cameras and scale_mat), the model, both meshes.
+  std::optional<Dataset> ds;
+  if (!o.dataset.empty()) ds = read_dataset(o.dataset);
+  NeusModel model = o.model.load(g, ds ? std::optional<Eigen::Matrix4d>(ds->scale_mat) : std::nullopt, o.dataset);
   const UpAxis up = parse_up_axis(o.up);
   const MeshSpaceSel space = parse_space_sel(o.space);
   Mesh source = read_mesh(o.source), target = read_mesh(o.target);
@@ -82,7 +78,6 @@ int run(const Opts& o, const Globals& g) {
   validate_mesh(source, o.source);
   validate_mesh(target, o.target);
   check_inside(target, o.target);
-  const bool geometry = o.mode != "color", colour = o.mode != "geometry";
   if (colour && !target.has_colors())
     throw Error(o.target, "", "has no vertex colours: a colour edit (--mode " + o.mode + ") needs a painted mesh");
   const EditDiff diff = classify_edit(source, target);
@@ -91,22 +86,14 @@ int run(const Opts& o, const Globals& g) {
   if (geometry && diff.moved + diff.added + diff.removed == 0)
     std::fprintf(stderr, "mneu: warning: no geometry change detected; the geometry stage will only refit the surface\n");
   if (colour && diff.n_painted == 0) std::fprintf(stderr, "mneu: warning: no painted vertices detected\n");
+  outs.create_folders();
   std::optional<NeusModel> before;
   if (!o.metrics.empty()) before = model.clone();
   nlohmann::json metrics{{"mode", o.mode}, {"edit", diff.summary()}};
   if (geometry) {
-    optim::GeometryEditOptions eo;
-    eo.depths = o.depths;
-    eo.iters_per_depth = o.iters;
-    eo.lr = o.lr;
-    eo.eikonal_weight = o.eikonal;
-    eo.preserve_weight = o.preserve;
-    eo.preserve_clearance = o.preserve_clearance;
-    eo.octree_k = o.k;
-    eo.band = o.band;
-    eo.refresh_every = o.refresh_every;
+    optim::GeometryEditOptions eo = o.geo;
     eo.seed = g.seed;
-    Progress pr("geometry", long(o.depths.size()) * o.iters, g.quiet);
+    Progress pr("geometry", long(eo.depths.size()) * eo.iters_per_depth, g.quiet);
     const auto rep = optim::geometry_edit(model, source, target, eo, [&](const optim::GeometryEditProgress& p) {
       char d[160];
       std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld (%lld evaluated)", p.depth,
@@ -125,17 +112,13 @@ int run(const Opts& o, const Globals& g) {
     metrics["octree_nodes_per_depth"] = rep.nodes_per_depth;
     metrics["node_evaluations_fraction"] = double(rep.nodes_evaluated) / double(std::max<std::int64_t>(rep.nodes_stepped, 1));
     metrics["missed_sign_changes"] = rep.missed_sign_changes;
-    metrics["depths"] = o.depths;
+    metrics["depths"] = eo.depths;
   }
   if (colour) {
-    const std::vector<Camera> cams = o.dataset.empty() ? sphere_cameras(o.views, 2.5, 256, 256, 0.9)
-                                                       : read_dataset(o.dataset).cameras;
-    optim::ColourEditOptions co;
-    co.iters = o.color_iters;
-    co.batch = o.color_batch;
-    co.lr = o.color_lr;
+    const std::vector<Camera> cams = ds ? ds->cameras : sphere_cameras(o.views, 2.5, 256, 256, 0.9);
+    optim::ColourEditOptions co = o.colour;
     co.seed = g.seed;
-    Progress pr("colour", o.color_iters, g.quiet);
+    Progress pr("colour", co.iters, g.quiet);
     const auto rep = optim::colour_edit(model, target, diff.painted, cams, co, [&](const optim::ColourEditProgress& p) {
       char d[64];
       std::snprintf(d, sizeof d, "loss %.3e", p.loss);
@@ -155,10 +138,8 @@ int run(const Opts& o, const Globals& g) {
     metrics["colour_pairs"] = rep.pairs;
   }
   if (before) {
-    optim::PreservationOptions po;
-    po.views = o.metrics_views;
-    po.width = po.height = o.metrics_size;
-    po.margin = o.metrics_margin;
+    optim::PreservationOptions po = o.preservation;
+    po.height = po.width;
     const Tensorf region = optim::edit_region_points(source, target, diff);
     const auto pr = optim::preservation_psnr(*before, model, region, po);
     std::printf("preservation: PSNR %.2f dB between the source and edited models on %lld of %lld pixels whose rays stay "
@@ -184,40 +165,46 @@ int run(const Opts& o, const Globals& g) {
   return 0;
 }
 
+void declare(CLI::App& sub, Opts& o) {
+  bind_model(sub, o.model);
+  opt(sub, "--source", o.source, "the mesh before the edit (what mneu extract wrote)").required();
+  opt(sub, "--target", o.target, "the edited mesh (.ply or .obj)").required();
+  opt(sub, "-o,--output", o.out, "edited model to write (.safetensors)").required();
+  opt(sub, "--mode", o.mode, "what the edit changes: geometry, color (vertex colours), or both (geometry, then colour)")
+      .choices({{"geometry"}, {"color", {"colour"}}, {"both"}});
+  flag(sub, "--force", o.force, "overwrite existing outputs");
+  bind_geometry_edit(sub, o.geo);
+  const std::string c = "Colour";
+  opt(sub, "--color-iters", o.colour.iters, "colour: iterations").min(0).group(c);
+  opt(sub, "--color-batch", o.colour.batch, "colour: (vertex, camera) pairs per step").min(1).group(c);
+  opt(sub, "--color-lr", o.colour.lr, "colour: Adam learning rate").above(0).group(c);
+  opt(sub, "--views", o.views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)").min(1).group(c);
+  opt(sub, "--dataset", o.dataset, "colour: this dataset's cameras instead (NeRF-synthetic train split, or NeuS/IDR); "
+      "a .pth also takes its scale_mat from a NeuS/IDR folder").group(c);
+  const std::string f = "The target's frame (a mesh saved without mneu's comments)";
+  opt(sub, "--up", o.up, "the target's axes: file (its mneu comment, else the source's), z, or y (y-up tools, e.g. "
+      "Blender's OBJ export)").choices({{"file"}, {"z"}, {"y"}}).group(f);
+  opt(sub, "--space", o.space, "the target's coordinates: file (its mneu comment, else the source's), world (the "
+      "model's scale_mat) or neus").choices({{"file"}, {"world"}, {"neus"}}).group(f);
+  const std::string m = "Metrics";
+  opt(sub, "--metrics", o.metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)").group(m);
+  opt(sub, "--metrics-views", o.preservation.views, "preservation: views on a sphere of radius 2.5").min(1).group(m);
+  opt(sub, "--metrics-size", o.preservation.width, "preservation: image width = height").min(1).group(m);
+  opt(sub, "--metrics-margin", o.preservation.margin, "preservation: rays closer than this to the edit are left out "
+      "(NeuS units)").min(0).group(m);
+}
+
 Register reg("edit", "propagate an edit of the mesh into the model (geometry: Chamfer + Eikonal on octree grids; colour: painted vertex colours)",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("model", o->model, "model file (.safetensors or NeuS .pth)")->required();
-               sub.add_option("--target", o->target, "the edited mesh (.ply or .obj)")->required();
-               sub.add_option("--source", o->source, "the mesh before the edit (what mneu extract wrote)");
-               sub.add_option("-o,--output", o->out, "edited model to write (.safetensors)")->required();
-               sub.add_option("--mode", o->mode, "geometry | color | both (geometry, then colour)")->capture_default_str();
-               sub.add_option("--color-iters", o->color_iters, "colour: iterations")->capture_default_str()->check(CLI::NonNegativeNumber);
-               sub.add_option("--color-batch", o->color_batch, "colour: (vertex, camera) pairs per step")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--color-lr", o->color_lr, "colour: Adam learning rate")->capture_default_str();
-               sub.add_option("--views", o->views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)")->capture_default_str();
-               sub.add_option("--dataset", o->dataset, "colour: use this dataset's cameras instead");
-               sub.add_option("--depths", o->depths, "octree depths, coarse to fine")->capture_default_str()->delimiter(',');
-               sub.add_option("--iters", o->iters, "iterations per depth")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
-               sub.add_option("--eikonal", o->eikonal, "Eikonal weight")->capture_default_str();
-               sub.add_option("--up", o->up, "the target's axes: file (its mneu comment, else the source's), z, or y "
-                              "(y-up tools, e.g. Blender's OBJ export)")->capture_default_str()->check(CLI::IsMember({"file", "z", "y"}));
-               sub.add_option("--space", o->space, "the target's coordinates: file (its mneu comment, else the source's), "
-                              "world (the model's scale_mat) or neus")->capture_default_str()->check(CLI::IsMember({"file", "world", "neus"}));
-               sub.add_option("--preserve-clearance", o->preserve_clearance, "--preserve holds only surface farther than this "
-                              "from every changed vertex (NeuS units)")->capture_default_str();
-               sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "
-                              "unedited surface to the source model's, so its colours stay (0: the paper's loss)")->capture_default_str();
-               sub.add_option("--refresh-every", o->refresh_every, "evaluate every octree node every N steps, between them "
-                              "only nodes near the surface and the target (1: every node every step)")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--octree-k", o->k, "a cell with at least K vertices splits")->capture_default_str();
-               sub.add_option("--octree-band", o->band, "rings of full-depth cells around vertex cells")->capture_default_str();
-               sub.add_option("--metrics", o->metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)");
-               sub.add_option("--metrics-views", o->metrics_views, "preservation: views on a sphere of radius 2.5")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--metrics-size", o->metrics_size, "preservation: image width = height")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--metrics-margin", o->metrics_margin, "preservation: rays closer than this to the edit are left out (NeuS units)")->capture_default_str();
-               sub.add_flag("--force", o->force, "overwrite existing outputs");
+               declare(sub, *o);
+               examples(sub, {"mneu edit model.safetensors --source source.ply --target edited.ply -o edited.safetensors",
+                              "mneu edit model.safetensors --source source.ply --target painted.ply --mode color "
+                              "--color-iters 300 -o painted.safetensors",
+                              "mneu edit ckpt_300000.pth --scale-mat data/case --source source.ply --target edited.ply "
+                              "--mode both --dataset data/case --metrics m.json -o edited.safetensors",
+                              "mneu edit model.safetensors --source source.ply --target edited.ply --octree-depths 6,7 "
+                              "--iters-per-depth 30 -o quick.safetensors"});
                return [o, &g] { return run(*o, g); };
              });
 

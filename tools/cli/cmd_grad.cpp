@@ -48,6 +48,7 @@
 #include <mneu/octree/octree_tets.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
+#include "options.hpp"
 
 namespace mneu::cli {
 namespace grad_cmd {  // named: the CLI is a unity build
@@ -56,7 +57,8 @@ using Eigen::Index;
 using nlohmann::json;
 
 struct Opts {
-  std::string model, target, source, out, mode = "geometry", trace, space = "world", up = "file";
+  ModelArg model;
+  std::string target, source, out, mode = "geometry", trace, space = "world", up = "file";
   int octree_depth = 7, octree_k = 8, octree_band = 1;
   long samples = 100000;
   int eikonal_points = 4096;
@@ -138,11 +140,10 @@ void print_table(const json& rows) {
 }
 
 int run(const Opts& o, const Globals& g) {
-  if (o.mode != "geometry" && o.mode != "color") throw UsageError("--mode must be geometry or color");
-  if (o.space != "world" && o.space != "neus") throw UsageError("--space must be world or neus");
-  check_output(o.out, {o.model, o.target, o.source}, o.force);
-  if (!o.trace.empty()) check_output(o.trace, {o.model, o.target, o.source, o.out}, o.force);
-  NeusModel model = load_model(o.model);
+  Outputs outs({o.model.path, o.model.scale_mat, o.target, o.source}, o.force);
+  outs.file(o.out, OutKind::Mesh);
+  if (!o.trace.empty()) outs.file(o.trace, OutKind::Text, "--trace");
+  NeusModel model = o.model.load(g);
   const Eigen::Matrix4d S = model.config().scale_mat;
   const UpAxis up_arg = parse_up_axis(o.up);
   Mesh target = read_mesh(o.target);
@@ -157,6 +158,7 @@ int run(const Opts& o, const Globals& g) {
   const UpAxis up_out = up_arg != UpAxis::FromFile ? up_arg : mesh_up(target, o.target);
   to_neus_space(target, S, o.target, up_arg);
   validate_mesh(target, o.target);
+  outs.create_folders();
   // Rotates positions and per-vertex vectors into the written axes and records them.
   auto to_up = [&](Mesh& m, Tensorf& G) {
     if (up_out == UpAxis::Y) {
@@ -167,7 +169,7 @@ int run(const Opts& o, const Globals& g) {
     tag_up(m, up_out);
   };
   ad::Trace trace;
-  json report{{"mode", o.mode}, {"model", o.model}, {"target", o.target}};
+  json report{{"mode", o.mode}, {"model", o.model.path}, {"target", o.target}};
   Mesh out;
   const char* gnames[3] = {"gx", "gy", "gz"};
   const char* cnames[3] = {"gr", "gg", "gb"};
@@ -188,7 +190,7 @@ int run(const Opts& o, const Globals& g) {
     const TetMesh tm = octree_tets(tree, &st);
     const std::vector<float> values = evaluate_nodes(model, tm.nodes);
     const MarchingTetsResult r = marching_tets(tm, values.data(), 0.f);
-    if (r.V.rows() == 0) throw Error(o.model, "", "the field has no surface inside the octree of depth " + std::to_string(o.octree_depth));
+    if (r.V.rows() == 0) throw Error(o.model.path, "", "the field has no surface inside the octree of depth " + std::to_string(o.octree_depth));
     const Tensorf samples = o.samples > 0 ? sample_surface(target, o.samples, g.seed + 1) : target.V;
     const KdTree<float> kd(samples, "target samples");
     optim::TrainOnly only(model, NeusModel::kSdf);
@@ -335,30 +337,42 @@ int run(const Opts& o, const Globals& g) {
   return 0;
 }
 
+void declare(CLI::App& sub, Opts& o) {
+  bind_model(sub, o.model);
+  opt(sub, "--source", o.source, "the mesh before the edit (refines the octree as in mneu edit)");
+  opt(sub, "--target", o.target, "the edited mesh (.ply or .obj)").required();
+  opt(sub, "-o,--output", o.out, "PLY to write: the mesh with gradient scalars and ramp colours").required();
+  opt(sub, "--mode", o.mode, "geometry (Chamfer + Eikonal) or color (vertex colour L2)")
+      .choices({{"geometry"}, {"color", {"colour"}}});
+  flag(sub, "--force", o.force, "overwrite existing outputs");
+  flag(sub, "--json", o.json, "print the report (losses, parameter table) as JSON");
+  opt(sub, "--trace", o.trace, "write the tape trace of the step's backward passes here");
+  const std::string ge = "Geometry";
+  opt(sub, "--octree-depth", o.octree_depth, "octree depth of the extraction").range(1, 11).group(ge);
+  opt(sub, "--octree-k", o.octree_k, "a cell holding at least K mesh vertices splits").min(1).group(ge);
+  opt(sub, "--octree-band", o.octree_band, "rings of full-depth cells around the cells holding vertices").min(0).group(ge);
+  opt(sub, "--target-samples", o.samples, "area-uniform target samples (0: the target's vertices)").min(0).group(ge);
+  opt(sub, "--eikonal", o.eikonal, "Eikonal loss weight").min(0).group(ge);
+  opt(sub, "--eikonal-points", o.eikonal_points, "Eikonal points").min(1).group(ge);
+  const std::string c = "Colour";
+  opt(sub, "--views", o.views, "cameras on a sphere of radius 2.5").min(1).group(c);
+  opt(sub, "--pairs", o.pairs, "at most this many visible (vertex, camera) pairs, rendered with the tape").min(1).group(c);
+  opt(sub, "--color-weight", o.color_weight, "loss weight").min(0).group(c);
+  const std::string w = "Written mesh";
+  opt(sub, "--up", o.up, "axes of the target (read) and of the written mesh: file (the target's mneu comment, else "
+      "the source's), z, or y").choices({{"file"}, {"z"}, {"y"}}).group(w);
+  opt(sub, "--space", o.space, "coordinates of the written mesh and gradient: world (scale_mat) or neus")
+      .choices({{"world"}, {"neus"}}).group(w);
+  opt(sub, "--ramp-scale", o.ramp_scale, "grad_mag mapped to the top of the ramp (0: 99th percentile)").min(0).group(w);
+  examples(sub, {"mneu grad model.safetensors --source source.ply --target edited.ply --octree-depth 6 -o grad.ply",
+                 "mneu grad model.safetensors --source source.ply --target painted.ply --mode color -o cgrad.ply --json",
+                 "mneu grad model.safetensors --target edited.ply -o grad.ply --trace trace.txt"});
+}
+
 Register reg("grad", "one editing step's gradient: per-vertex dL/dvertex (or dL/dcolour) on the mesh, norms per parameter, tape trace",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("model", o->model, "model file (.safetensors or NeuS .pth)")->required();
-               sub.add_option("--target", o->target, "the edited mesh (.ply or .obj)")->required();
-               sub.add_option("--source", o->source, "the mesh before the edit (refines the octree as in mneu edit)");
-               sub.add_option("-o,--output", o->out, "PLY to write: the mesh with gradient scalars and ramp colours")->required();
-               sub.add_option("--mode", o->mode, "geometry (Chamfer + Eikonal) | color (vertex colour L2)");
-               sub.add_option("--octree-depth", o->octree_depth, "geometry: octree depth of the extraction")->check(CLI::Range(1, 11));
-               sub.add_option("--octree-k", o->octree_k, "geometry: a cell with at least K vertices splits")->check(CLI::PositiveNumber);
-               sub.add_option("--octree-band", o->octree_band, "geometry: rings of full-depth cells around vertex cells")->check(CLI::NonNegativeNumber);
-               sub.add_option("--samples", o->samples, "geometry: area-uniform target samples (0: the target's vertices)")->check(CLI::NonNegativeNumber);
-               sub.add_option("--eikonal", o->eikonal, "geometry: Eikonal weight");
-               sub.add_option("--eikonal-points", o->eikonal_points, "geometry: Eikonal points")->check(CLI::PositiveNumber);
-               sub.add_option("--views", o->views, "color: cameras on a sphere of radius 2.5")->check(CLI::PositiveNumber);
-               sub.add_option("--pairs", o->pairs, "color: at most this many visible (vertex, camera) pairs, rendered with the tape")->check(CLI::PositiveNumber);
-               sub.add_option("--color-weight", o->color_weight, "color: loss weight");
-               sub.add_option("--up", o->up, "axes of the target (read) and of the written mesh: file (the target's mneu "
-                              "comment, else the source's), z, or y")->capture_default_str()->check(CLI::IsMember({"file", "z", "y"}));
-               sub.add_option("--space", o->space, "coordinates of the written mesh and gradient: world (scale_mat) or neus");
-               sub.add_option("--ramp-scale", o->ramp_scale, "grad_mag mapped to the top of the ramp (0: 99th percentile)");
-               sub.add_option("--trace", o->trace, "write the tape trace of the step's backward passes here");
-               sub.add_flag("--json", o->json, "print the report (losses, parameter table) as JSON");
-               sub.add_flag("--force", o->force, "overwrite existing outputs");
+               declare(sub, *o);
                return [o, &g] { return run(*o, g); };
              });
 

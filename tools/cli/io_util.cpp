@@ -144,7 +144,7 @@ void Outputs::folder(const std::string& path, const std::string& option) {
   common(path, option);
   std::error_code ec;
   if (fs::exists(path, ec) && !fs::is_directory(path, ec))
-    throw Error(path, "", "exists and is not a folder (" + option + " names the folder the images go to)");
+    throw Error(path, "", "exists and is not a folder (" + option + " names the folder the command writes into)");
   const std::string means = extension_means(lower_ext(path));
   if (!fs::exists(path, ec) && !means.empty())
     throw UsageError(option + " " + path + ": this command writes a folder of images there, but the name ends like " +

@@ -230,6 +230,7 @@ const std::vector<Rename>& renames() {
       {"demo", "--depths", "--octree-depths"},
       {"demo", "--iters", "--iters-per-depth"},
       {"bench edit", "--depths", "--octree-depths"},
+      {"bench edit", "--iters", "--iters-per-depth"},
       {"bench render", "--views", "--orbit"},
       {"grad", "--samples", "--target-samples"},
   };
