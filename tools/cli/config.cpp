@@ -15,18 +15,13 @@
 #include <thread>
 
 #include <mneu/core/error.hpp>
+#include "options.hpp"
 
 namespace mneu::cli {
 
 namespace {
 
 namespace fs = std::filesystem;
-
-bool is_meta(const CLI::Option* o) {
-  for (const auto& l : o->get_lnames())
-    if (l == "help" || l == "help-all" || l == "config" || l == "version") return true;
-  return false;
-}
 
 // The name an option has in config files and in config.json: its first long name, else its positional name.
 std::string key_of(const CLI::Option* o) {
@@ -38,7 +33,7 @@ std::string key_of(const CLI::Option* o) {
 
 CLI::Option* find_key(CLI::App& app, const std::string& key) {
   for (CLI::Option* o : app.get_options()) {
-    if (is_meta(o)) continue;
+    if (is_meta_option(o)) continue;
     for (const auto& l : o->get_lnames())
       if (l == key) return o;
     if (o->get_positional() && o->get_name() == key) return o;
@@ -59,12 +54,6 @@ std::vector<std::string> command_path(CLI::App& root) {
     path.push_back(a->get_name());
   }
   return path;
-}
-
-std::string join(const std::vector<std::string>& v, const std::string& sep) {
-  std::string s;
-  for (std::size_t i = 0; i < v.size(); ++i) s += (i ? sep : "") + v[i];
-  return s;
 }
 
 std::string scalar_input(const nlohmann::json& v, const std::string& file, const std::string& where) {
@@ -150,10 +139,10 @@ std::vector<CLI::ConfigItem> config_items(const nlohmann::json& j_in, CLI::App& 
     if (!o) {
       std::vector<std::string> names;
       for (CLI::Option* op : cmd->get_options())
-        if (!is_meta(op)) names.push_back(key_of(op));
+        if (!is_meta_option(op)) names.push_back(key_of(op));
       if (cmd != &root)
         for (CLI::Option* op : root.get_options())
-          if (!is_meta(op)) names.push_back(key_of(op));
+          if (!is_meta_option(op)) names.push_back(key_of(op));
       throw Error(file, where, "is not an option of `" + cmd_name + "` (expected one of: " + join(names, ", ") + ")");
     }
     item.name = key_of(o);
@@ -202,7 +191,7 @@ nlohmann::json resolved_config(CLI::App& root, const std::vector<std::string>& a
   nlohmann::json opts = nlohmann::json::object();
   auto add = [&](CLI::App& app) {
     for (CLI::Option* o : app.get_options()) {
-      if (is_meta(o)) continue;
+      if (is_meta_option(o)) continue;
       const std::string key = key_of(o);
       const bool flag = o->get_expected_min() == 0;  // as CLI11 tells flags in config files
       if (flag) {

@@ -367,4 +367,16 @@ std::string HelpFormatter::make_footer(const CLI::App* app) const {
   return f.empty() ? std::string() : f + "\n";
 }
 
+bool is_meta_option(const CLI::Option* o) {
+  for (const auto& l : o->get_lnames())
+    if (l == "help" || l == "help-all" || l == "version" || l == "config") return true;
+  return false;
+}
+
+std::string join(const std::vector<std::string>& v, const std::string& sep) {
+  std::string s;
+  for (std::size_t i = 0; i < v.size(); ++i) s += (i ? sep : "") + v[i];
+  return s;
+}
+
 }  // namespace mneu::cli

@@ -138,6 +138,11 @@ std::vector<std::string> old_names_of(const CLI::Option* o);
 // Notes for old spellings used on the command line (argv after the program name) in the chosen command.
 std::vector<std::string> old_spelling_notes(CLI::App& cmd, const std::vector<std::string>& args);
 
+// --help, --help-all, --version, --config: options about mneu itself rather than a command's.
+bool is_meta_option(const CLI::Option* o);
+// The strings of `v` with `sep` between them.
+std::string join(const std::vector<std::string>& v, const std::string& sep);
+
 // The nearest of `candidates` to `word` by edit distance, when near enough to be a typo; else "".
 std::string nearest(const std::string& word, const std::vector<std::string>& candidates);
 

@@ -30,12 +30,6 @@ const std::vector<GroupSpec>& groups() {
   return g;
 }
 
-bool is_meta(const CLI::Option* o) {
-  for (const auto& l : o->get_lnames())
-    if (l == "help" || l == "help-all" || l == "version" || l == "config") return true;
-  return false;
-}
-
 // The option of `app` (or of its parents: options fall through) that `token` names.
 const CLI::Option* find_option(const CLI::App* app, const std::string& token) {
   const std::string name = token.substr(0, token.find('='));
@@ -66,12 +60,6 @@ CLI::App* find_subcommand(CLI::App* app, const std::string& name) {
   for (CLI::App* s : app->get_subcommands([](CLI::App*) { return true; }))
     if (s->get_name() == name) return s;
   return nullptr;
-}
-
-std::string join(const std::vector<std::string>& v, const std::string& sep) {
-  std::string s;
-  for (std::size_t i = 0; i < v.size(); ++i) s += (i ? sep : "") + v[i];
-  return s;
 }
 
 std::string help_hint(const CLI::App* cmd) {
@@ -254,7 +242,7 @@ std::string options_listing(CLI::App& app, bool json) {
     const std::string path = a == &app ? "(global)" : command_path_of(a);
     nlohmann::json list = nlohmann::json::array();
     for (const CLI::Option* o : a->get_options()) {
-      if (is_meta(o)) continue;
+      if (is_meta_option(o)) continue;
       const bool positional = o->get_positional() && !o->nonpositional();
       std::vector<std::string> names;
       for (const auto& l : o->get_lnames()) names.push_back("--" + l);
