@@ -110,10 +110,20 @@ TEST_CASE("help: fixed choices and bounds listed, required options marked, defau
   CHECK(has(r.out, "Rendering:"));
   const CliResult ed = run_cli("edit --help");
   for (const char* s : {"Geometry:", "Colour:", "Metrics:", "--mode {geometry,color,both}", "--source TEXT REQUIRED",
-                        "--octree-depths N,...", "in [1, 12]; default 7,8,9", "--iters-per-depth N"}) {
+                        "--octree-depths N,...", "in [1, 12]; default 7,8,9", "--iters-per-depth N",
+                        "--color-loss {pair,vertex}", "--unpainted-targets {render,vertex}", "--paper", "--strict"}) {
     CAPTURE(s);
     CHECK(has(ed.out, s));
   }
+  // The editor's options in their groups: the octree's node budget with the geometry, the painted
+  // threshold and the colour loss's form with the colour.
+  const auto at = [&](const char* s) { return ed.out.find(s); };
+  CHECK(at("Geometry:") < at("--max-nodes"));
+  CHECK(at("--max-nodes") < at("Colour:"));
+  CHECK(at("Colour:") < at("--color-tol"));
+  CHECK(at("Colour:") < at("--color-loss {"));
+  CHECK(at("--color-tol") < at("Metrics:"));
+  CHECK(at("--unpainted-targets {") < at("Metrics:"));
 }
 
 TEST_CASE("mneu --help lists the commands by workflow; every command's help ends with examples") {

@@ -49,9 +49,18 @@ void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints) {
   bind_ray_samples(sub, to.render, "Training rays");  // rendered with the tape: no sampler choice
 }
 
-void bind_octree(CLI::App& sub, OctreeOptions& oo, const std::string& group) {
-  opt(sub, "--octree-k", oo.min_points, "a cell holding at least K mesh vertices splits").min(1).group(group);
-  opt(sub, "--octree-band", oo.band, "rings of full-depth cells around the cells holding vertices").min(0).group(group);
+namespace {
+// The edit octree's refinement and budget, wherever the fields live.
+void octree_fields(CLI::App& sub, int& k, int& band, std::int64_t& max_nodes, const std::string& group) {
+  opt(sub, "--octree-k", k, "a cell holding at least K surface samples splits").min(1).group(group);
+  opt(sub, "--octree-band", band, "rings of full-depth cells around the cells holding surface samples").min(0).group(group);
+  opt(sub, "--max-nodes", max_nodes, "octree node budget (per depth): the edited region keeps the full depth, the rest "
+      "of the surface is refined less until the tree fits (0: none)").min(0).group(group);
+}
+}  // namespace
+
+void bind_octree(CLI::App& sub, optim::EditGridOptions& go, const std::string& group) {
+  octree_fields(sub, go.octree_k, go.band, go.max_nodes, group);
 }
 
 void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group) {
@@ -65,8 +74,21 @@ void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std
       "changed vertex (NeuS units)").min(0).group(group);
   opt(sub, "--refresh-every", eo.refresh_every, "evaluate every octree node every N steps, between them only nodes near "
       "the surface and the target (1: every node every step)").min(1).group(group);
-  opt(sub, "--octree-k", eo.octree_k, "a cell holding at least K mesh vertices splits").min(1).group(group);
-  opt(sub, "--octree-band", eo.band, "rings of full-depth cells around the cells holding vertices").min(0).group(group);
+  octree_fields(sub, eo.octree_k, eo.band, eo.grid.max_nodes, group);
+}
+
+void bind_colour_edit(CLI::App& sub, optim::ColourEditOptions& co, const std::string& group) {
+  opt(sub, "--color-iters", co.iters, "colour: iterations").min(0).group(group);
+  opt(sub, "--color-batch", co.batch, "colour: (vertex, camera) pairs per step").min(1).group(group);
+  opt(sub, "--color-lr", co.lr, "colour: Adam learning rate").above(0).group(group);
+  opt_enum(sub, "--color-loss", co.loss, {{"pair", optim::ColourLoss::Pair}, {"vertex", optim::ColourLoss::Vertex}},
+           "colour: L2 per (vertex, camera) pair (pair) or on vertex colours, the mean of a vertex's pairs (vertex, the "
+           "paper's)")
+      .group(group);
+  opt_enum(sub, "--unpainted-targets", co.keep_unpainted_renders, {{"render", true}, {"vertex", false}},
+           "colour: unpainted vertices are held to the model's own renders (render) or to their vertex colours "
+           "(vertex, the paper's)")
+      .group(group);
 }
 
 void bind_highres(CLI::App& sub, HighresOptions& ho) {

@@ -14,7 +14,8 @@
 #include <mneu/extract/highres.hpp>
 #include <mneu/extract/motion.hpp>
 #include <mneu/field/render.hpp>
-#include <mneu/octree/octree.hpp>
+#include <mneu/optim/edit_grid.hpp>
+#include <mneu/optim/colour_edit.hpp>
 #include <mneu/optim/geometry_edit.hpp>
 #include <mneu/optim/train.hpp>
 
@@ -35,12 +36,17 @@ void check_render(const RenderOptions& ro);
 // `checkpoints`), and the training render's sampling (bind_render on to.render).
 void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints = true);
 
-// The octree's refinement (octree/octree.hpp): --octree-k and --octree-band (the depth is the command's).
-void bind_octree(CLI::App& sub, OctreeOptions& oo, const std::string& group = "Octree");
+// The edit's octree (optim/edit_grid.hpp): --octree-k, --octree-band and --max-nodes (the depth is the
+// command's).
+void bind_octree(CLI::App& sub, optim::EditGridOptions& go, const std::string& group = "Octree");
 
 // The geometry edit (optim/geometry_edit.hpp): octree depths, iterations per depth, Adam's rate, the
-// Eikonal and preservation weights, incremental evaluation, the octree's refinement.
+// Eikonal and preservation weights, incremental evaluation, the octree's refinement and node budget.
 void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group = "Geometry");
+
+// The colour edit (optim/colour_edit.hpp): iterations, pairs per step, Adam's rate, the loss's form and
+// the targets of unpainted vertices.
+void bind_colour_edit(CLI::App& sub, optim::ColourEditOptions& co, const std::string& group = "Colour");
 
 // Extraction in bounded memory (extract/highres.hpp): --coarse-step, --threshold.
 void bind_highres(CLI::App& sub, HighresOptions& ho);

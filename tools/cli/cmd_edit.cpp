@@ -2,7 +2,7 @@
 // octree grids, SDF network only), then colour (painted vertex colours, colour network only, on the
 // frozen-density cache). All checks of the inputs run before any optimisation; nothing is written unless
 // every stage succeeds.
-#include <cmath>
+#include <algorithm>
 #include <cstdio>
 #include <optional>
 
@@ -12,17 +12,16 @@
 #include <mneu/field/camera.hpp>
 #include <mneu/field/dataset.hpp>
 #include <mneu/field/model.hpp>
-#include <mneu/mesh/edit_match.hpp>
 #include <mneu/mesh/ply.hpp>
 #include <mneu/extract/space.hpp>
-#include <mneu/optim/colour_edit.hpp>
-#include <mneu/optim/geometry_edit.hpp>
-#include <mneu/optim/metrics.hpp>
+#include <mneu/mesh/edit_match.hpp>
+#include <mneu/optim/edit.hpp>
 #include "common.hpp"
 #include "bind.hpp"
 #include "io_util.hpp"
 #include "options.hpp"
 #include "progress.hpp"
+#include "view_report.hpp"
 
 namespace mneu::cli {
 namespace edit_cmd {  // named: the CLI is a unity build
@@ -31,11 +30,13 @@ struct Opts {
   ModelArg model;
   std::string target, source, out, mode = "geometry", metrics, dataset;
   int views = 32;
-  optim::GeometryEditOptions geo;      // the library's defaults (the paper's: depths 7, 8, 9; 100 iterations)
-  optim::ColourEditOptions colour;
-  optim::PreservationOptions preservation;
+  // The library's defaults (the paper's depths 7, 8, 9 and 100 iterations); the options bind to its
+  // fields, edit_options() fills in what the command line does not name (mode, seed, cameras).
+  optim::EditOptions edit;
   std::string up = "file", space = "file";
-  bool force = false;
+  bool paper = false, force = false;
+  // The options --paper sets, unless given (on the command line or in a config file).
+  CLI::Option *preserve_opt = nullptr, *refresh_opt = nullptr, *loss_opt = nullptr, *targets_opt = nullptr;
 };
 
 // The box the octree covers (NeuS space): a target mostly outside it cannot be reached by the field.
@@ -56,14 +57,62 @@ void check_inside(const Mesh& m, const std::string& name) {
   }
 }
 
+// The library's options from the command line: --paper's choices under the options given as well, the
+// seed, the colour stage's cameras (the dataset's, read before any work), the metrics.
+optim::EditOptions edit_options(const Opts& o, const Globals& g, const std::optional<CameraSet>& ds) {
+  optim::EditOptions eo = o.edit;
+  eo.mode = optim::edit_mode(o.mode);
+  if (o.paper) {
+    const optim::EditOptions given = eo;
+    optim::paper_choices(eo);
+    if (o.preserve_opt->count()) eo.geometry.preserve_weight = given.geometry.preserve_weight;
+    if (o.refresh_opt->count()) eo.geometry.refresh_every = given.geometry.refresh_every;
+    if (o.loss_opt->count()) eo.colour.loss = given.colour.loss;
+    if (o.targets_opt->count()) eo.colour.keep_unpainted_renders = given.colour.keep_unpainted_renders;
+  }
+  eo.geometry.seed = eo.colour.seed = g.seed;
+  if (eo.mode != optim::EditMode::Geometry)
+    eo.cameras = ds ? ds->cameras : sphere_cameras(o.views, 2.5, 256, 256, 0.9);
+  eo.measure_preservation = !o.metrics.empty();
+  eo.preservation.height = eo.preservation.width;
+  return eo;
+}
+
+// What each finished stage prints.
+void print_stage(const std::string& stage, const optim::EditReport& r, bool quiet) {
+  if (stage == "match" && !quiet) std::printf("%s\n", r.summary.c_str());
+  if (stage == "geometry") {
+    const auto& g = *r.geometry;
+    std::printf("surface Chamfer to the target: %.4e before, %.4e after (%.1fx); loss form (vertices to target "
+                "samples) %.4e -> %.4e\n",
+                g.chamfer_before, g.chamfer_after, g.chamfer_before / std::max(g.chamfer_after, 1e-30),
+                g.vertex_chamfer_before, g.vertex_chamfer_after);
+  }
+  if (stage == "colour") {
+    const auto& c = *r.colour;
+    std::printf("colour: %lld pairs from %lld cameras (%lld painted), cache %lld of %lld samples\n", (long long)c.pairs,
+                (long long)c.cameras, (long long)c.painted_pairs, (long long)c.cached_samples, (long long)c.total_samples);
+    std::printf("mean colour error on painted vertices: %.4f before, %.4f after; elsewhere %.4f -> %.4f\n",
+                c.painted_error_before, c.painted_error_after, c.unpainted_error_before, c.unpainted_error_after);
+  }
+  if (stage == "metrics") {
+    const auto& p = *r.preservation;
+    std::printf("preservation: PSNR %.2f dB between the source and edited models on %lld of %lld pixels whose rays stay "
+                "%.3g from the edit (%d views on a sphere of radius %.2g, %dx%d)\n",
+                p.psnr, (long long)p.pixels_kept, (long long)p.pixels_total, double(p.margin), p.views, p.radius, p.width,
+                p.height);
+    std::printf("preservation on the object's pixels alone (opacity > 0.5): %.2f dB on %lld pixels\n", p.object_psnr,
+                (long long)p.object_pixels_kept);
+  }
+}
+
 int run(const Opts& o, const Globals& g) {
   Outputs outs({o.model.path, o.model.scale_mat, o.target, o.source, o.dataset}, o.force);
   outs.file(o.out, OutKind::Model);
   if (!o.metrics.empty()) outs.file(o.metrics, OutKind::Json, "--metrics");
-  const bool geometry = o.mode != "color", colour = o.mode != "geometry";
-  // Every input read before any work: the dataset (its cameras and scale_mat), the model, both meshes.
-  std::optional<Dataset> ds;
-  if (!o.dataset.empty()) ds = read_dataset(o.dataset);
+  // Every input read before any work: the dataset's cameras (and scale_mat), the model, both meshes.
+  std::optional<CameraSet> ds;
+  if (!o.dataset.empty()) ds = read_cameras(o.dataset);
   NeusModel model = o.model.load(g, ds ? std::optional<Eigen::Matrix4d>(ds->scale_mat) : std::nullopt, o.dataset);
   const UpAxis up = parse_up_axis(o.up);
   const MeshSpaceSel space = parse_space_sel(o.space);
@@ -74,94 +123,46 @@ int run(const Opts& o, const Globals& g) {
   to_neus_space(source, model.config().scale_mat, o.source);
   to_neus_space(target, model.config().scale_mat, o.target, up, space);
   // Every check of the inputs before any work (an empty mesh, NaN vertices, bad faces, a target outside
-  // the box, a colour edit without colours): Error, exit 1, nothing written.
+  // the box, a colour edit without colours): Error naming the file, exit 1, nothing written.
   validate_mesh(source, o.source);
   validate_mesh(target, o.target);
   check_inside(target, o.target);
-  if (colour && !target.has_colors())
+  if (o.mode != "geometry" && !target.has_colors())
     throw Error(o.target, "", "has no vertex colours: a colour edit (--mode " + o.mode + ") needs a painted mesh");
-  const EditDiff diff = classify_edit(source, target);
-  if (!g.quiet) std::printf("%s\n", diff.summary().c_str());
-  if (diff.empty()) std::fprintf(stderr, "mneu: warning: no change detected between %s and %s\n", o.source.c_str(), o.target.c_str());
-  if (geometry && diff.moved + diff.added + diff.removed == 0)
-    std::fprintf(stderr, "mneu: warning: no geometry change detected; the geometry stage will only refit the surface\n");
-  if (colour && diff.n_painted == 0) std::fprintf(stderr, "mneu: warning: no painted vertices detected\n");
+  const optim::EditOptions eo = edit_options(o, g, ds);
   outs.create_folders();
-  std::optional<NeusModel> before;
-  if (!o.metrics.empty()) before = model.clone();
-  nlohmann::json metrics{{"mode", o.mode}, {"edit", diff.summary()}};
-  if (geometry) {
-    optim::GeometryEditOptions eo = o.geo;
-    eo.seed = g.seed;
-    Progress pr("geometry", long(eo.depths.size()) * eo.iters_per_depth, g.quiet);
-    const auto rep = optim::geometry_edit(model, source, target, eo, [&](const optim::GeometryEditProgress& p) {
-      char d[160];
-      std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld (%lld evaluated)", p.depth,
-                    p.chamfer, p.eikonal, p.preserve, (long long)p.nodes, (long long)p.evaluated);
-      pr.update(p.iter, d);
-    });
-    pr.done();
-    std::printf("surface Chamfer to the target: %.4e before, %.4e after (%.1fx); loss form (vertices to target "
-                "samples) %.4e -> %.4e\n",
-                rep.chamfer_before, rep.chamfer_after, rep.chamfer_before / std::max(rep.chamfer_after, 1e-30),
-                rep.vertex_chamfer_before, rep.vertex_chamfer_after);
-    metrics["chamfer_before"] = rep.chamfer_before;
-    metrics["chamfer_after"] = rep.chamfer_after;
-    metrics["vertex_chamfer_before"] = rep.vertex_chamfer_before;
-    metrics["vertex_chamfer_after"] = rep.vertex_chamfer_after;
-    metrics["octree_nodes_per_depth"] = rep.nodes_per_depth;
-    metrics["node_evaluations_fraction"] = double(rep.nodes_evaluated) / double(std::max<std::int64_t>(rep.nodes_stepped, 1));
-    metrics["missed_sign_changes"] = rep.missed_sign_changes;
-    metrics["depths"] = eo.depths;
-  }
-  if (colour) {
-    const std::vector<Camera> cams = ds ? ds->cameras : sphere_cameras(o.views, 2.5, 256, 256, 0.9);
-    optim::ColourEditOptions co = o.colour;
-    co.seed = g.seed;
-    Progress pr("colour", co.iters, g.quiet);
-    const auto rep = optim::colour_edit(model, target, diff.painted, cams, co, [&](const optim::ColourEditProgress& p) {
-      char d[64];
-      std::snprintf(d, sizeof d, "loss %.3e", p.loss);
-      pr.update(p.iter, d);
-    });
-    pr.done();
-    std::printf("colour: %lld pairs from %lld cameras (%lld painted), cache %lld of %lld samples\n", (long long)rep.pairs,
-                (long long)rep.cameras, (long long)rep.painted_pairs, (long long)rep.cached_samples,
-                (long long)rep.total_samples);
-    std::printf("mean colour error on painted vertices: %.4f before, %.4f after; elsewhere %.4f -> %.4f\n",
-                rep.painted_error_before, rep.painted_error_after, rep.unpainted_error_before, rep.unpainted_error_after);
-    metrics["painted_error_before"] = rep.painted_error_before;
-    metrics["painted_error_after"] = rep.painted_error_after;
-    metrics["unpainted_error_before"] = rep.unpainted_error_before;
-    metrics["unpainted_error_after"] = rep.unpainted_error_after;
-    metrics["painted_vertices_seen"] = rep.painted_vertices_seen;
-    metrics["colour_pairs"] = rep.pairs;
-  }
-  if (before) {
-    optim::PreservationOptions po = o.preservation;
-    po.height = po.width;
-    const Tensorf region = optim::edit_region_points(source, target, diff);
-    const auto pr = optim::preservation_psnr(*before, model, region, po);
-    std::printf("preservation: PSNR %.2f dB between the source and edited models on %lld of %lld pixels whose rays stay "
-                "%.3g from the edit (%d views on a sphere of radius %.2g, %dx%d)\n",
-                pr.psnr, (long long)pr.pixels_kept, (long long)pr.pixels_total, double(pr.margin), pr.views, po.radius,
-                pr.width, pr.height);
-    std::printf("preservation on the object's pixels alone (opacity > 0.5): %.2f dB on %lld pixels\n", pr.object_psnr,
-                (long long)pr.object_pixels_kept);
-    metrics["preservation_psnr"] = pr.psnr;
-    metrics["preservation_object_psnr"] = pr.object_psnr;
-    metrics["preservation"] = {{"views", pr.views},           {"width", pr.width},
-                               {"height", pr.height},         {"radius", po.radius},
-                               {"margin", pr.margin},         {"pixels_kept", pr.pixels_kept},
-                               {"pixels_total", pr.pixels_total}, {"object_pixels_kept", pr.object_pixels_kept},
-                               {"region_points", region.rows()}};
-  }
+  Progress geo("geometry", long(eo.geometry.depths.size()) * eo.geometry.iters_per_depth, g.quiet),
+      col("colour", eo.colour.iters, g.quiet);
+  optim::EditCallbacks cb;
+  cb.geometry = [&](const optim::GeometryEditProgress& p) {
+    char d[160];
+    std::snprintf(d, sizeof d, "depth %d chamfer %.3e eikonal %.3f preserve %.2e nodes %lld (%lld evaluated)", p.depth,
+                  p.chamfer, p.eikonal, p.preserve, (long long)p.nodes, (long long)p.evaluated);
+    if (!p.event.empty()) Progress::note(p.event);
+    geo.update(p.iter, d);
+  };
+  cb.colour = [&](const optim::ColourEditProgress& p) {
+    char d[64];
+    std::snprintf(d, sizeof d, "loss %.3e", p.loss);
+    col.update(p.iter, d);
+  };
+  cb.stage = [&](const std::string& stage, const optim::EditReport& r) {
+    if (stage == "geometry") geo.done();
+    if (stage == "colour") col.done();
+    print_stage(stage, r, g.quiet);
+  };
+  cb.warning = [](const std::string& w) { std::fprintf(stderr, "mneu: warning: %s\n", w.c_str()); };
+  const optim::EditReport rep = optim::edit(model, source, target, eo, cb);
+  if (!g.quiet)
+    std::printf("edit: %.1f s (geometry %.1f s, colour %.1f s, metrics %.1f s)\n", rep.seconds, rep.seconds_geometry,
+                rep.seconds_colour, rep.seconds_metrics);
   save_model(model, o.out);
   std::printf("wrote %s\n", o.out.c_str());
   if (!o.metrics.empty()) {
-    write_file_atomic(o.metrics, metrics.dump(2) + "\n");
+    write_file_atomic(o.metrics, rep.to_json().dump(2) + "\n");
     std::printf("wrote %s\n", o.metrics.c_str());
   }
+  view::write_edit_report(g, o.model.path, o.source, o.target, o.out, o.metrics);  // --run-dir: DIR/index.html
   return 0;
 }
 
@@ -172,12 +173,20 @@ void declare(CLI::App& sub, Opts& o) {
   opt(sub, "-o,--output", o.out, "edited model to write (.safetensors)").required();
   opt(sub, "--mode", o.mode, "what the edit changes: geometry, color (vertex colours), or both (geometry, then colour)")
       .choices({{"geometry"}, {"color", {"colour"}}, {"both"}});
+  flag(sub, "--paper", o.paper, "the paper's choices: --preserve 0 --refresh-every 1 --color-loss vertex "
+       "--unpainted-targets vertex (options given as well win)");
+  flag(sub, "--strict", o.edit.strict, "an edited vertex outside the unit sphere of a model with a background NeRF "
+       "(where renders cannot show it) is an error, not a warning");
   flag(sub, "--force", o.force, "overwrite existing outputs");
-  bind_geometry_edit(sub, o.geo);
+  bind_geometry_edit(sub, o.edit.geometry);
+  o.preserve_opt = sub.get_option("--preserve");
+  o.refresh_opt = sub.get_option("--refresh-every");
   const std::string c = "Colour";
-  opt(sub, "--color-iters", o.colour.iters, "colour: iterations").min(0).group(c);
-  opt(sub, "--color-batch", o.colour.batch, "colour: (vertex, camera) pairs per step").min(1).group(c);
-  opt(sub, "--color-lr", o.colour.lr, "colour: Adam learning rate").above(0).group(c);
+  bind_colour_edit(sub, o.edit.colour, c);
+  o.loss_opt = sub.get_option("--color-loss");
+  o.targets_opt = sub.get_option("--unpainted-targets");
+  opt(sub, "--color-tol", o.edit.match.color_tol, "a target vertex whose colour differs from the source's by more than "
+      "this in some channel is painted (0.01 for subtle or global recolours)").min(0).group(c);
   opt(sub, "--views", o.views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)").min(1).group(c);
   opt(sub, "--dataset", o.dataset, "colour: this dataset's cameras instead (NeRF-synthetic train split, or NeuS/IDR); "
       "a .pth also takes its scale_mat from a NeuS/IDR folder").group(c);
@@ -188,9 +197,9 @@ void declare(CLI::App& sub, Opts& o) {
       "model's scale_mat) or neus").choices({{"file"}, {"world"}, {"neus"}}).group(f);
   const std::string m = "Metrics";
   opt(sub, "--metrics", o.metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)").group(m);
-  opt(sub, "--metrics-views", o.preservation.views, "preservation: views on a sphere of radius 2.5").min(1).group(m);
-  opt(sub, "--metrics-size", o.preservation.width, "preservation: image width = height").min(1).group(m);
-  opt(sub, "--metrics-margin", o.preservation.margin, "preservation: rays closer than this to the edit are left out "
+  opt(sub, "--metrics-views", o.edit.preservation.views, "preservation: views on a sphere of radius 2.5").min(1).group(m);
+  opt(sub, "--metrics-size", o.edit.preservation.width, "preservation: image width = height").min(1).group(m);
+  opt(sub, "--metrics-margin", o.edit.preservation.margin, "preservation: rays closer than this to the edit are left out "
       "(NeuS units)").min(0).group(m);
 }
 
@@ -200,11 +209,13 @@ Register reg("edit", "propagate an edit of the mesh into the model (geometry: Ch
                declare(sub, *o);
                examples(sub, {"mneu edit model.safetensors --source source.ply --target edited.ply -o edited.safetensors",
                               "mneu edit model.safetensors --source source.ply --target painted.ply --mode color "
-                              "--color-iters 300 -o painted.safetensors",
+                              "--color-iters 300 --color-tol 0.01 -o painted.safetensors",
                               "mneu edit ckpt_300000.pth --scale-mat data/case --source source.ply --target edited.ply "
                               "--mode both --dataset data/case --metrics m.json -o edited.safetensors",
                               "mneu edit model.safetensors --source source.ply --target edited.ply --octree-depths 6,7 "
-                              "--iters-per-depth 30 -o quick.safetensors"});
+                              "--iters-per-depth 30 --max-nodes 200000 -o quick.safetensors",
+                              "mneu edit model.safetensors --source source.ply --target painted.ply --mode both --paper "
+                              "--color-loss pair --strict -o paper.safetensors"});
                return [o, &g] { return run(*o, g); };
              });
 

@@ -22,8 +22,8 @@
 #include <mneu/mesh/ply.hpp>
 #include <mneu/extract/space.hpp>
 #include <mneu/mesh/topology.hpp>
-#include <mneu/octree/octree.hpp>
-#include <mneu/octree/octree_tets.hpp>
+#include <mneu/extract/masked_colours.hpp>
+#include <mneu/optim/edit_grid.hpp>
 #include "bind.hpp"
 #include "common.hpp"
 #include "io_util.hpp"
@@ -40,7 +40,7 @@ struct Opts {
   bool force = false, full = false, colors = false, json = false;
   int views = 32;
   int octree_depth = 0;
-  OctreeOptions octree;
+  optim::EditGridOptions octree;  // refinement (--octree-k, --octree-band) and node budget (--max-nodes)
   HighresOptions highres;
   ColourExtractionOptions colour;
   std::vector<std::string> octree_from;
@@ -100,8 +100,8 @@ Plan plan(const Opts& o) {
   if (o.model.path.empty() == o.grid.empty()) throw UsageError("give a MODEL or --grid sdf.npy (one of them)");
   if (o.colors && o.model.path.empty()) throw UsageError("--colors needs a MODEL (colours come from its renders)");
   if (o.octree_depth > 0 && o.model.path.empty()) throw UsageError("--octree-depth needs a MODEL");
-  if (o.octree_depth > 0 && o.octree_from.empty())
-    throw UsageError("--octree-depth needs --octree-from mesh.ply (one or more)");
+  if (o.octree_depth > 0 && (o.octree_from.empty() || o.octree_from.size() > 2))
+    throw UsageError("--octree-depth needs --octree-from with one mesh (refined all over) or two (source, edited)");
   if (!o.octree_from.empty() && o.octree_depth == 0)
     throw UsageError("--octree-from refines the octree of --octree-depth L; give both");
   if (!o.dataset.empty() && !o.colors) throw UsageError("--dataset gives the cameras of --colors; add --colors");
@@ -135,27 +135,39 @@ Surface from_grid_file(const Opts& o, const Plan& p) {
   return s;
 }
 
-// Octree grid refined where the given meshes' vertices are (paper Sec. 3.4); SDF only at its nodes.
+// The octree the paper describes (optim/edit_grid.hpp): refined by dense samples of the given surfaces,
+// the first the source and the second (if given) the edited mesh, whose changes are refined first; SDF
+// only at its nodes.
 Surface from_octree(const Opts& o, const Plan& p, const NeusModel& model, const std::vector<Mesh>& meshes, const Globals& g) {
-  std::vector<const Tensorf*> sets;
-  for (const auto& mm : meshes) sets.push_back(&mm.V);
-  OctreeOptions oo = o.octree;
-  oo.max_depth = o.octree_depth;
+  optim::EditGridOptions go = o.octree;
   // The root cube is the grid box (it must be a cube for the octree): the largest side, centred.
-  const Eigen::Vector3f c = (p.lo + p.hi) * 0.5f;
-  const float side = (p.hi - p.lo).maxCoeff();
-  const Octree tree = Octree::build(sets, oo, (c.array() - side * 0.5f).matrix().cast<double>(), double(side));
-  OctreeStats st;
-  const TetMesh tm = octree_tets(tree, &st);
-  const std::vector<float> ov = evaluate_nodes(model, tm.nodes);
+  go.root_centre = (p.lo + p.hi) * 0.5f;
+  go.root_size = (p.hi - p.lo).maxCoeff();
+  const Mesh& source = meshes.front();
+  const Mesh& target = meshes.back();
+  const optim::EditGrid eg = meshes.size() == 1 ? optim::edit_grid(source, source, Tensorf(0, 3), o.octree_depth, go)
+                                                : optim::edit_grid(source, target, o.octree_depth, go);
+  const std::vector<float> ov = evaluate_nodes(model, eg.tm.nodes);
   Surface s;
-  s.r = marching_tets(tm, ov.data(), o.highres.threshold);
+  s.r = marching_tets(eg.tm, ov.data(), o.highres.threshold);
   const long long dense = (long long)std::pow((1LL << o.octree_depth) + 1, 3);
-  s.stats = {{"octree_depth", o.octree_depth}, {"octree_k", oo.min_points}, {"octree_band", oo.band},
-             {"leaves", st.leaves}, {"nodes", st.nodes}, {"tets", st.tets}, {"dense_nodes", dense}};
-  if (!g.quiet && !o.json)
-    std::printf("octree depth %d, K %d, band %d: %lld leaves, %lld nodes, %lld tets (dense grid at this depth: %lld nodes)\n",
-                o.octree_depth, oo.min_points, oo.band, (long long)st.leaves, (long long)st.nodes, (long long)st.tets, dense);
+  s.stats = {{"octree_depth", o.octree_depth}, {"rest_depth", eg.rest_depth}, {"octree_k", go.octree_k},
+             {"octree_band", go.band}, {"max_nodes", go.max_nodes}, {"leaves", eg.stats.leaves},
+             {"nodes", eg.stats.nodes}, {"tets", eg.stats.tets}, {"dense_nodes", dense},
+             {"over_budget", eg.over_budget}};
+  if (!g.quiet && !o.json) {
+    std::string per_level;
+    for (int l = 0; l <= o.octree_depth; ++l) per_level += " " + std::to_string(eg.stats.leaves_at_depth[std::size_t(l)]);
+    std::printf("octree depth %d (the rest of the surface at %d), K %d, band %d, budget %s: %lld leaves (per level 0..%d:%s), "
+                "%lld nodes, %lld tets from %lld + %lld surface samples (dense grid at this depth: %lld nodes)\n",
+                o.octree_depth, eg.rest_depth, go.octree_k, go.band,
+                go.max_nodes > 0 ? (std::to_string(go.max_nodes) + " nodes").c_str() : "none", (long long)eg.stats.leaves,
+                o.octree_depth, per_level.c_str(), (long long)eg.stats.nodes, (long long)eg.stats.tets,
+                (long long)eg.region_samples, (long long)eg.rest_samples, dense);
+  }
+  if (eg.over_budget)
+    std::fprintf(stderr, "mneu: warning: the edited region alone needs %lld nodes at depth %d, more than --max-nodes %lld\n",
+                 (long long)eg.stats.nodes, o.octree_depth, (long long)go.max_nodes);
   return s;
 }
 
@@ -205,8 +217,13 @@ nlohmann::json clean(Mesh& m, const Opts& o, Plan& p, const Eigen::Matrix4d& S, 
           {"faces_removed", cr.faces_removed}, {"vertices_removed", cr.vertices_removed}};
 }
 
-nlohmann::json colour(Mesh& m, const Opts& o, const NeusModel& model, const std::vector<Camera>& cams, const Globals& g) {
-  CountProgress pr("colours", "vertex-camera rays", g.quiet || o.json);
+// A dataset's cameras (NeRF-synthetic or NeuS/IDR; a pair counts only inside its camera's mask), else
+// cameras on a sphere.
+nlohmann::json colour(Mesh& m, const Opts& o, const NeusModel& model, const CameraSet& cams, const Globals& g) {
+  std::size_t masked = 0;
+  for (std::size_t i = 0; i < cams.cameras.size(); ++i) masked += cams.has_mask(i);
+  // With masks, colour extraction reports progress camera by camera (extract/masked_colours.hpp).
+  CountProgress pr("colours", masked > 0 ? "cameras" : "vertex-camera rays", g.quiet || o.json);
   ColourExtractionOptions co = o.colour;
   co.render.progress = pr.callback();
   const ColourExtraction ce = colour_extraction(model, m.V, vertex_normals(m), cams, co);
@@ -214,8 +231,10 @@ nlohmann::json colour(Mesh& m, const Opts& o, const NeusModel& model, const std:
   m.scalars.push_back({"views", ce.views});
   long unseen = 0;
   for (float v : ce.views) unseen += v == 0;
-  pr.finish("(" + std::to_string(cams.size()) + " cameras, " + std::to_string(unseen) + " vertices unseen, grey)");
-  return {{"cameras", cams.size()}, {"unseen_vertices", unseen}};
+  pr.finish("(" + std::to_string(cams.cameras.size()) + " cameras" +
+            (masked > 0 ? ", " + std::to_string(masked) + " with masks" : std::string()) + ", " +
+            std::to_string(unseen) + " vertices unseen, grey)");
+  return {{"cameras", cams.cameras.size()}, {"masked_cameras", masked}, {"unseen_vertices", unseen}};
 }
 
 int run(const Opts& o, const Globals& g) {
@@ -226,8 +245,8 @@ int run(const Opts& o, const Globals& g) {
   outs.file(o.out, OutKind::Mesh);
   // Inputs, all read before the extraction.
   const double t0 = now_seconds();
-  std::optional<Dataset> ds;
-  if (!o.dataset.empty()) ds = read_dataset(o.dataset, "train");
+  std::optional<CameraSet> ds;
+  if (!o.dataset.empty()) ds = read_cameras(o.dataset, "train");
   std::optional<NeusModel> model;
   if (!o.model.path.empty())
     model.emplace(o.model.load(g, ds ? std::optional<Eigen::Matrix4d>(ds->scale_mat) : std::nullopt, o.dataset));
@@ -235,8 +254,11 @@ int run(const Opts& o, const Globals& g) {
   for (const auto& f : o.octree_from) {
     meshes.push_back(read_mesh(f));
     to_neus_space(meshes.back(), model->config().scale_mat, f);
+    validate_mesh(meshes.back(), f);
   }
-  const std::vector<Camera> cams = ds ? ds->cameras : sphere_cameras(o.views, 2.5, 400, 400, 0.9);
+  CameraSet cams;
+  if (ds) cams = *ds;
+  else cams.cameras = sphere_cameras(o.views, 2.5, 400, 400, 0.9);
   outs.create_folders();
   Surface s = !model ? from_grid_file(o, p) : o.octree_depth > 0 ? from_octree(o, p, *model, meshes, g)
                                                                  : from_model_grid(o, p, *model, g);
@@ -284,7 +306,8 @@ void declare(CLI::App& sub, Opts& o) {
   bind_highres(sub, o.highres);
   opt(sub, "--octree-depth", o.octree_depth, "extract on an octree of this depth L instead of a grid (0: grid)")
       .range(0, 12).group("Octree");
-  opt(sub, "--octree-from", o.octree_from, "octree: meshes whose vertices refine it (source and edited)").list().group("Octree");
+  opt(sub, "--octree-from", o.octree_from, "octree: the mesh whose surface refines it, or two: source and edited "
+      "(their changes at full depth first)").list().group("Octree")->expected(1, 2);
   bind_octree(sub, o.octree);
   flag(sub, "--colors", o.colors, "colour vertices by volume rendering (normal and depth tests)").group("Colours");
   opt(sub, "--views", o.views, "--colors: cameras on a sphere of radius 2.5").min(1).group("Colours");
@@ -309,7 +332,8 @@ Register reg("extract", "extract a triangle mesh from a model (or an SDF grid) b
                examples(sub, {"mneu extract model.safetensors -o source.ply --res 256 --colors --views 32",
                               "mneu extract ckpt_300000.pth --scale-mat data/case -o source.ply --res 512 --colors "
                               "--dataset data/case --keep largest",
-                              "mneu extract model.safetensors -o oct.ply --octree-depth 8 --octree-from source.ply,edited.ply",
+                              "mneu extract model.safetensors -o oct.ply --octree-depth 8 --octree-from source.ply,edited.ply "
+                              "--max-nodes 500000",
                               "mneu extract --grid sdf.npy --bounds -1,-1,-1,1,1,1 -o mesh.ply"});
                return [o, &g] { return run(*o, g); };
              });
