@@ -154,7 +154,7 @@ TEST_CASE("mneu batch reads an edit job's metrics back: its result in one line i
     std::ofstream m(d / "m.jsonl");
     m << json{{"id", "e"}, {"cmd", "edit"},
               {"args", {{"model", model}, {"source", src}, {"target", src}, {"output", "edited.safetensors"},
-                        {"depths", json::array({4})}, {"iters", 2}, {"metrics", "m.json"}, {"metrics-views", 1}, {"metrics-size", 8}}}}
+                        {"octree-depths", json::array({4})}, {"iters-per-depth", 2}, {"metrics", "m.json"}, {"metrics-views", 1}, {"metrics-size", 8}}}}
              .dump()
       << "\n";
   }

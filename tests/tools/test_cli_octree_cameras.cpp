@@ -168,7 +168,7 @@ TEST_CASE("mneu edit --max-nodes bounds each depth's octree; the metrics keep th
     fs::remove(out);
     fs::remove(met);
     const auto r = run_cli("edit " + model.string() + " --source " + src.string() + " --target " + tgt.string() + " -o " +
-                           out.string() + " --metrics " + met.string() + " --depths 4,6 --iters 1 --max-nodes " + budget + " -q");
+                           out.string() + " --metrics " + met.string() + " --octree-depths 4,6 --iters-per-depth 1 --max-nodes " + budget + " -q");
     CAPTURE(r.out);
     REQUIRE(r.status == 0);
     std::ifstream f(met);

@@ -477,7 +477,7 @@ TEST_CASE("mneu view --grad: grad_mag, dL/dV in the world frame (a covector) and
   // viewer maps dL/dx_neus to the world as A^-T g = g / 2.
   const std::string g = (d / "grad.ply").string(), gj = (d / "grad.json").string();
   auto r = run_cli("grad " + f.model + " --source " + f.source + " --target " + f.edited_bare + " -o " + g +
-                   " --space neus --octree-depth 5 --samples 2000 --eikonal-points 64 --json > " + gj);
+                   " --space neus --octree-depth 5 --target-samples 2000 --eikonal-points 64 --json > " + gj);
   REQUIRE_MESSAGE(r.status == 0, mneu::read_file(gj));
   const mneu::Mesh gm = mneu::read_ply(g);
   auto sc = [&](const char* name) {
@@ -527,7 +527,7 @@ TEST_CASE("mneu edit --run-dir writes index.html: the viewer with both meshes, t
   const SceneFiles f = scene_files(d);
   const fs::path run = d / "run";
   auto r = run_cli("--run-dir " + run.string() + " edit " + f.model + " --source " + f.source + " --target " + f.edited_y +
-                   " -o edited.safetensors --depths 4 --iters 2 --metrics m.json --metrics-views 1 --metrics-size 16");
+                   " -o edited.safetensors --octree-depths 4 --iters-per-depth 2 --metrics m.json --metrics-views 1 --metrics-size 16");
   REQUIRE_MESSAGE(r.status == 0, r.out);
   CHECK(r.out.find("report: " + (run / "index.html").string()) != std::string::npos);
   const std::string html = mneu::read_file((run / "index.html").string());
@@ -572,7 +572,7 @@ TEST_CASE("mneu edit --run-dir writes index.html: the viewer with both meshes, t
   const fs::path plain = d / "plain";
   fs::create_directories(plain);
   r = run_cli("edit " + f.model + " --source " + f.source + " --target " + f.edited_y + " -o " + (plain / "e.safetensors").string() +
-              " --depths 4 --iters 1 -q");
+              " --octree-depths 4 --iters-per-depth 1 -q");
   REQUIRE(r.status == 0);
   CHECK(!fs::exists(plain / "index.html"));
 }

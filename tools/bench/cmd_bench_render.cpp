@@ -28,6 +28,8 @@
 #include <mneu/mesh/mesh.hpp>
 #include "../cli/common.hpp"
 #include "../cli/io_util.hpp"
+#include "../cli/options.hpp"
+#include "../cli/render_util.hpp"
 
 namespace mneu::cli {
 namespace bench_render_cmd {  // named: the CLI is a unity build
@@ -238,28 +240,28 @@ int run(const Opts& o, const Globals& g) {
 RegisterBench reg("render", "the exact and the fast sampler side by side: rays/s, PSNR, evaluations per ray, colour extraction",
                   [](CLI::App& sub, Globals& g) -> Runner {
                     auto o = std::make_shared<Opts>();
-                    sub.add_option("--model", o->model, "model file or official .pth (default: the reference network at its geometric init)");
-                    sub.add_option("--scale", o->scale, "the SDF network's scale of an official checkpoint");
-                    sub.add_option("--inv-s", o->inv_s, "set the model's variance to this inv_s (e.g. 2000: a sharp field)")
-                        ->check(CLI::PositiveNumber);
-                    sub.add_option("--views", o->views, "orbit views")->capture_default_str()->check(CLI::Range(1, 1000));
-                    sub.add_option("--width", o->width, "image width")->capture_default_str()->check(CLI::Range(1, 4096));
-                    sub.add_option("--height", o->height, "image height")->capture_default_str()->check(CLI::Range(1, 4096));
-                    sub.add_option("--fov", o->fov, "horizontal field of view, radians (0.9: the unit sphere about fills "
-                                                    "the width at radius 2.5; 0.45: the object fills it)")
-                        ->capture_default_str()->check(CLI::Range(0.01, 3.0));
-                    sub.add_option("--radius", o->radius, "orbit radius, NeuS units")->capture_default_str()->check(CLI::Range(0.1, 100.0));
-                    sub.add_option("--elevation", o->elevation, "orbit elevation, degrees")->capture_default_str();
-                    sub.add_option("--colour-res", o->colour_res, "grid resolution of the coloured-extraction check (0: skip)")
-                        ->capture_default_str()->check(CLI::Range(0, 512));
-                    sub.add_option("--colour-views", o->colour_views, "cameras of the coloured-extraction check")
-                        ->capture_default_str()->check(CLI::Range(1, 1000));
-                    sub.add_option("--bound-res", o->bound_res, "the surface bound's grid resolution")
-                        ->capture_default_str()->check(CLI::Range(2, 512));
-                    sub.add_option("--save", o->save, "write rays.npy, exact.npy, fast.npy and meta.json here for "
-                                                      "tools/bench/bench_render_torch.py (the official renderer)");
-                    sub.add_flag("--json", o->json, "print JSON");
-                    return [o, &g] { return run(*o, g); };
+                    auto size = std::make_shared<std::string>(std::to_string(o->width) + "x" + std::to_string(o->height));
+                    opt(sub, "--model", o->model, "model file or official .pth (default: the reference network at its geometric init)");
+                    opt(sub, "--scale", o->scale, "the SDF network's scale of an official checkpoint").above(0);
+                    opt(sub, "--inv-s", o->inv_s, "set the model's variance to this inv_s (e.g. 2000: a sharp field)").above(0);
+                    opt(sub, "--orbit", o->views, "orbit views").range(1, 1000);
+                    opt(sub, "--size", *size, "image size WxH or N (N x N)");
+                    opt(sub, "--fov", o->fov, "horizontal field of view, radians (0.9: the unit sphere about fills the width at "
+                        "radius 2.5; 0.45: the object fills it)").range(0.01, 3.0);
+                    opt(sub, "--radius", o->radius, "orbit radius, NeuS units").range(0.1, 100.0);
+                    opt(sub, "--elevation", o->elevation, "orbit elevation, degrees").range(-90, 90);
+                    opt(sub, "--colour-res", o->colour_res, "grid resolution of the coloured-extraction check (0: skip)").range(0, 512);
+                    opt(sub, "--colour-views", o->colour_views, "cameras of the coloured-extraction check").range(1, 1000);
+                    opt(sub, "--bound-res", o->bound_res, "the surface bound's grid resolution").range(2, 512);
+                    opt(sub, "--save", o->save, "write rays.npy, exact.npy, fast.npy and meta.json here for "
+                        "tools/bench/bench_render_torch.py (the official renderer)");
+                    flag(sub, "--json", o->json, "print JSON");
+                    examples(sub, {"mneu --threads 2 bench render", "mneu --threads 2 bench render --model ckpt.pth --inv-s 2000 --save peer/"});
+                    return [o, size, &g] {
+                      if (!parse_size(*size, o->width, o->height) || o->width > 4096 || o->height > 4096)
+                        throw UsageError("--size must be WxH or N with whole numbers from 1 to 4096 (got '" + *size + "')");
+                      return run(*o, g);
+                    };
                   });
 
 }  // namespace bench_render_cmd

@@ -4,6 +4,7 @@
 // every stage succeeds.
 #include <algorithm>
 #include <cstdio>
+#include <optional>
 
 #include <nlohmann/json.hpp>
 
@@ -16,7 +17,9 @@
 #include <mneu/mesh/edit_match.hpp>
 #include <mneu/optim/edit.hpp>
 #include "common.hpp"
+#include "bind.hpp"
 #include "io_util.hpp"
+#include "options.hpp"
 #include "progress.hpp"
 #include "view_report.hpp"
 
@@ -24,25 +27,14 @@ namespace mneu::cli {
 namespace edit_cmd {  // named: the CLI is a unity build
 
 struct Opts {
-  std::string model, target, source, out, mode = "geometry", metrics;
-  std::vector<int> depths{7, 8, 9};
-  int iters = 100, k = 8, band = 1, views = 32;
-  int color_iters = optim::ColourEditOptions{}.iters, color_batch = optim::ColourEditOptions{}.batch;
-  double color_lr = optim::ColourEditOptions{}.lr;
-  int metrics_views = 6, metrics_size = 64;
-  float metrics_margin = 0.1f;
-  std::string dataset;
-  double lr = 1e-3;
-  float eikonal = 1e-4f;
-  float preserve = optim::GeometryEditOptions{}.preserve_weight;
-  float preserve_clearance = optim::GeometryEditOptions{}.preserve_clearance;
-  int refresh_every = optim::GeometryEditOptions{}.refresh_every;
-  std::int64_t max_nodes = optim::EditGridOptions{}.max_nodes;
+  ModelArg model;
+  std::string target, source, out, mode = "geometry", metrics, dataset;
+  int views = 32;
+  // The library's defaults (the paper's depths 7, 8, 9 and 100 iterations); the options bind to its
+  // fields, edit_options() fills in what the command line does not name (mode, seed, cameras).
+  optim::EditOptions edit;
   std::string up = "file", space = "file";
-  double color_tol = EditMatchOptions{}.color_tol;
-  std::string color_loss = optim::to_string(optim::ColourEditOptions{}.loss);
-  std::string unpainted_targets = optim::ColourEditOptions{}.keep_unpainted_renders ? "render" : "vertex";
-  bool paper = false, strict = false, force = false;
+  bool paper = false, force = false;
   // The options --paper sets, unless given (on the command line or in a config file).
   CLI::Option *preserve_opt = nullptr, *refresh_opt = nullptr, *loss_opt = nullptr, *targets_opt = nullptr;
 };
@@ -65,44 +57,24 @@ void check_inside(const Mesh& m, const std::string& name) {
   }
 }
 
-optim::EditOptions edit_options(const Opts& o, const Globals& g) {
-  optim::EditOptions eo;
+// The library's options from the command line: --paper's choices under the options given as well, the
+// seed, the colour stage's cameras (the dataset's, read before any work), the metrics.
+optim::EditOptions edit_options(const Opts& o, const Globals& g, const std::optional<CameraSet>& ds) {
+  optim::EditOptions eo = o.edit;
   eo.mode = optim::edit_mode(o.mode);
-  optim::GeometryEditOptions& go = eo.geometry;
-  go.depths = o.depths;
-  go.iters_per_depth = o.iters;
-  go.lr = o.lr;
-  go.eikonal_weight = o.eikonal;
-  go.preserve_weight = o.preserve;
-  go.preserve_clearance = o.preserve_clearance;
-  go.octree_k = o.k;
-  go.band = o.band;
-  go.refresh_every = o.refresh_every;
-  go.grid.max_nodes = o.max_nodes;
-  go.seed = g.seed;
-  optim::ColourEditOptions& co = eo.colour;
-  co.iters = o.color_iters;
-  co.batch = o.color_batch;
-  co.lr = o.color_lr;
-  co.seed = g.seed;
-  co.loss = optim::colour_loss(o.color_loss);
-  co.keep_unpainted_renders = o.unpainted_targets == "render";
-  eo.match.color_tol = o.color_tol;
-  eo.strict = o.strict;
   if (o.paper) {
     const optim::EditOptions given = eo;
     optim::paper_choices(eo);
-    if (o.preserve_opt->count()) go.preserve_weight = given.geometry.preserve_weight;
-    if (o.refresh_opt->count()) go.refresh_every = given.geometry.refresh_every;
-    if (o.loss_opt->count()) co.loss = given.colour.loss;
-    if (o.targets_opt->count()) co.keep_unpainted_renders = given.colour.keep_unpainted_renders;
+    if (o.preserve_opt->count()) eo.geometry.preserve_weight = given.geometry.preserve_weight;
+    if (o.refresh_opt->count()) eo.geometry.refresh_every = given.geometry.refresh_every;
+    if (o.loss_opt->count()) eo.colour.loss = given.colour.loss;
+    if (o.targets_opt->count()) eo.colour.keep_unpainted_renders = given.colour.keep_unpainted_renders;
   }
+  eo.geometry.seed = eo.colour.seed = g.seed;
   if (eo.mode != optim::EditMode::Geometry)
-    eo.cameras = o.dataset.empty() ? sphere_cameras(o.views, 2.5, 256, 256, 0.9) : read_cameras(o.dataset).cameras;
+    eo.cameras = ds ? ds->cameras : sphere_cameras(o.views, 2.5, 256, 256, 0.9);
   eo.measure_preservation = !o.metrics.empty();
-  eo.preservation.views = o.metrics_views;
-  eo.preservation.width = eo.preservation.height = o.metrics_size;
-  eo.preservation.margin = o.metrics_margin;
+  eo.preservation.height = eo.preservation.width;
   return eo;
 }
 
@@ -135,13 +107,13 @@ void print_stage(const std::string& stage, const optim::EditReport& r, bool quie
 }
 
 int run(const Opts& o, const Globals& g) {
-  if (o.mode != "geometry" && o.mode != "color" && o.mode != "both")
-    throw UsageError("--mode must be geometry, color or both");
-  if (o.source.empty()) throw UsageError("--source source.ply is required (the mesh mneu extracted, before the edit)");
-  if (o.depths.empty()) throw UsageError("--depths needs at least one octree depth");
-  check_output(o.out, {o.model, o.target, o.source}, o.force);
-  if (!o.metrics.empty()) check_output(o.metrics, {o.model, o.target, o.source, o.out}, o.force);
-  NeusModel model = load_model(o.model);
+  Outputs outs({o.model.path, o.model.scale_mat, o.target, o.source, o.dataset}, o.force);
+  outs.file(o.out, OutKind::Model);
+  if (!o.metrics.empty()) outs.file(o.metrics, OutKind::Json, "--metrics");
+  // Every input read before any work: the dataset's cameras (and scale_mat), the model, both meshes.
+  std::optional<CameraSet> ds;
+  if (!o.dataset.empty()) ds = read_cameras(o.dataset);
+  NeusModel model = o.model.load(g, ds ? std::optional<Eigen::Matrix4d>(ds->scale_mat) : std::nullopt, o.dataset);
   const UpAxis up = parse_up_axis(o.up);
   const MeshSpaceSel space = parse_space_sel(o.space);
   Mesh source = read_mesh(o.source), target = read_mesh(o.target);
@@ -157,8 +129,10 @@ int run(const Opts& o, const Globals& g) {
   check_inside(target, o.target);
   if (o.mode != "geometry" && !target.has_colors())
     throw Error(o.target, "", "has no vertex colours: a colour edit (--mode " + o.mode + ") needs a painted mesh");
-  const optim::EditOptions eo = edit_options(o, g);
-  Progress geo("geometry", long(o.depths.size()) * o.iters, g.quiet), col("colour", o.color_iters, g.quiet);
+  const optim::EditOptions eo = edit_options(o, g, ds);
+  outs.create_folders();
+  Progress geo("geometry", long(eo.geometry.depths.size()) * eo.geometry.iters_per_depth, g.quiet),
+      col("colour", eo.colour.iters, g.quiet);
   optim::EditCallbacks cb;
   cb.geometry = [&](const optim::GeometryEditProgress& p) {
     char d[160];
@@ -188,61 +162,60 @@ int run(const Opts& o, const Globals& g) {
     write_file_atomic(o.metrics, rep.to_json().dump(2) + "\n");
     std::printf("wrote %s\n", o.metrics.c_str());
   }
-  view::write_edit_report(g, o.model, o.source, o.target, o.out, o.metrics);  // --run-dir: DIR/index.html
+  view::write_edit_report(g, o.model.path, o.source, o.target, o.out, o.metrics);  // --run-dir: DIR/index.html
   return 0;
+}
+
+void declare(CLI::App& sub, Opts& o) {
+  bind_model(sub, o.model);
+  opt(sub, "--source", o.source, "the mesh before the edit (what mneu extract wrote)").required();
+  opt(sub, "--target", o.target, "the edited mesh (.ply or .obj)").required();
+  opt(sub, "-o,--output", o.out, "edited model to write (.safetensors)").required();
+  opt(sub, "--mode", o.mode, "what the edit changes: geometry, color (vertex colours), or both (geometry, then colour)")
+      .choices({{"geometry"}, {"color", {"colour"}}, {"both"}});
+  flag(sub, "--paper", o.paper, "the paper's choices: --preserve 0 --refresh-every 1 --color-loss vertex "
+       "--unpainted-targets vertex (options given as well win)");
+  flag(sub, "--strict", o.edit.strict, "an edited vertex outside the unit sphere of a model with a background NeRF "
+       "(where renders cannot show it) is an error, not a warning");
+  flag(sub, "--force", o.force, "overwrite existing outputs");
+  bind_geometry_edit(sub, o.edit.geometry);
+  o.preserve_opt = sub.get_option("--preserve");
+  o.refresh_opt = sub.get_option("--refresh-every");
+  const std::string c = "Colour";
+  bind_colour_edit(sub, o.edit.colour, c);
+  o.loss_opt = sub.get_option("--color-loss");
+  o.targets_opt = sub.get_option("--unpainted-targets");
+  opt(sub, "--color-tol", o.edit.match.color_tol, "a target vertex whose colour differs from the source's by more than "
+      "this in some channel is painted (0.01 for subtle or global recolours)").min(0).group(c);
+  opt(sub, "--views", o.views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)").min(1).group(c);
+  opt(sub, "--dataset", o.dataset, "colour: this dataset's cameras instead (NeRF-synthetic train split, or NeuS/IDR); "
+      "a .pth also takes its scale_mat from a NeuS/IDR folder").group(c);
+  const std::string f = "The target's frame (a mesh saved without mneu's comments)";
+  opt(sub, "--up", o.up, "the target's axes: file (its mneu comment, else the source's), z, or y (y-up tools, e.g. "
+      "Blender's OBJ export)").choices({{"file"}, {"z"}, {"y"}}).group(f);
+  opt(sub, "--space", o.space, "the target's coordinates: file (its mneu comment, else the source's), world (the "
+      "model's scale_mat) or neus").choices({{"file"}, {"world"}, {"neus"}}).group(f);
+  const std::string m = "Metrics";
+  opt(sub, "--metrics", o.metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)").group(m);
+  opt(sub, "--metrics-views", o.edit.preservation.views, "preservation: views on a sphere of radius 2.5").min(1).group(m);
+  opt(sub, "--metrics-size", o.edit.preservation.width, "preservation: image width = height").min(1).group(m);
+  opt(sub, "--metrics-margin", o.edit.preservation.margin, "preservation: rays closer than this to the edit are left out "
+      "(NeuS units)").min(0).group(m);
 }
 
 Register reg("edit", "propagate an edit of the mesh into the model (geometry: Chamfer + Eikonal on octree grids; colour: painted vertex colours)",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("model", o->model, "model file (.safetensors or NeuS .pth)")->required();
-               sub.add_option("--target", o->target, "the edited mesh (.ply or .obj)")->required();
-               sub.add_option("--source", o->source, "the mesh before the edit (what mneu extract wrote)");
-               sub.add_option("-o,--output", o->out, "edited model to write (.safetensors)")->required();
-               sub.add_option("--mode", o->mode, "geometry | color | both (geometry, then colour)")->capture_default_str();
-               sub.add_option("--color-iters", o->color_iters, "colour: iterations")->capture_default_str()->check(CLI::NonNegativeNumber);
-               sub.add_option("--color-batch", o->color_batch, "colour: (vertex, camera) pairs per step")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--color-lr", o->color_lr, "colour: Adam learning rate")->capture_default_str();
-               sub.add_option("--views", o->views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)")->capture_default_str();
-               sub.add_option("--dataset", o->dataset, "colour: use this dataset's cameras instead (NeRF-synthetic or NeuS/IDR "
-                              "folder)");
-               sub.add_option("--depths", o->depths, "octree depths, coarse to fine")->capture_default_str()->delimiter(',');
-               sub.add_option("--iters", o->iters, "iterations per depth")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--lr", o->lr, "Adam learning rate")->capture_default_str();
-               sub.add_option("--eikonal", o->eikonal, "Eikonal weight")->capture_default_str();
-               sub.add_option("--up", o->up, "the target's axes: file (its mneu comment, else the source's), z, or y "
-                              "(y-up tools, e.g. Blender's OBJ export)")->capture_default_str()->check(CLI::IsMember({"file", "z", "y"}));
-               sub.add_option("--space", o->space, "the target's coordinates: file (its mneu comment, else the source's), "
-                              "world (the model's scale_mat) or neus")->capture_default_str()->check(CLI::IsMember({"file", "world", "neus"}));
-               sub.add_option("--preserve-clearance", o->preserve_clearance, "--preserve holds only surface farther than this "
-                              "from every changed vertex (NeuS units)")->capture_default_str();
-               o->preserve_opt = sub.add_option("--preserve", o->preserve, "weight holding the SDF network's output (sdf, features) at the "
-                              "unedited surface to the source model's, so its colours stay (0: the paper's loss)")->capture_default_str();
-               o->refresh_opt = sub.add_option("--refresh-every", o->refresh_every, "evaluate every octree node every N steps, between them "
-                              "only nodes near the surface and the target (1: every node every step)")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--octree-k", o->k, "a cell with at least K surface samples splits")->capture_default_str();
-               sub.add_option("--octree-band", o->band, "rings of cells around the surface at each depth")->capture_default_str();
-               sub.add_option("--max-nodes", o->max_nodes, "octree node budget per depth: the edited region keeps the full "
-                              "depth, the rest of the surface is refined less until the tree fits (0: none)")
-                   ->capture_default_str()->check(CLI::NonNegativeNumber);
-               sub.add_option("--metrics", o->metrics, "write metrics as JSON here (Chamfer, colour errors, preservation PSNR)");
-               sub.add_option("--metrics-views", o->metrics_views, "preservation: views on a sphere of radius 2.5")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--metrics-size", o->metrics_size, "preservation: image width = height")->capture_default_str()->check(CLI::PositiveNumber);
-               sub.add_option("--metrics-margin", o->metrics_margin, "preservation: rays closer than this to the edit are left out (NeuS units)")->capture_default_str();
-               sub.add_option("--color-tol", o->color_tol, "a target vertex whose colour differs from the source's by more "
-                              "than this in some channel is painted (0.01 for subtle or global recolours)")->capture_default_str()
-                   ->check(CLI::NonNegativeNumber);
-               o->loss_opt = sub.add_option("--color-loss", o->color_loss, "colour: L2 per (vertex, camera) pair (pair) or "
-                              "on vertex colours, the mean of a vertex's pairs (vertex, the paper's)")
-                   ->capture_default_str()->check(CLI::IsMember({"pair", "vertex"}));
-               o->targets_opt = sub.add_option("--unpainted-targets", o->unpainted_targets, "colour: unpainted vertices are "
-                              "held to the model's own renders (render) or to their vertex colours (vertex, the paper's)")
-                   ->capture_default_str()->check(CLI::IsMember({"render", "vertex"}));
-               sub.add_flag("--paper", o->paper, "the paper's choices: --preserve 0 --refresh-every 1 --color-loss vertex "
-                            "--unpainted-targets vertex (options given as well win)");
-               sub.add_flag("--strict", o->strict, "an edited vertex outside the unit sphere of a model with a background "
-                            "NeRF (where renders cannot show it) is an error, not a warning");
-               sub.add_flag("--force", o->force, "overwrite existing outputs");
+               declare(sub, *o);
+               examples(sub, {"mneu edit model.safetensors --source source.ply --target edited.ply -o edited.safetensors",
+                              "mneu edit model.safetensors --source source.ply --target painted.ply --mode color "
+                              "--color-iters 300 --color-tol 0.01 -o painted.safetensors",
+                              "mneu edit ckpt_300000.pth --scale-mat data/case --source source.ply --target edited.ply "
+                              "--mode both --dataset data/case --metrics m.json -o edited.safetensors",
+                              "mneu edit model.safetensors --source source.ply --target edited.ply --octree-depths 6,7 "
+                              "--iters-per-depth 30 --max-nodes 200000 -o quick.safetensors",
+                              "mneu edit model.safetensors --source source.ply --target painted.ply --mode both --paper "
+                              "--color-loss pair --strict -o paper.safetensors"});
                return [o, &g] { return run(*o, g); };
              });
 

@@ -24,6 +24,7 @@
 #include <mneu/core/error.hpp>
 #include "common.hpp"
 #include "io_util.hpp"
+#include "options.hpp"
 #include "view_page.hpp"
 #include "view_server.hpp"
 
@@ -139,19 +140,23 @@ int run(const Opts& o, bool host_given, const Globals& g) {
 Register reg("view", "look at meshes, an edit, its gradient and the field's renders in a browser (a local web server)",
              [](CLI::App& sub, Globals& g) -> Runner {
                auto o = std::make_shared<Opts>();
-               sub.add_option("models", o->models, "models to render from the page's camera (.safetensors or .pth; "
-                              "two: before and after)");
-               sub.add_option("--mesh", o->meshes, "a mesh to show (.ply or .obj; repeat it); later meshes are edits "
-                              "of the first, shown with the edit's labels")->expected(1)->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
-               sub.add_option("--grad", o->grad, "the PLY `mneu grad` wrote: grad_mag as a colour ramp, arrows for the largest");
-               sub.add_option("--grad-json", o->grad_json, "what `mneu grad --json` printed (the parameter-norm table); "
-                              "default: the --grad file's name with .json, when it exists");
-               auto* host = sub.add_option("--host", o->host, "address to listen on (anything but loopback exposes the "
-                                           "viewer to the network)")->capture_default_str();
-               sub.add_option("--port", o->port, "port (0: any free port)")->capture_default_str();
-               sub.add_option("--max-render", o->max_render, "largest width and height of a render request")
-                   ->capture_default_str()->check(CLI::Range(16, 4096));
-               sub.add_option("--three", o->three, "three.js directory (Debian's libjs-three)")->capture_default_str();
+               opt(sub, "models", o->models, "models to render from the page's camera (.safetensors or .pth; two: "
+                   "before and after)");
+               opt(sub, "--mesh", o->meshes, "a mesh to show (.ply or .obj; repeat it); later meshes are edits of the "
+                   "first, shown with the edit's labels")->expected(1)->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
+               const std::string gr = "Gradient";
+               opt(sub, "--grad", o->grad, "the PLY `mneu grad` wrote: grad_mag as a colour ramp, arrows for the largest").group(gr);
+               opt(sub, "--grad-json", o->grad_json, "what `mneu grad --json` printed (the parameter-norm table); default: "
+                   "the --grad file's name with .json, when it exists").group(gr);
+               const std::string sv = "Server";
+               CLI::Option* host = opt(sub, "--host", o->host, "address to listen on (anything but loopback exposes the "
+                                       "viewer to the network)").group(sv).get();
+               opt(sub, "--port", o->port, "port (0: any free port)").range(0, 65535).group(sv);
+               opt(sub, "--max-render", o->max_render, "largest width and height of a render request").range(16, 4096).group(sv);
+               opt(sub, "--three", o->three, "three.js directory (Debian's libjs-three)").group(sv);
+               examples(sub, {"mneu view model.safetensors edited.safetensors --mesh source.ply --mesh edited.ply",
+                              "mneu view --mesh source.ply --mesh edited.ply --grad grad.ply",
+                              "mneu view model.safetensors --mesh source.ply --port 0"});
                return [o, host, &g] { return run(*o, host->count() > 0, g); };
              });
 

@@ -1,0 +1,112 @@
+#include "bind.hpp"
+
+#include <mneu/core/error.hpp>
+#include "options.hpp"
+
+namespace mneu::cli {
+
+void bind_sampler(CLI::App& sub, Sampler& s, const std::string& group) {
+  opt_enum(sub, "--sampler", s, {{"fast", Sampler::fast}, {"exact", Sampler::exact}},
+           "fast: NeuS's sample distances bit for bit, the networks evaluated only where a sample can matter; exact: "
+           "NeuS's renderer bit for bit")
+      .group(group);
+}
+
+void bind_ray_samples(CLI::App& sub, RenderOptions& ro, const std::string& group) {
+  opt(sub, "--samples", ro.n_samples, "uniform samples per ray (NeuS: 64)").min(2).group(group);
+  opt(sub, "--importance", ro.n_importance, "up-sampled samples per ray, spread over the up-sampling steps (NeuS: 64)")
+      .min(0).group(group);
+  opt(sub, "--up-steps", ro.up_sample_steps, "up-sampling steps (NeuS: 4); --importance must be a multiple of it")
+      .min(1).group(group);
+  flag(sub, "--white", ro.white_background, "white background (colour += 1 - weight sum)").group(group);
+}
+
+void bind_render(CLI::App& sub, RenderOptions& ro, const std::string& group) {
+  bind_sampler(sub, ro.sampler, group);
+  bind_ray_samples(sub, ro, group);
+  opt(sub, "--outside", ro.n_outside, "background NeRF samples per ray (-1: 32 if the model has one, else 0)")
+      .min(0).allow("-1").group(group);
+}
+
+void check_render(const RenderOptions& ro) {
+  if (ro.n_importance % ro.up_sample_steps != 0)
+    throw UsageError("--importance (" + std::to_string(ro.n_importance) + ") must be a multiple of --up-steps (" +
+                     std::to_string(ro.up_sample_steps) + ")");
+}
+
+void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints) {
+  const std::string g = "Training";
+  opt(sub, "--iters", to.iters, "training iterations in all (learning rate: linear warm-up, then cosine to 5%)").min(1).group(g);
+  opt(sub, "--batch-rays", to.batch_rays, "rays per batch, from one image").min(1).group(g);
+  opt(sub, "--lr", to.lr, "Adam learning rate (peak)").above(0).group(g);
+  opt(sub, "--eikonal", to.eikonal_weight, "Eikonal loss weight (NeuS: 0.1)").min(0).group(g);
+  opt(sub, "--mask-weight", to.mask_weight, "mask loss weight where the dataset has masks (NeuS: 0.1)").min(0).group(g);
+  if (checkpoints) {
+    opt(sub, "--checkpoint-every", to.checkpoint_every, "write the model every N iterations (0: at the end)").min(0).group(g);
+    opt(sub, "--stop-after", to.stop_after, "stop after this iteration, writing its checkpoint (continue with --resume)")
+        .min(1).allow("-1").group(g);
+  }
+  bind_ray_samples(sub, to.render, "Training rays");  // rendered with the tape: no sampler choice
+}
+
+namespace {
+// The edit octree's refinement and budget, wherever the fields live.
+void octree_fields(CLI::App& sub, int& k, int& band, std::int64_t& max_nodes, const std::string& group) {
+  opt(sub, "--octree-k", k, "a cell holding at least K surface samples splits").min(1).group(group);
+  opt(sub, "--octree-band", band, "rings of full-depth cells around the cells holding surface samples").min(0).group(group);
+  opt(sub, "--max-nodes", max_nodes, "octree node budget (per depth): the edited region keeps the full depth, the rest "
+      "of the surface is refined less until the tree fits (0: none)").min(0).group(group);
+}
+}  // namespace
+
+void bind_octree(CLI::App& sub, optim::EditGridOptions& go, const std::string& group) {
+  octree_fields(sub, go.octree_k, go.band, go.max_nodes, group);
+}
+
+void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group) {
+  opt(sub, "--octree-depths", eo.depths, "octree depths, coarse to fine").list().range(1, 12).group(group);
+  opt(sub, "--iters-per-depth", eo.iters_per_depth, "Adam steps at each octree depth").min(1).group(group);
+  opt(sub, "--lr", eo.lr, "Adam learning rate (the paper's 1e-3)").above(0).group(group);
+  opt(sub, "--eikonal", eo.eikonal_weight, "Eikonal loss weight (the paper's 1e-4)").min(0).group(group);
+  opt(sub, "--preserve", eo.preserve_weight, "weight holding the SDF network's output (sdf, features) at the unedited "
+      "surface to the source model's, so its colours stay (0: the paper's loss)").min(0).group(group);
+  opt(sub, "--preserve-clearance", eo.preserve_clearance, "--preserve holds only surface farther than this from every "
+      "changed vertex (NeuS units)").min(0).group(group);
+  opt(sub, "--refresh-every", eo.refresh_every, "evaluate every octree node every N steps, between them only nodes near "
+      "the surface and the target (1: every node every step)").min(1).group(group);
+  octree_fields(sub, eo.octree_k, eo.band, eo.grid.max_nodes, group);
+}
+
+void bind_colour_edit(CLI::App& sub, optim::ColourEditOptions& co, const std::string& group) {
+  opt(sub, "--color-iters", co.iters, "colour: iterations").min(0).group(group);
+  opt(sub, "--color-batch", co.batch, "colour: (vertex, camera) pairs per step").min(1).group(group);
+  opt(sub, "--color-lr", co.lr, "colour: Adam learning rate").above(0).group(group);
+  opt_enum(sub, "--color-loss", co.loss, {{"pair", optim::ColourLoss::Pair}, {"vertex", optim::ColourLoss::Vertex}},
+           "colour: L2 per (vertex, camera) pair (pair) or on vertex colours, the mean of a vertex's pairs (vertex, the "
+           "paper's)")
+      .group(group);
+  opt_enum(sub, "--unpainted-targets", co.keep_unpainted_renders, {{"render", true}, {"vertex", false}},
+           "colour: unpainted vertices are held to the model's own renders (render) or to their vertex colours "
+           "(vertex, the paper's)")
+      .group(group);
+}
+
+void bind_highres(CLI::App& sub, HighresOptions& ho) {
+  opt(sub, "--threshold", ho.threshold, "the level set extracted (sdf > threshold is outside)");
+  opt(sub, "--coarse-step", ho.coarse_step,
+      "without --full: fine cells per coarse cell of the band search (0: 4 up to res 1024, 8 above)")
+      .range(0, 64);
+}
+
+void bind_colour_extraction(CLI::App& sub, ColourExtractionOptions& co, const std::string& group) {
+  bind_sampler(sub, co.render.sampler, group);
+  opt(sub, "--depth-tol", co.eps, "depth test: a vertex is seen when within this of the rendered depth (NeuS units)")
+      .above(0).group(group);
+}
+
+void bind_motion(CLI::App& sub, MotionOptions& mo, const std::string& group) {
+  opt(sub, "--shell", mo.shell, "warp shell width, NeuS units (0: 6 mean edge lengths)").min(0).group(group);
+  opt(sub, "--neighbours", mo.neighbours, "vertices per moving-least-squares fit").range(4, 64).group(group);
+}
+
+}  // namespace mneu::cli
