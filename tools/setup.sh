@@ -5,6 +5,7 @@ set -euo pipefail
 pkgs=(cmake ninja-build g++ make libeigen3-dev libtbb-dev doctest-dev libnanoflann-dev libtinyobjloader-dev
       libcli11-dev nlohmann-json3-dev libpng-dev libopenexr-dev
       libcpp-httplib-dev libjs-three pkg-config  # mneu view: its web server and three.js
+      python3  # tools/check_function_length.py and the browser test
       clang libclang-rt-dev)  # clang + libclang-rt-dev: libFuzzer and sanitizers (tools/fuzz.sh)
 pkgs+=("$@")
 missing=()
