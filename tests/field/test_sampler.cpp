@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstring>
 #include <random>
+#include <vector>
 
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/npy.hpp>
@@ -93,6 +94,20 @@ void check_within_dropped(const Pair& p, float termination, float far) {
     CHECK(std::abs(p.fast.depth(r, 0) - p.exact.depth(r, 0)) <= termination * far + 2e-3f);
   }
   MESSAGE("largest colour error above the dropped weight: " << worst_excess << " (ray " << worst << ")");
+}
+
+// The models the render comparisons run on: a soft and a sharp field with a background NeRF, and a
+// trained one without.
+struct Case {
+  const char* name;
+  NeusModel model;
+};
+std::vector<Case> sampler_cases() {
+  std::vector<Case> c;
+  c.push_back({"fixture soft (inv_s 22, background NeRF)", fixture()});
+  c.push_back({"fixture sharp (inv_s 2000, background NeRF)", fixture(2000)});
+  c.push_back({"scene_small (trained, no background)", scene_small()});
+  return c;
 }
 
 }  // namespace
@@ -185,13 +200,7 @@ TEST_CASE("with grid_placement off, the fast sampler places the exact sampler's 
 }
 
 TEST_CASE("with NeuS's sample distances, fast renders equal exact ones within each ray's dropped weight: soft, sharp, no background") {
-  struct Case {
-    const char* name;
-    NeusModel model;
-  };
-  Case cases[] = {{"fixture soft (inv_s 22, background NeRF)", fixture()},
-                  {"fixture sharp (inv_s 2000, background NeRF)", fixture(2000)},
-                  {"scene_small (trained, no background)", scene_small()}};
+  std::vector<Case> cases = sampler_cases();
   const Tensorf rays = test_rays(16);
   RenderOptions ro = small_opts(Sampler::exact);
   ro.grid_placement = false;
@@ -216,13 +225,7 @@ TEST_CASE("with NeuS's sample distances, fast renders equal exact ones within ea
 // against the exact render (the rendering's accuracy target), per ray a small colour and weight-sum
 // difference, and depth within the colour extraction's depth-test tolerance (0.2) on every ray.
 TEST_CASE("grid placement renders like the exact sampler: PSNR >= 45 dB, every ray's depth within the depth test's tolerance") {
-  struct Case {
-    const char* name;
-    NeusModel model;
-  };
-  Case cases[] = {{"fixture soft (inv_s 22, background NeRF)", fixture()},
-                  {"fixture sharp (inv_s 2000, background NeRF)", fixture(2000)},
-                  {"scene_small (trained, no background)", scene_small()}};
+  std::vector<Case> cases = sampler_cases();
   const Tensorf rays = test_rays(16);
   for (Case& c : cases) {
     const std::string name = c.name;
