@@ -112,7 +112,9 @@ TEST_CASE("the README's naming tables match every command's options") {
       CHECK(users[name].size() >= 2);
     }
   }
-  for (const auto& [name, cmds] : users) {
+  for (const auto& user : users) {
+    const std::string& name = user.first;  // not a binding: clang 14's lambdas (CHECK_MESSAGE) cannot capture one
+    const auto& cmds = user.second;
     if (cmds.size() < 2) continue;
     std::string list;
     for (const auto& c : cmds) list += (list.empty() ? "" : ", ") + c;
@@ -128,7 +130,10 @@ TEST_CASE("the README's naming tables match every command's options") {
     old_rows.insert({o[0], n[0]});
     CHECK(old[{o[0], n[0]}] == split_commands(row[2]));
   }
-  for (const auto& [k, cmds] : old) CHECK_MESSAGE(old_rows.count(k), "README lists no old name " << k.first << " of " << k.second);
+  for (const auto& entry : old) {
+    const auto& k = entry.first;
+    CHECK_MESSAGE(old_rows.count(k), "README lists no old name " << k.first << " of " << k.second);
+  }
 }
 
 }  // namespace test_cli_naming

@@ -146,7 +146,8 @@ TEST_CASE("mneu --help lists the commands by workflow; every command's help ends
   REQUIRE(l.status == 0);
   const nlohmann::json j = nlohmann::json::parse(l.out);
   int n = 0;
-  for (const auto& [cmd, opts] : j["commands"].items()) {
+  for (const auto& item : j["commands"].items()) {
+    const std::string cmd = item.key();  // a plain variable: clang 14's lambdas (CAPTURE) cannot capture a binding
     if (cmd == "(global)") continue;
     CAPTURE(cmd);
     const CliResult h = run_cli("help " + cmd);
