@@ -71,6 +71,15 @@ if(MNEU_SANITIZE OR MNEU_FUZZ)
                          -fno-sanitize-recover=undefined)
   target_link_options(mneu_options INTERFACE -fsanitize=address,undefined)
 endif()
+if(MNEU_SANITIZE OR MNEU_FUZZ)
+  # The GEMM micro-kernel (autodiff/kernel.cpp) is compiled without instrumentation and at -O3: at -O1 its
+  # register accumulators become an instrumented stack array and every network evaluation runs 30x
+  # slower than Release, which made the instrumented suites far too slow for CI. Its reads and writes are
+  # checked in every build by tests/autodiff/test_kernel.cpp (guard values around each block it is given);
+  # everything that calls it stays instrumented.
+  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/autodiff/kernel.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON
+                              COMPILE_OPTIONS "-O3;-fno-sanitize=all")
+endif()
 if(MNEU_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
     message(FATAL_ERROR "MNEU_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")

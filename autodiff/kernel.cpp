@@ -211,7 +211,8 @@ void drive(S* C, Index ldc, const S* A, Index lda, Index m, const S* Bp, Index K
         for (Index k0 = 0; k0 == 0 || k0 < K; k0 += kKc) {
           const Index kc = std::min(kKc, K - k0);
           const Init init = (k0 > 0 || accumulate) ? Init::Accumulate : bias ? Init::Bias : Init::Zero;
-          const S* a = ARows ? A + i * lda + k0 : A + k0 * lda + i;
+          // An empty reduction (K = 0) reads nothing of A, whose data may then be null.
+          const S* a = K == 0 ? A : ARows ? A + i * lda + k0 : A + k0 * lda + i;
           fn(a, lda, Bp + pn.offset + k0 * pn.width, kc, c, ldc, nvalid, init, bias ? bias + pn.col : nullptr);
         }
       }
