@@ -93,10 +93,11 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   if (opt_in.warp) throw Error("freeze_rays: a warped (bent) render cannot be cached; the colour edit works on the unwarped field");
   RenderOptions opt = opt_in;
   opt.perturb = false;
-  opt.grid_placement = false;  // the cache keeps NeuS's own samples (the claim below relies on them)
   const Index N = rays.rows();
   const int n_out = resolved_outside(model, opt);
-  // The fast sampler drops only samples the cache would drop too: a provably empty one weighs at most
+  // The samples are those the renderer with the same options places: NeuS's distances with the exact
+  // sampler or with grid_placement = false, the bound's interpolated grid otherwise (the fast default).
+  // Given those samples, the fast sampler drops only samples the cache would drop too: a provably empty one weighs at most
   // the empty alpha (1e-5) times a transmittance <= 1.0001, and past the termination every remaining one
   // is lighter than min_weight; the others are weighed with alphas from the placement's SDF values and
   // those of weight >= min_weight evaluated (their alphas then exact). So it prunes only when

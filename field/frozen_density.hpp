@@ -5,8 +5,9 @@
 // While only the colour network trains, everything a NeuS render computes from the SDF network, the
 // variance and the background NeRF is fixed: sample positions, weights w_i, SDF gradients (the colour
 // network's "normal" input), view directions and SDF features. freeze_rays computes them once per ray
-// with the renderer's exact equations (field/render.hpp: place_samples, then the alpha / cumprod of
-// render_core, background mixing outside the unit sphere), and keeps only the samples that
+// with the renderer's equations (field/render.hpp: its placement, which is the fast sampler's grid
+// placement by default and NeuS's own distances with Sampler::exact or grid_placement = false; then the
+// alpha / cumprod of render_core, background mixing outside the unit sphere), and keeps only the samples that
 //   - take their colour from the colour network (all inner samples without a background NeRF; those with
 //     |x| < 1 with one, as the renderer mixes), and
 //   - have weight w_i >= min_weight.

@@ -265,11 +265,13 @@ TEST_CASE("the fast sampler is bit-identical with 1 and 2 threads") {
   CHECK(same(r[0].dropped, r[1].dropped));
 }
 
-TEST_CASE("the frozen-density cache keeps the same samples with the fast sampler as with the exact one") {
+TEST_CASE("with NeuS's sample distances, the frozen-density cache keeps the same samples with the fast sampler as with the exact one") {
   const NeusModel m = fixture(2000);
   const Tensorf rays = test_rays(12);
+  RenderOptions fast = small_opts(Sampler::fast);
+  fast.grid_placement = false;
   const FrozenRays e = freeze_rays(m, rays, small_opts(Sampler::exact), 1e-4f);
-  const FrozenRays f = freeze_rays(m, rays, small_opts(Sampler::fast), 1e-4f);
+  const FrozenRays f = freeze_rays(m, rays, fast, 1e-4f);
   REQUIRE(e.n_rays == f.n_rays);
   Index differ = 0;
   for (Index r = 0; r < e.n_rays; ++r)
@@ -279,6 +281,36 @@ TEST_CASE("the frozen-density cache keeps the same samples with the fast sampler
   const Tensorf ce = frozen_colour_infer(m, e), cf = frozen_colour_infer(m, f);
   CHECK((ce - cf).cwiseAbs().maxCoeff() <= 1e-3f);
   CHECK(f.total_samples == e.total_samples);
+}
+
+// The colour edit's cache with the default fast sampler (grid placement): its cached colours are the
+// colours the colour network is trained through, so they must be those of the exact cache to the
+// rendering's accuracy (PSNR >= 45 dB, every ray within 0.05; weight sums within 0.05, depths within
+// the depth test's 0.2), on a soft and a sharp field and one without background.
+TEST_CASE("with grid placement, the frozen-density cache's colours are the exact cache's: PSNR >= 45 dB, every ray within 0.05") {
+  std::vector<Case> cases = sampler_cases();
+  const Tensorf rays = test_rays(12);
+  for (Case& c : cases) {
+    const std::string name = c.name;
+    CAPTURE(name);
+    RenderOptions ro;  // the default grid (64^3), as the colour edit uses it
+    ro.sampler = Sampler::exact;
+    const FrozenRays e = freeze_rays(c.model, rays, ro, 1e-4f);
+    ro.sampler = Sampler::fast;
+    const FrozenRays f = freeze_rays(c.model, rays, ro, 1e-4f);
+    REQUIRE(f.n_rays == e.n_rays);
+    const Tensorf ce = frozen_colour_infer(c.model, e), cf = frozen_colour_infer(c.model, f);
+    const double mse = (ce - cf).squaredNorm() / double(ce.size());
+    const double psnr = 10 * std::log10(1.0 / std::max(mse, 1e-30));
+    const float worst = (ce - cf).cwiseAbs().maxCoeff();
+    MESSAGE(name << ": cached colours fast vs exact PSNR " << psnr << " dB, worst ray " << worst << "; kept samples "
+                 << f.kept() << " vs " << e.kept() << ", weight sums differ by at most "
+                 << (f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff());
+    CHECK(psnr >= 45);
+    CHECK(worst <= 0.05f);
+    CHECK((f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff() <= 0.05f);
+    CHECK((f.depth - e.depth).cwiseAbs().maxCoeff() <= 0.2f);
+  }
 }
 
 TEST_CASE("the taped render core equals the plain one") {

@@ -21,11 +21,13 @@
 #include <mneu/extract/extract.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/dataset.hpp>
+#include <mneu/field/frozen_density.hpp>
 #include <mneu/field/model.hpp>
 #include <mneu/field/render.hpp>
 #include <mneu/field/surface_bound.hpp>
 #include <mneu/mesh/marching_tets.hpp>
 #include <mneu/mesh/mesh.hpp>
+#include <mneu/optim/colour_edit.hpp>
 #include "../cli/common.hpp"
 #include "../cli/io_util.hpp"
 #include "../cli/options.hpp"
@@ -72,6 +74,38 @@ json per_ray(const RenderStats& s) {
   return {{"placement_sdf", s.placement_sdf / n}, {"shading_sdf", s.shading_sdf / n}, {"colour", s.colour / n},
           {"background", s.background / n}, {"terminated_fraction", s.terminated / n},
           {"mean_dropped", s.sum_dropped / n}, {"max_dropped", s.max_dropped}};
+}
+
+// Per-value errors |a - b| in 1/255 units: mean, 99th percentile and max.
+json errors_255(std::vector<double> err) {
+  std::sort(err.begin(), err.end());
+  double mean = 0;
+  for (double e : err) mean += e;
+  mean /= double(std::max<std::size_t>(err.size(), 1));
+  const double p99 = err.empty() ? 0 : err[std::min(err.size() - 1, std::size_t(0.99 * double(err.size())))];
+  return {{"mean", mean}, {"p99", p99}, {"max", err.empty() ? 0.0 : err.back()}};
+}
+
+// The colour edit's frozen-density cache (field/frozen_density.hpp) of the visible pairs' rays (at most
+// the colour edit's max_pairs, the first ones), built with both samplers at the colour edit's min_weight:
+// seconds and the cached colours' difference.
+json cache_check(const NeusModel& model, const Tensorf& pair_rays) {
+  const optim::ColourEditOptions ceo;
+  const Tensorf rays = pair_rays.topRows(std::min<Index>(pair_rays.rows(), Index(ceo.max_pairs)));
+  RenderOptions ro = ceo.render;
+  FrozenRays fr[2];
+  double sec[2];
+  for (int s = 0; s < 2; ++s) {
+    ro.sampler = s == 0 ? Sampler::exact : Sampler::fast;
+    const double t0 = now_seconds();
+    fr[s] = freeze_rays(model, rays, ro, ceo.min_weight);
+    sec[s] = now_seconds() - t0;
+  }
+  const Tensorf c0 = frozen_colour_infer(model, fr[0]), c1 = frozen_colour_infer(model, fr[1]);
+  std::vector<double> err;
+  for (Index i = 0; i < c0.size(); ++i) err.push_back(255.0 * std::abs(double(c0.data()[i]) - double(c1.data()[i])));
+  return {{"rays", rays.rows()}, {"seconds_exact", sec[0]}, {"seconds_fast", sec[1]}, {"speedup", sec[0] / sec[1]},
+          {"kept_exact", fr[0].kept()}, {"kept_fast", fr[1].kept()}, {"colour_error_255", errors_255(std::move(err))}};
 }
 
 // The coloured-extraction check: a mesh of the model's SDF, its visible pairs and vertex colours from
@@ -121,20 +155,17 @@ json colour_check(const NeusModel& model, const Opts& o) {
     if (seen[0][std::size_t(v)] > 0 && seen[1][std::size_t(v)] > 0)
       for (int c = 0; c < 3; ++c)
         err.push_back(255.0 * std::abs(C[0](v, c) / seen[0][std::size_t(v)] - C[1](v, c) / seen[1][std::size_t(v)]));
-  std::sort(err.begin(), err.end());
-  double mean = 0;
-  for (double e : err) mean += e;
-  mean /= double(std::max<std::size_t>(err.size(), 1));
-  const double p99 = err.empty() ? 0 : err[std::min(err.size() - 1, std::size_t(0.99 * double(err.size())))];
+  const json e = errors_255(std::move(err));
   j["candidates"] = vp[0].candidates;
   j["pairs_exact"] = vp[0].vertex.size();
   j["pairs_fast"] = vp[1].vertex.size();
   j["depth_test_agreement"] = vp[0].candidates > 0 ? 1.0 - double(differ) / double(vp[0].candidates) : 1.0;
-  j["colour_error_mean_255"] = mean;
-  j["colour_error_p99_255"] = p99;
+  j["colour_error_mean_255"] = e["mean"];
+  j["colour_error_p99_255"] = e["p99"];
   j["seconds_exact"] = sec[0];
   j["seconds_fast"] = sec[1];
   j["speedup"] = sec[0] / sec[1];
+  j["colour_edit_cache"] = cache_check(model, vp[0].rays);
   return j;
 }
 
@@ -232,6 +263,15 @@ int run(const Opts& o, const Globals& g) {
                   (long long)c["candidates"].get<std::int64_t>(), 100 * c["depth_test_agreement"].get<double>(),
                   c["colour_error_mean_255"].get<double>(), c["colour_error_p99_255"].get<double>(),
                   c["seconds_exact"].get<double>(), c["seconds_fast"].get<double>(), c["speedup"].get<double>());
+      const json& k = c["colour_edit_cache"];
+      std::printf("colour edit's cache (%lld pair rays, min weight %g): %.1f s exact, %.1f s fast (%.2fx); kept samples "
+                  "%lld exact, %lld fast; cached colours fast vs exact: mean %.3f/255, 99th percentile %.3f/255, max "
+                  "%.3f/255\n",
+                  (long long)k["rays"].get<std::int64_t>(), double(optim::ColourEditOptions{}.min_weight),
+                  k["seconds_exact"].get<double>(), k["seconds_fast"].get<double>(), k["speedup"].get<double>(),
+                  (long long)k["kept_exact"].get<std::int64_t>(), (long long)k["kept_fast"].get<std::int64_t>(),
+                  k["colour_error_255"]["mean"].get<double>(), k["colour_error_255"]["p99"].get<double>(),
+                  k["colour_error_255"]["max"].get<double>());
     }
   }
   return 0;
