@@ -7,6 +7,7 @@
 #include <mneu/core/sysinfo.hpp>
 #include <mneu/extract/extract.hpp>
 #include <mneu/mesh/marching_tets.hpp>
+#include <mneu/optim/edit_grid.hpp>
 #include <mneu/optim/geometry_editor.hpp>
 
 namespace mneu::optim {
@@ -37,6 +38,7 @@ void check_inputs(const Mesh& source, const Mesh& target, const EditOptions& opt
   if (!opt.painted.empty() && opt.painted.size() != std::size_t(target.V.rows()))
     throw Error("edit: one painted flag per target vertex expected");
   if (opt.region.rows() > 0 && opt.region.cols() != 3) throw Error("edit: the edited region must be M x 3 points");
+  if (opt.colour_depth < 0 || opt.colour_depth > 16) throw Error("edit: the colour octree depth must be 0 (off) to 16");
 }
 
 // Step 1: what changed, and the warnings a user should see before hours of work.
@@ -134,9 +136,20 @@ Mesh edited_field_mesh(const NeusModel& model, const Mesh& source, const Mesh& t
   return m;
 }
 
+// A colour-only edit's supervised mesh with colour_depth: the target plus the model's surface on the
+// octree refined at the colour targets, coloured from the target (dense_colour_vertices).
+void add_dense_colour_vertices(const NeusModel& model, const Mesh& source, const Mesh& target, const EditOptions& opt,
+                               Mesh& coloured, std::vector<std::uint8_t>& flags, EditReport& rep) {
+  const DenseColourVertices d = dense_colour_vertices(model, source, target, flags, opt.colour_depth,
+                                                      grid_options(opt.geometry));
+  append_dense_vertices(coloured, flags, d);
+  rep.dense_colour_vertices = d.mesh.V.rows();
+}
+
 }  // namespace
 
 void paper_choices(EditOptions& opt) {
+  opt.colour_depth = opt.geometry.depths.empty() ? 0 : opt.geometry.depths.back();
   opt.geometry.preserve_weight = 0;
   opt.geometry.refresh_every = 1;
   opt.colour.loss = ColourLoss::Vertex;
@@ -170,7 +183,8 @@ EditReport edit(NeusModel& model, const Mesh& source, const Mesh& target, const 
     const bool after_geometry = opt.mode == EditMode::Both;
     const std::vector<std::uint8_t> tflags = target_flags(diff, opt, after_geometry);
     std::vector<std::uint8_t> flags = tflags;
-    const Mesh coloured = after_geometry ? edited_field_mesh(model, source, target, tflags, opt.geometry, flags) : target;
+    Mesh coloured = after_geometry ? edited_field_mesh(model, source, target, tflags, opt.geometry, flags) : target;
+    if (!after_geometry && opt.colour_depth > 0) add_dense_colour_vertices(model, source, target, opt, coloured, flags, rep);
     rep.colour_vertices = coloured.V.rows();
     rep.colour = colour_edit(model, coloured, flags, cams, opt.colour, cb.colour);
     rep.seconds_colour = now_seconds() - t;

@@ -45,6 +45,12 @@ struct EditOptions {
   // The colour stage's cameras (the augmentation cameras are added to them); empty: 32 cameras on a
   // sphere of radius 2.5 around the origin, 256 x 256.
   std::vector<Camera> cameras;
+  // A colour-only edit supervises the target's vertices and, with colour_depth > 0, also the vertices of
+  // the model's own surface extracted on an octree refined at the colour targets to that depth (paper
+  // Sec. 3.4: fine colour edits need dense vertices; optim/edit_grid.hpp dense_colour_vertices), their
+  // target colours transferred from the target mesh. 0: the target's vertices only. (An edit of mode
+  // both already colours the edited field's mesh on the finest octree grid.)
+  int colour_depth = 0;
   bool measure_preservation = true;
   PreservationOptions preservation;
   // A scripted edit knows what it changed: the painted target vertices (#target V; empty: those
@@ -63,6 +69,7 @@ struct EditReport {
   std::optional<GeometryEditReport> geometry;
   std::optional<ColourEditReport> colour;
   std::int64_t colour_vertices = 0;  // of the mesh the colour stage supervised
+  std::int64_t dense_colour_vertices = 0;  // of them, from the colour_depth octree (colour mode)
   std::optional<PreservationReport> preservation;
   // The options the stages ran with (recorded in the JSON).
   GeometryEditOptions geometry_options;
@@ -78,6 +85,7 @@ struct EditReport {
   //   colour: painted_error_before, painted_error_after, unpainted_error_before, unpainted_error_after,
   //     painted_pair_error_before, painted_pair_error_after, painted_vertices_seen, colour_pairs,
   //     supervised_pairs, cameras, color_iters, color_lr, color_loss, unpainted_targets, colour_vertices,
+  //     dense_colour_vertices,
   //     new_geometry_error_before, new_geometry_error_after, new_geometry_vertices_seen;
   //   preservation: preservation_psnr, preservation_object_psnr, preservation {views, width, height,
   //     radius, margin, pixels_kept, pixels_total, object_pixels_kept, region_points};
@@ -102,7 +110,8 @@ struct EditCallbacks {
 
 // The paper's choices where mneu's defaults differ (README, "mneu and the paper"): no preservation term,
 // every octree node evaluated at every step, the colour loss on vertex colours, unpainted vertices held
-// to their vertex colours.
+// to their vertex colours, a colour-only edit on the octree's vertices at the painted region too
+// (colour_depth = the finest geometry depth).
 void paper_choices(EditOptions& opt);
 
 // source, target: valid meshes in NeuS space (the target with colours for a colour stage).

@@ -76,6 +76,7 @@ json EditReport::to_json(bool timings) const {
   if (colour) {
     colour_json(j, *colour, colour_options);
     j["colour_vertices"] = colour_vertices;
+    j["dense_colour_vertices"] = dense_colour_vertices;
   }
   if (preservation) preservation_json(j, *preservation);
   if (!timings) return j;

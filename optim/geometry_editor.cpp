@@ -48,13 +48,17 @@ constexpr std::uint64_t kStepStage = random_stage("geometry edit step");
 
 }  // namespace
 
-EditGrid edit_grid(const Mesh& source, const Mesh& target, int depth, const GeometryEditOptions& opt) {
+EditGridOptions grid_options(const GeometryEditOptions& opt) {
   EditGridOptions go = opt.grid;
   go.octree_k = opt.octree_k;
   go.band = opt.band;
   go.root_size = opt.root_size;
   go.seed = opt.seed;
-  return edit_grid(source, target, depth, go);
+  return go;
+}
+
+EditGrid edit_grid(const Mesh& source, const Mesh& target, int depth, const GeometryEditOptions& opt) {
+  return edit_grid(source, target, depth, grid_options(opt));
 }
 
 struct GeometryEditor::Impl {

@@ -32,6 +32,8 @@ namespace mneu::optim {
 // octree_k, band, root_size and seed. Every grid of an edit comes from here. source may be empty (the
 // target alone refines it).
 EditGrid edit_grid(const Mesh& source, const Mesh& target, int depth, const GeometryEditOptions& opt);
+// The edit grid's options that opt sets (its grid, with octree_k, band, root_size and seed).
+EditGridOptions grid_options(const GeometryEditOptions& opt);
 
 // What one step computed.
 struct GeometryStep {

@@ -106,6 +106,40 @@ TEST_CASE("an edit runs the stages its mode names, in order, and reports them in
   CHECK(!g.contains("preservation_psnr"));
 }
 
+// Paper Sec. 3.4: a colour edit subdivides the octree within the colour-edited area and colours the mesh
+// extracted there. With colour_depth the colour stage supervises the target's vertices and those of the
+// model's own surface on that octree near the painted vertices, and drives both towards the target.
+TEST_CASE("a colour edit with colour_depth also supervises the model's surface extracted at the painted region") {
+  const NeusModel start(ModelConfig::small(), 1);
+  const Mesh source = model_surface(start);
+  Mesh target = source;
+  for (Eigen::Index i = 0; i < target.V.rows(); ++i)
+    if (target.V(i, 2) > 0.25f) target.C.row(i) << 0.9f, 0.1f, 0.1f, 1.f;
+  optim::EditOptions eo = small_edit(optim::EditMode::Colour);
+  eo.measure_preservation = false;
+  eo.cameras = sphere_cameras(6, 2.5, 24, 24, 0.9);
+  eo.colour.iters = 60;
+  eo.colour.batch = 256;
+  eo.colour.lr = 1e-2;
+  NeusModel plain = start.clone();
+  const optim::EditReport p = optim::edit(plain, source, target, eo);
+  CHECK(p.dense_colour_vertices == 0);
+  CHECK(p.colour_vertices == target.V.rows());
+  eo.colour_depth = 6;
+  NeusModel dense = start.clone();
+  const optim::EditReport d = optim::edit(dense, source, target, eo);
+  REQUIRE(d.colour);
+  MESSAGE("target vertices " << target.V.rows() << ", dense " << d.dense_colour_vertices << "; painted error "
+                             << d.colour->painted_error_before << " -> " << d.colour->painted_error_after);
+  CHECK(d.dense_colour_vertices > target.V.rows() / 10);
+  CHECK(d.colour_vertices == target.V.rows() + d.dense_colour_vertices);
+  CHECK(d.to_json()["dense_colour_vertices"].get<std::int64_t>() == d.dense_colour_vertices);
+  CHECK(d.colour->painted_vertices_seen > p.colour->painted_vertices_seen);
+  CHECK(d.colour->painted_error_after < 0.7 * d.colour->painted_error_before);
+  eo.colour_depth = 17;
+  CHECK_THROWS_AS(optim::edit(dense, source, target, eo), Error);
+}
+
 TEST_CASE("an edit warns before any work when the target shows no change") {
   NeusModel model(ModelConfig::small(), 1);
   const Mesh source = model_surface(model);

@@ -36,7 +36,8 @@ struct Opts {
   std::string up = "file", space = "file";
   bool paper = false, force = false;
   // The options --paper sets, unless given (on the command line or in a config file).
-  CLI::Option *preserve_opt = nullptr, *refresh_opt = nullptr, *loss_opt = nullptr, *targets_opt = nullptr;
+  CLI::Option *preserve_opt = nullptr, *refresh_opt = nullptr, *loss_opt = nullptr, *targets_opt = nullptr,
+              *depth_opt = nullptr;
 };
 
 // The box the octree covers (NeuS space): a target mostly outside it cannot be reached by the field.
@@ -69,6 +70,7 @@ optim::EditOptions edit_options(const Opts& o, const Globals& g, const std::opti
     if (o.refresh_opt->count()) eo.geometry.refresh_every = given.geometry.refresh_every;
     if (o.loss_opt->count()) eo.colour.loss = given.colour.loss;
     if (o.targets_opt->count()) eo.colour.keep_unpainted_renders = given.colour.keep_unpainted_renders;
+    if (o.depth_opt->count()) eo.colour_depth = given.colour_depth;
   }
   eo.geometry.seed = eo.colour.seed = g.seed;
   if (eo.mode != optim::EditMode::Geometry)
@@ -174,7 +176,7 @@ void declare(CLI::App& sub, Opts& o) {
   opt(sub, "--mode", o.mode, "what the edit changes: geometry, color (vertex colours), or both (geometry, then colour)")
       .choices({{"geometry"}, {"color", {"colour"}}, {"both"}});
   flag(sub, "--paper", o.paper, "the paper's choices: --preserve 0 --refresh-every 1 --color-loss vertex "
-       "--unpainted-targets vertex (options given as well win)");
+       "--unpainted-targets vertex --color-depth (the finest of --octree-depths) (options given as well win)");
   flag(sub, "--strict", o.edit.strict, "an edited vertex outside the unit sphere of a model with a background NeRF "
        "(where renders cannot show it) is an error, not a warning");
   flag(sub, "--force", o.force, "overwrite existing outputs");
@@ -187,6 +189,10 @@ void declare(CLI::App& sub, Opts& o) {
   o.targets_opt = sub.get_option("--unpainted-targets");
   opt(sub, "--color-tol", o.edit.match.color_tol, "a target vertex whose colour differs from the source's by more than "
       "this in some channel is painted (0.01 for subtle or global recolours)").min(0).group(c);
+  opt(sub, "--color-depth", o.edit.colour_depth, "--mode color: also supervise the model's surface extracted on an "
+      "octree refined to this depth at the painted vertices, coloured from the target (fine patterns on a coarse "
+      "mesh; 0: the target's vertices only)").range(0, 16).group(c);
+  o.depth_opt = sub.get_option("--color-depth");
   opt(sub, "--views", o.views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)").min(1).group(c);
   opt(sub, "--dataset", o.dataset, "colour: this dataset's cameras instead (NeRF-synthetic train split, or NeuS/IDR); "
       "a .pth also takes its scale_mat from a NeuS/IDR folder").group(c);
