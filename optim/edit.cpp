@@ -136,6 +136,8 @@ Mesh edited_field_mesh(const NeusModel& model, const Mesh& source, const Mesh& t
 
 }  // namespace
 
+std::vector<Camera> edit_sphere_cameras(int views) { return sphere_cameras(views, 2.5, 256, 256, 0.9); }
+
 void paper_choices(EditOptions& opt) {
   opt.geometry.preserve_weight = 0;
   opt.geometry.refresh_every = 1;
@@ -166,7 +168,7 @@ EditReport edit(NeusModel& model, const Mesh& source, const Mesh& target, const 
   }
   if (opt.mode != EditMode::Geometry) {
     const double t = now_seconds();
-    const std::vector<Camera> cams = opt.cameras.empty() ? sphere_cameras(32, 2.5, 256, 256, 0.9) : opt.cameras;
+    const std::vector<Camera> cams = opt.cameras.empty() ? edit_sphere_cameras() : opt.cameras;
     const bool after_geometry = opt.mode == EditMode::Both;
     const std::vector<std::uint8_t> tflags = target_flags(diff, opt, after_geometry);
     std::vector<std::uint8_t> flags = tflags;

@@ -37,13 +37,17 @@ enum class EditMode { Geometry, Colour, Both };
 const char* to_string(EditMode m);            // "geometry", "color", "both"
 EditMode edit_mode(const std::string& name);  // the inverse; Error on anything else
 
+// The colour stage's cameras without a dataset: `views` cameras on a sphere of radius 2.5 around the
+// origin (field/camera.hpp: sphere_cameras), 256 x 256.
+inline constexpr int kEditViews = 32;
+std::vector<Camera> edit_sphere_cameras(int views = kEditViews);
+
 struct EditOptions {
   EditMode mode = EditMode::Geometry;
   EditMatchOptions match;
   GeometryEditOptions geometry;
   ColourEditOptions colour;
-  // The colour stage's cameras (the augmentation cameras are added to them); empty: 32 cameras on a
-  // sphere of radius 2.5 around the origin, 256 x 256.
+  // The colour stage's cameras (the augmentation cameras are added to them); empty: edit_sphere_cameras().
   std::vector<Camera> cameras;
   bool measure_preservation = true;
   PreservationOptions preservation;

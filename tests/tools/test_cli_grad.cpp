@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <limits>
+#include <map>
 
 #include <nlohmann/json.hpp>
 
@@ -250,6 +251,35 @@ TEST_CASE("mneu grad shows the edit's own first step: its gradients are those of
     check_same(norms_of(json::parse(r.out.substr(r.out.find('{'), r.out.rfind('}') - r.out.find('{') + 1))),
                editor.step(false).grads);
   }
+}
+
+TEST_CASE("mneu grad's step options are mneu edit's: the same names, defaults and help") {
+  // grad binds the library's option structs through the helpers edit uses: every option of its
+  // Geometry and Colour groups but the single depth is one of edit's, with edit's default and help, and
+  // the depth's default is the first of edit's schedule.
+  const CliResult r = run_cli("help options --json");
+  REQUIRE(r.status == 0);
+  const json j = json::parse(r.out);
+  std::map<std::string, json> edit;
+  for (const auto& o : j["commands"]["edit"]) edit[o["name"].get<std::string>()] = o;
+  int shared = 0;
+  for (const auto& o : j["commands"]["grad"]) {
+    const std::string name = o["name"], group = o["group"];
+    if (group != "Geometry" && group != "Colour") continue;
+    CAPTURE(name);
+    if (name == "--octree-depth") {
+      REQUIRE(edit.count("--octree-depths"));
+      const json depths = json::parse(edit["--octree-depths"]["default"].get<std::string>());
+      REQUIRE(depths.size() > 0);
+      CHECK(o["default"].get<std::string>() == std::to_string(depths[0].get<int>()));
+      continue;
+    }
+    REQUIRE(edit.count(name));
+    CHECK(o["default"] == edit[name]["default"]);
+    CHECK(o["help"] == edit[name]["help"]);
+    ++shared;
+  }
+  CHECK(shared >= 15);  // the loss, the octree, the pairs and cameras, the painted test
 }
 
 }  // namespace test_cli_grad

@@ -63,24 +63,38 @@ void bind_octree(CLI::App& sub, optim::EditGridOptions& go, const std::string& g
   octree_fields(sub, go.octree_k, go.band, go.max_nodes, group);
 }
 
+void bind_geometry_octree(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group) {
+  octree_fields(sub, eo.octree_k, eo.band, eo.grid.max_nodes, group);
+}
+
+void bind_geometry_loss(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group) {
+  opt(sub, "--target-samples", eo.target_samples, "area-uniform samples of the target the Chamfer term reaches for "
+      "(0: the target's vertices)").min(0).group(group);
+  opt(sub, "--eikonal", eo.eikonal_weight, "Eikonal loss weight (the paper's 1e-4)").min(0).group(group);
+  opt(sub, "--eikonal-points", eo.eikonal_points, "target samples per step of the Eikonal term").min(1).group(group);
+  opt(sub, "--preserve", eo.preserve_weight, "weight holding the SDF network's output (sdf, features) at the unedited "
+      "surface to the source model's, so its colours stay (0: the paper's loss; zero, with zero gradient, at the "
+      "first step)").min(0).group(group);
+  opt(sub, "--preserve-clearance", eo.preserve_clearance, "--preserve holds only surface farther than this from every "
+      "changed vertex (NeuS units)").min(0).group(group);
+}
+
 void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group) {
   opt(sub, "--octree-depths", eo.depths, "octree depths, coarse to fine").list().range(1, 12).group(group);
   opt(sub, "--iters-per-depth", eo.iters_per_depth, "Adam steps at each octree depth").min(1).group(group);
   opt(sub, "--lr", eo.lr, "Adam learning rate (the paper's 1e-3)").above(0).group(group);
-  opt(sub, "--eikonal", eo.eikonal_weight, "Eikonal loss weight (the paper's 1e-4)").min(0).group(group);
-  opt(sub, "--preserve", eo.preserve_weight, "weight holding the SDF network's output (sdf, features) at the unedited "
-      "surface to the source model's, so its colours stay (0: the paper's loss)").min(0).group(group);
-  opt(sub, "--preserve-clearance", eo.preserve_clearance, "--preserve holds only surface farther than this from every "
-      "changed vertex (NeuS units)").min(0).group(group);
   opt(sub, "--refresh-every", eo.refresh_every, "evaluate every octree node every N steps, between them only nodes near "
       "the surface and the target (1: every node every step)").min(1).group(group);
-  octree_fields(sub, eo.octree_k, eo.band, eo.grid.max_nodes, group);
+  bind_geometry_loss(sub, eo, group);
+  bind_geometry_octree(sub, eo, group);
 }
 
-void bind_colour_edit(CLI::App& sub, optim::ColourEditOptions& co, const std::string& group) {
-  opt(sub, "--color-iters", co.iters, "colour: iterations").min(0).group(group);
+void bind_colour_loss(CLI::App& sub, optim::ColourEditOptions& co, const std::string& group) {
+  opt(sub, "--pairs", co.max_pairs, "colour: at most this many visible (vertex, camera) pairs supervise the edit (its "
+      "cache; painted pairs first)").min(1).group(group);
+  opt(sub, "--aug-cameras", co.aug_cameras, "colour: augmentation cameras around the painted vertices").min(0).group(group);
   opt(sub, "--color-batch", co.batch, "colour: (vertex, camera) pairs per step").min(1).group(group);
-  opt(sub, "--color-lr", co.lr, "colour: Adam learning rate").above(0).group(group);
+  opt(sub, "--color-weight", co.loss_weight, "colour: loss weight").min(0).group(group);
   opt_enum(sub, "--color-loss", co.loss, {{"pair", optim::ColourLoss::Pair}, {"vertex", optim::ColourLoss::Vertex}},
            "colour: L2 per (vertex, camera) pair (pair) or on vertex colours, the mean of a vertex's pairs (vertex, the "
            "paper's)")
@@ -89,6 +103,22 @@ void bind_colour_edit(CLI::App& sub, optim::ColourEditOptions& co, const std::st
            "colour: unpainted vertices are held to the model's own renders (render) or to their vertex colours "
            "(vertex, the paper's)")
       .group(group);
+}
+
+void bind_colour_edit(CLI::App& sub, optim::ColourEditOptions& co, const std::string& group) {
+  opt(sub, "--color-iters", co.iters, "colour: iterations").min(0).group(group);
+  opt(sub, "--color-lr", co.lr, "colour: Adam learning rate").above(0).group(group);
+  bind_colour_loss(sub, co, group);
+}
+
+void bind_edit_match(CLI::App& sub, EditMatchOptions& mo, const std::string& group) {
+  opt(sub, "--color-tol", mo.color_tol, "a target vertex whose colour differs from the source's by more than this in "
+      "some channel is painted (0.01 for subtle or global recolours)").min(0).group(group);
+}
+
+void bind_edit_views(CLI::App& sub, int& views, const std::string& group) {
+  opt(sub, "--views", views, "colour: cameras on a sphere of radius 2.5 (plus --aug-cameras around the painted "
+      "vertices)").min(1).group(group);
 }
 
 void bind_highres(CLI::App& sub, HighresOptions& ho) {

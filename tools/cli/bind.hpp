@@ -14,6 +14,7 @@
 #include <mneu/extract/highres.hpp>
 #include <mneu/extract/motion.hpp>
 #include <mneu/field/render.hpp>
+#include <mneu/mesh/edit_match.hpp>
 #include <mneu/optim/edit_grid.hpp>
 #include <mneu/optim/colour_edit.hpp>
 #include <mneu/optim/geometry_edit.hpp>
@@ -40,13 +41,31 @@ void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints = true)
 // command's).
 void bind_octree(CLI::App& sub, optim::EditGridOptions& go, const std::string& group = "Octree");
 
-// The geometry edit (optim/geometry_edit.hpp): octree depths, iterations per depth, Adam's rate, the
-// Eikonal and preservation weights, incremental evaluation, the octree's refinement and node budget.
+// The geometry edit's octree at one depth (optim/geometry_edit.hpp: octree_k, band, grid.max_nodes): the
+// same three options as bind_octree; the depths are the command's (edit: a schedule, grad: one).
+void bind_geometry_octree(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group = "Geometry");
+
+// The geometry edit's loss at a step: --target-samples, --eikonal, --eikonal-points, --preserve,
+// --preserve-clearance (what `edit` and `grad` share: grad's step is the edit's).
+void bind_geometry_loss(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group = "Geometry");
+
+// The geometry edit (optim/geometry_edit.hpp): octree depths, iterations per depth, Adam's rate,
+// incremental evaluation, then bind_geometry_loss and bind_geometry_octree.
 void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std::string& group = "Geometry");
 
-// The colour edit (optim/colour_edit.hpp): iterations, pairs per step, Adam's rate, the loss's form and
-// the targets of unpainted vertices.
+// The colour edit's loss at a step (optim/colour_edit.hpp): the supervising pairs (--pairs, --aug-cameras),
+// the batch, the loss's form and weight and the targets of unpainted vertices (what `edit` and `grad`
+// share).
+void bind_colour_loss(CLI::App& sub, optim::ColourEditOptions& co, const std::string& group = "Colour");
+
+// The colour edit (optim/colour_edit.hpp): iterations, Adam's rate, then bind_colour_loss.
 void bind_colour_edit(CLI::App& sub, optim::ColourEditOptions& co, const std::string& group = "Colour");
+
+// What an edit counts as painted (mesh/edit_match.hpp): --color-tol.
+void bind_edit_match(CLI::App& sub, EditMatchOptions& mo, const std::string& group = "Colour");
+
+// The colour edit's cameras on a sphere (optim/edit.hpp: edit_sphere_cameras): --views.
+void bind_edit_views(CLI::App& sub, int& views, const std::string& group = "Colour");
 
 // Extraction in bounded memory (extract/highres.hpp): --coarse-step, --threshold.
 void bind_highres(CLI::App& sub, HighresOptions& ho);

@@ -29,7 +29,7 @@ namespace edit_cmd {  // named: the CLI is a unity build
 struct Opts {
   ModelArg model;
   std::string target, source, out, mode = "geometry", metrics, dataset;
-  int views = 32;
+  int views = optim::kEditViews;
   // The library's defaults (the paper's depths 7, 8, 9 and 100 iterations); the options bind to its
   // fields, edit_options() fills in what the command line does not name (mode, seed, cameras).
   optim::EditOptions edit;
@@ -72,7 +72,7 @@ optim::EditOptions edit_options(const Opts& o, const Globals& g, const std::opti
   }
   eo.geometry.seed = eo.colour.seed = g.seed;
   if (eo.mode != optim::EditMode::Geometry)
-    eo.cameras = ds ? ds->cameras : sphere_cameras(o.views, 2.5, 256, 256, 0.9);
+    eo.cameras = ds ? ds->cameras : optim::edit_sphere_cameras(o.views);
   eo.measure_preservation = !o.metrics.empty();
   eo.preservation.height = eo.preservation.width;
   return eo;
@@ -185,9 +185,8 @@ void declare(CLI::App& sub, Opts& o) {
   bind_colour_edit(sub, o.edit.colour, c);
   o.loss_opt = sub.get_option("--color-loss");
   o.targets_opt = sub.get_option("--unpainted-targets");
-  opt(sub, "--color-tol", o.edit.match.color_tol, "a target vertex whose colour differs from the source's by more than "
-      "this in some channel is painted (0.01 for subtle or global recolours)").min(0).group(c);
-  opt(sub, "--views", o.views, "colour: cameras on a sphere of radius 2.5 (plus 30 augmentation cameras)").min(1).group(c);
+  bind_edit_match(sub, o.edit.match, c);
+  bind_edit_views(sub, o.views, c);
   opt(sub, "--dataset", o.dataset, "colour: this dataset's cameras instead (NeRF-synthetic train split, or NeuS/IDR); "
       "a .pth also takes its scale_mat from a NeuS/IDR folder").group(c);
   const std::string f = "The target's frame (a mesh saved without mneu's comments)";

@@ -37,7 +37,9 @@
 #include <mneu/mesh/edit_match.hpp>
 #include <mneu/mesh/ply.hpp>
 #include <mneu/optim/colour_editor.hpp>
+#include <mneu/optim/edit.hpp>
 #include <mneu/optim/geometry_editor.hpp>
+#include "bind.hpp"
 #include "common.hpp"
 #include "io_util.hpp"
 #include "options.hpp"
@@ -51,17 +53,14 @@ using nlohmann::json;
 struct Opts {
   ModelArg model;
   std::string target, source, out, mode = "geometry", trace, space = "world", up = "file";
-  int octree_depth = 7, octree_k = 8, octree_band = 1;
-  long samples = 100000;
-  int eikonal_points = 4096;
-  float eikonal = 1e-4f;
-  float preserve = optim::GeometryEditOptions{}.preserve_weight;
-  int views = 32, pairs = int(optim::ColourEditOptions{}.max_pairs), color_batch = optim::ColourEditOptions{}.batch;
-  int aug_cameras = optim::ColourEditOptions{}.aug_cameras;
-  float color_weight = optim::ColourEditOptions{}.loss_weight;
-  double color_tol = EditMatchOptions{}.color_tol;
-  std::string color_loss = optim::to_string(optim::ColourEditOptions{}.loss);
-  std::string unpainted_targets = optim::ColourEditOptions{}.keep_unpainted_renders ? "render" : "vertex";
+  // The edit's own options with the library's defaults (the options bind to their fields), so the step
+  // shown is `mneu edit`'s first with the same options: the first depth of its schedule, its loss, its
+  // octree, its colour pairs and cameras.
+  optim::GeometryEditOptions geometry;
+  int octree_depth = optim::GeometryEditOptions{}.depths.front();
+  optim::ColourEditOptions colour;
+  EditMatchOptions match;
+  int views = optim::kEditViews;
   UpAxis up_out = UpAxis::Z;  // resolved in run()
   double ramp_scale = 0;
   bool json = false, force = false;
@@ -173,14 +172,8 @@ Mesh geometry_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh
   for (Index i = 0; i < target.V.rows(); ++i)
     if ((target.V.row(i).array().abs() > 1.f).any())
       throw Error(o.target, "vertex " + std::to_string(i), "lies outside the editable box [-1, 1]^3 (NeuS space)");
-  optim::GeometryEditOptions eo;
+  optim::GeometryEditOptions eo = o.geometry;
   eo.depths = {o.octree_depth};
-  eo.octree_k = o.octree_k;
-  eo.band = o.octree_band;
-  eo.target_samples = o.samples;
-  eo.eikonal_points = o.eikonal_points;
-  eo.eikonal_weight = o.eikonal;
-  eo.preserve_weight = o.preserve;
   eo.seed = g.seed;
   optim::GeometryEditor editor(model, source, target, eo);
   editor.set_depth(o.octree_depth);
@@ -203,7 +196,7 @@ Mesh geometry_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh
   to_up(out, G, o.up_out);
   report["ramp_scale"] = attach(out, G, kGeometryNames, o.ramp_scale);
   out.comments.push_back("mneu grad mode geometry: gx gy gz = dL/dvertex in this file's coordinates, L = Chamfer_mean + " +
-                         std::to_string(o.eikonal) + " Eikonal");
+                         std::to_string(eo.eikonal_weight) + " Eikonal");
   report["loss"] = {{"chamfer", st.chamfer}, {"eikonal", st.eikonal}, {"preserve", st.preserve}, {"total", st.loss}};
   report["octree"] = {{"depth", o.octree_depth}, {"nodes", editor.grid().stats.nodes}, {"tets", editor.grid().stats.tets}};
   report["vertices"] = st.mesh.V.rows();
@@ -217,16 +210,10 @@ Mesh colour_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh& 
                  ad::Trace& trace, json& report, json& table) {
   if (!target.has_colors()) throw Error(o.target, "", "has no vertex colours: --mode color needs a painted mesh");
   std::vector<std::uint8_t> painted(std::size_t(target.V.rows()), 1);
-  if (source.V.rows() > 0) painted = classify_edit(source, target, EditMatchOptions{.color_tol = o.color_tol}).painted;
-  optim::ColourEditOptions co;
-  co.max_pairs = o.pairs;
-  co.batch = o.color_batch;
-  co.loss_weight = o.color_weight;
-  co.aug_cameras = o.aug_cameras;
-  co.loss = optim::colour_loss(o.color_loss);
-  co.keep_unpainted_renders = o.unpainted_targets == "render";
+  if (source.V.rows() > 0) painted = classify_edit(source, target, o.match).painted;
+  optim::ColourEditOptions co = o.colour;
   co.seed = g.seed;
-  optim::ColourEditor editor(model, target, painted, sphere_cameras(o.views, 2.5, 256, 256, 0.9), co);
+  optim::ColourEditor editor(model, target, painted, optim::edit_sphere_cameras(o.views), co);
   optim::ColourStep st;
   {
     ad::TraceScope ts(trace);
@@ -249,7 +236,7 @@ Mesh colour_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh& 
   report["ramp_scale"] = attach(out, G, kColourNames, o.ramp_scale);
   out.scalars.emplace_back("views", views);
   out.comments.push_back("mneu grad mode color: gr gg gb = dL/d(rendered colour) summed over the step's pairs, L = " +
-                         std::to_string(o.color_weight) + " mean over the batch's " +
+                         std::to_string(co.loss_weight) + " mean over the batch's " +
                          (co.loss == optim::ColourLoss::Pair ? "pairs" : "vertices") + " of (colour - target)^2");
   const auto seen = std::count_if(views.begin(), views.end(), [](float v) { return v > 0; });
   report["loss"] = {{"color", st.loss}};
@@ -263,7 +250,7 @@ Mesh colour_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh& 
 void print_summary(const Opts& o, const json& report) {
   if (o.mode == "geometry")
     std::printf("one geometry step: Chamfer %.6e, Eikonal %.6e (weight %g), preservation %.6e; %lld vertices, max |dL/dV| %.4e\n",
-                report["loss"]["chamfer"].get<double>(), report["loss"]["eikonal"].get<double>(), double(o.eikonal),
+                report["loss"]["chamfer"].get<double>(), report["loss"]["eikonal"].get<double>(), double(o.geometry.eikonal_weight),
                 report["loss"]["preserve"].get<double>(), (long long)report["vertices"].get<long long>(),
                 report["max_grad_mag"].get<double>());
   else
@@ -327,26 +314,14 @@ void declare(CLI::App& sub, Opts& o) {
   flag(sub, "--json", o.json, "print the report (losses, parameter table) as JSON");
   opt(sub, "--trace", o.trace, "write the tape trace of the step's backward passes here");
   const std::string ge = "Geometry";
-  opt(sub, "--octree-depth", o.octree_depth, "octree depth of the extraction").range(1, 11).group(ge);
-  opt(sub, "--octree-k", o.octree_k, "a cell holding at least K mesh vertices splits").min(1).group(ge);
-  opt(sub, "--octree-band", o.octree_band, "rings of full-depth cells around the cells holding vertices").min(0).group(ge);
-  opt(sub, "--target-samples", o.samples, "area-uniform target samples (0: the target's vertices)").min(0).group(ge);
-  opt(sub, "--eikonal", o.eikonal, "Eikonal loss weight").min(0).group(ge);
-  opt(sub, "--eikonal-points", o.eikonal_points, "Eikonal points").min(1).group(ge);
-  opt(sub, "--preserve", o.preserve, "with --source: the edit's preservation weight (zero gradient at the first step)")
-      .min(0).group(ge);
+  opt(sub, "--octree-depth", o.octree_depth, "octree depth of the step (the first of mneu edit's --octree-depths)")
+      .range(1, 11).group(ge);
+  bind_geometry_loss(sub, o.geometry, ge);
+  bind_geometry_octree(sub, o.geometry, ge);
   const std::string c = "Colour";
-  opt(sub, "--views", o.views, "cameras on a sphere of radius 2.5").min(1).group(c);
-  opt(sub, "--pairs", o.pairs, "at most this many visible (vertex, camera) pairs supervise the edit (its cache)").min(1).group(c);
-  opt(sub, "--color-batch", o.color_batch, "(vertex, camera) pairs of the step").min(1).group(c);
-  opt(sub, "--aug-cameras", o.aug_cameras, "the edit's augmentation cameras around the painted vertices").min(0).group(c);
-  opt(sub, "--color-weight", o.color_weight, "loss weight").min(0).group(c);
-  opt(sub, "--color-tol", o.color_tol, "with --source: a vertex whose colour differs from the source's by more than "
-      "this in some channel is painted (as mneu edit finds them)").min(0).group(c);
-  opt(sub, "--color-loss", o.color_loss, "the edit's loss: per (vertex, camera) pair, or on vertex colours")
-      .choices({{"pair"}, {"vertex"}}).group(c);
-  opt(sub, "--unpainted-targets", o.unpainted_targets, "the edit's targets of unpainted vertices: the model's own "
-      "renders, or their vertex colours").choices({{"render"}, {"vertex"}}).group(c);
+  bind_edit_views(sub, o.views, c);
+  bind_colour_loss(sub, o.colour, c);
+  bind_edit_match(sub, o.match, c);
   const std::string w = "Written mesh";
   opt(sub, "--up", o.up, "axes of the target (read) and of the written mesh: file (the target's mneu comment, else "
       "the source's), z, or y").choices({{"file"}, {"z"}, {"y"}}).group(w);
