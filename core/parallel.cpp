@@ -1,5 +1,7 @@
 #include <mneu/core/parallel.hpp>
 
+#include <mutex>
+
 #include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
 #include <tbb/info.h>
@@ -82,6 +84,19 @@ void parallel_chunks(std::size_t n, std::size_t chunk,
         }
       },
       tbb::simple_partitioner());
+}
+
+void parallel_chunks(std::size_t n, std::size_t chunk, const std::function<void(std::int64_t, std::int64_t)>& progress,
+                     const std::function<void(std::size_t, std::size_t, std::size_t)>& fn) {
+  if (!progress) return parallel_chunks(n, chunk, fn);
+  std::mutex mutex;
+  std::int64_t done = 0;
+  parallel_chunks(n, chunk, [&](std::size_t b, std::size_t e, std::size_t c) {
+    fn(b, e, c);
+    std::lock_guard<std::mutex> lock(mutex);
+    done += std::int64_t(e - b);
+    progress(done, std::int64_t(n));
+  });
 }
 
 }  // namespace mneu

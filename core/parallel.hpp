@@ -9,6 +9,7 @@
 // previous modes when it ends, on the calling thread and on TBB's workers alike; the caller's
 // TaskContext (below) is carried into every task and the worker's own restored afterwards.
 #include <cstddef>
+#include <cstdint>
 #include <functional>
 #include <memory>
 #include <vector>
@@ -62,6 +63,12 @@ int current_threads();
 
 // Calls fn(begin, end, chunk_index) for each chunk [begin, end) of [0, n) of `chunk` rows, in parallel.
 void parallel_chunks(std::size_t n, std::size_t chunk,
+                     const std::function<void(std::size_t, std::size_t, std::size_t)>& fn);
+
+// The same, reporting progress: after each chunk, progress(rows done so far, n), one call at a time
+// (under a lock; chunks finish in an order that varies from run to run, the counts only grow). An empty
+// progress is plain parallel_chunks.
+void parallel_chunks(std::size_t n, std::size_t chunk, const std::function<void(std::int64_t, std::int64_t)>& progress,
                      const std::function<void(std::size_t, std::size_t, std::size_t)>& fn);
 
 inline std::size_t num_chunks(std::size_t n, std::size_t chunk) { return (n + chunk - 1) / chunk; }

@@ -5,7 +5,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <mutex>
 #include <numeric>
 
 #include <mneu/autodiff/ops.hpp>
@@ -113,17 +112,10 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   }
   const std::size_t chunk = std::size_t(std::max(opt.chunk_rays, 1));
   std::vector<ChunkOut> outs(num_chunks(std::size_t(N), chunk));
-  std::mutex progress_mutex;
-  std::int64_t done = 0;
-  parallel_chunks(std::size_t(N), chunk, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
+  parallel_chunks(std::size_t(N), chunk, opt.progress, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
     const Tensorf rc = rays.middleRows(Index(b0), Index(e0 - b0));
     const RaySamples rs = sampling::place(model, rc, opt, n_out, so.bound, 0, ci);
     keep_samples(shade(model, rc, rs, opt, so), opt.white_background, min_weight, outs[ci]);
-    if (opt.progress) {
-      std::lock_guard<std::mutex> lock(progress_mutex);
-      done += std::int64_t(e0 - b0);
-      opt.progress(done, std::int64_t(N));
-    }
   });
   FrozenRays fr;
   fr.n_rays = N;

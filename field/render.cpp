@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <mutex>
 #include <numeric>
 
 #include <mneu/autodiff/ops.hpp>
@@ -168,19 +167,12 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
   out.dropped.resize(N, 1);
   const std::size_t chunk = std::size_t(std::max(opt.chunk_rays, 1));
   std::vector<RenderStats> stats(num_chunks(std::size_t(N), chunk));
-  std::mutex progress_mutex;
-  std::int64_t done = 0;
-  parallel_chunks(std::size_t(N), chunk, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
+  parallel_chunks(std::size_t(N), chunk, opt.progress, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
     const Tensorf rc = rays.middleRows(Index(b0), Index(e0 - b0));
     const RaySamples rs = sampling::place(model, rc, opt, n_out, so.prune ? so.bound : nullptr, seed, ci);
     const ShadedChunk c = shade(model, rc, rs, opt, so);
     composite(c, opt.white_background, Index(b0), out);
     add_stats(stats[ci], c, rs, out, Index(b0));
-    if (opt.progress) {
-      std::lock_guard<std::mutex> lock(progress_mutex);
-      done += std::int64_t(e0 - b0);
-      opt.progress(done, std::int64_t(N));
-    }
   });
   for (const RenderStats& s : stats) {  // in chunk order
     out.stats.rays += s.rays;

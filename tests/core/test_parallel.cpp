@@ -1,6 +1,9 @@
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <atomic>
+#include <cstdint>
+#include <functional>
 #include <stdexcept>
 #include <vector>
 
@@ -46,6 +49,38 @@ bool any_task_flushes() {
   return any;
 }
 }  // namespace
+
+TEST_CASE("parallel_chunks with progress reports growing row counts, one call at a time, ending at n") {
+  mneu::ThreadScope scope(2);
+  std::vector<int> hits(11, 0);
+  std::vector<std::int64_t> seen;
+  std::atomic<int> inside{0};
+  bool overlapped = false, wrong_total = false;
+  mneu::parallel_chunks(
+      1005, 100,
+      [&](std::int64_t done, std::int64_t total) {
+        if (inside.fetch_add(1) != 0) overlapped = true;
+        seen.push_back(done);  // unsynchronised on purpose: the calls must not overlap
+        if (total != 1005) wrong_total = true;
+        inside.fetch_sub(1);
+      },
+      [&](std::size_t b, std::size_t e, std::size_t c) {
+        hits[c] += 1;
+        CHECK(b == c * 100);
+        CHECK(e == std::min<std::size_t>(1005, b + 100));
+      });
+  for (int h : hits) CHECK(h == 1);
+  CHECK(!overlapped);
+  CHECK(!wrong_total);
+  REQUIRE(seen.size() == 11);
+  for (std::size_t k = 1; k < seen.size(); ++k) CHECK(seen[k] > seen[k - 1]);
+  CHECK(seen.back() == 1005);
+  // An empty progress is plain parallel_chunks.
+  std::atomic<int> chunks{0};
+  mneu::parallel_chunks(1005, 100, std::function<void(std::int64_t, std::int64_t)>{},
+                        [&](std::size_t, std::size_t, std::size_t) { ++chunks; });
+  CHECK(chunks == 11);
+}
 
 TEST_CASE("parallel_chunks runs its tasks with FTZ/DAZ and leaves every thread's modes as they were") {
   const CsrGuard guard;
