@@ -123,6 +123,16 @@ std::vector<float> evaluate_grid_banded(const NeusModel& model, const RegularGri
   return values;
 }
 
+Mesh grid_surface(const NeusModel& model, int res) {
+  const RegularGrid g = make_grid(res, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
+  const std::vector<float> values = evaluate_grid(model, g);
+  const MarchingTetsResult r = marching_tets(g, values.data(), 0.f);
+  Mesh m;
+  m.V = r.V;
+  m.F = r.F;
+  return m;
+}
+
 std::vector<float> evaluate_nodes(const NeusModel& model, const Tensorf& nodes) {
   if (nodes.cols() != 3) throw Error("evaluate_nodes: nodes must be #nodes x 3");
   std::vector<float> values(static_cast<std::size_t>(nodes.rows()));

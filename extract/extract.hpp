@@ -13,6 +13,7 @@
 #include <mneu/field/model.hpp>
 #include <mneu/mesh/grid.hpp>
 #include <mneu/mesh/marching_tets.hpp>
+#include <mneu/mesh/mesh.hpp>
 
 namespace mneu {
 
@@ -30,6 +31,10 @@ struct BandStats {
 };
 std::vector<float> evaluate_grid_banded(const NeusModel& model, const RegularGrid& g, int stride = 4,
                                         float band = 1.5f, BandStats* stats = nullptr);
+
+// The model's zero level set: marching tets on every node of the res^3 grid over [-1, 1]^3 (NeuS space),
+// V and F only (no colours); the plain extraction tests and benchmarks start from.
+Mesh grid_surface(const NeusModel& model, int res);
 
 // SDF values at explicit nodes (#nodes x 3).
 std::vector<float> evaluate_nodes(const NeusModel& model, const Tensorf& nodes);

@@ -9,21 +9,9 @@ namespace test_colour_extraction {  // each test file in its own namespace: the 
 
 using namespace mneu;
 
-namespace {
-Mesh extract_small(const NeusModel& model, int n) {
-  const RegularGrid g = make_grid(n, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(model, g);
-  const auto r = marching_tets(g, values.data(), 0.f);
-  Mesh m;
-  m.V = r.V;
-  m.F = r.F;
-  return m;
-}
-}  // namespace
-
 TEST_CASE("a vertex seen by one camera gets the colour of an independent render of its ray") {
   NeusModel model(ModelConfig::small(), 11);
-  const Mesh m = extract_small(model, 24);
+  const Mesh m = grid_surface(model, 24);
   const Tensorf N = vertex_normals(m);
   const Camera cam = look_at({0, 0, 2.5}, {0, 0, 0}, {0, 1, 0}, 64, 64, 0.9);
   RenderOptions ro;
@@ -61,7 +49,7 @@ TEST_CASE("the depth test rejects vertices hidden behind another surface") {
   // Two concentric spheres from a grid SDF are not possible with one network here; instead, a camera
   // placed inside the object sees every vertex from behind its surface: all fail a test.
   NeusModel model(ModelConfig::small(), 11);
-  const Mesh m = extract_small(model, 20);
+  const Mesh m = grid_surface(model, 20);
   const Tensorf N = vertex_normals(m);
   Camera cam = look_at({0, 0, 0.05}, {0, 0, -1}, {0, 1, 0}, 64, 64, 2.5);
   const ColourExtraction ce = colour_extraction(model, m.V, N, {cam});

@@ -14,16 +14,6 @@ using namespace mneu;
 using Eigen::Index;
 
 namespace {
-Mesh surface(const NeusModel& model, int n) {
-  const RegularGrid g = make_grid(n, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(model, g);
-  const auto r = marching_tets(g, values.data(), 0.f);
-  Mesh m;
-  m.V = r.V;
-  m.F = r.F;
-  return m;
-}
-
 ColourExtractionOptions fast() {
   ColourExtractionOptions o;
   o.render.n_samples = 16;
@@ -63,7 +53,7 @@ std::set<std::pair<int, Index>> pair_keys(const VisiblePairs& vp, const std::vec
 
 TEST_CASE("masked visible pairs are the unmasked ones whose vertex projects inside its camera's mask") {
   NeusModel model(ModelConfig::small(), 11);
-  const Mesh m = surface(model, 20);
+  const Mesh m = grid_surface(model, 20);
   const Tensorf N = vertex_normals(m);
   const CameraSet cs = masked_rig();
   const VisiblePairs all = visible_pairs(model, m.V, N, cs.cameras, fast());
@@ -93,7 +83,7 @@ TEST_CASE("masked visible pairs are the unmasked ones whose vertex projects insi
 
 TEST_CASE("masked colour extraction averages the pairs inside the masks; without masks it is the camera-list one") {
   NeusModel model(ModelConfig::small(), 11);
-  const Mesh m = surface(model, 20);
+  const Mesh m = grid_surface(model, 20);
   const Tensorf N = vertex_normals(m);
   const CameraSet cs = masked_rig();
   const ColourExtraction ce = colour_extraction(model, m.V, N, cs, fast());

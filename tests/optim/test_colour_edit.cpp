@@ -8,6 +8,7 @@
 #include <mneu/mesh/edit_match.hpp>
 #include <mneu/autodiff/var.hpp>
 #include <mneu/field/render.hpp>
+#include "fixtures.hpp"
 
 namespace test_colour_edit {  // each test file in its own namespace: the suites are unity builds
 
@@ -16,17 +17,6 @@ using namespace mneu;
 constexpr int kCiColourIters = 400;  // CI size; `mneu bench edit` runs the defaults
 
 namespace {
-// The model's zero level set: marching tets on a 20^3 grid over [-1, 1]^3.
-Mesh model_surface(const NeusModel& model) {
-  const RegularGrid g = make_grid(20, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(model, g);
-  const auto r = marching_tets(g, values.data(), 0.f);
-  Mesh m;
-  m.V = r.V;
-  m.F = r.F;
-  return m;
-}
-
 RenderOptions test_render() {
   RenderOptions ro;
   ro.n_samples = 16;
@@ -45,7 +35,7 @@ TEST_CASE("a colour edit paints the field where the mesh was painted and only th
     v.mutable_value().setConstant(0.5f);
   }
   const Tensorf sdf_before = model.params().at("sdf.lin0.weight_v").value();
-  Mesh m = model_surface(model);
+  Mesh m = grid_surface(model, 20);
   const RenderOptions ro = test_render();
   const auto cams = sphere_cameras(8, 2.5, 48, 48, 0.9);
   m.C = colour_extraction(model, m.V, vertex_normals(m), cams, {.render = ro}).C;
@@ -87,7 +77,7 @@ TEST_CASE("a colour edit of a mesh without colours is a clear error") {
 
 TEST_CASE("a colour edit whose loss becomes NaN stops with a clear error") {
   NeusModel model(ModelConfig::small(), 2);
-  Mesh m = model_surface(model);
+  Mesh m = grid_surface(model, 20);
   m.C = Tensorf::Constant(m.V.rows(), 4, 0.5f);
   std::vector<std::uint8_t> painted(std::size_t(m.V.rows()), 1);
   ad::Var<float> b = model.params().at("color.lin0.bias");
@@ -118,7 +108,7 @@ TEST_CASE("unpainted pairs keep the source model's own renders; vertex-colour ta
     // weights of the colour network's first layer scaled up.
     ad::Var<float> w0 = model.params().at("color.lin0.weight_v");
     w0.mutable_value().middleCols(3, 3 * (1 + 2 * model.config().color.multires_view)) *= 6.f;
-    Mesh m = model_surface(model);
+    Mesh m = grid_surface(model, 20);
     const RenderOptions ro = test_render();
     const auto cams = sphere_cameras(8, 2.5, 32, 32, 0.9);
     m.C = colour_extraction(model, m.V, vertex_normals(m), cams, {.render = ro}).C;
@@ -138,7 +128,7 @@ TEST_CASE("unpainted pairs keep the source model's own renders; vertex-colour ta
 
 TEST_CASE("a dry colour step changes nothing: the next step is the same step, with the same gradients") {
   NeusModel model(ModelConfig::small(), 2);
-  Mesh m = model_surface(model);
+  Mesh m = grid_surface(model, 20);
   m.C = Tensorf::Constant(m.V.rows(), 4, 0.5f);
   std::vector<std::uint8_t> painted(std::size_t(m.V.rows()), 0);
   for (Eigen::Index i = 0; i < m.V.rows(); ++i)
@@ -148,22 +138,10 @@ TEST_CASE("a dry colour step changes nothing: the next step is the same step, wi
   o.aug_cameras = 4;
   o.render = test_render();
   optim::ColourEditor editor(model, m, painted, sphere_cameras(4, 2.5, 24, 24, 0.9), o);
-  const Tensorf w_before = model.params().at("color.lin0.weight_v").value();
-  const optim::ColourStep dry = editor.step(false);
-  CHECK((model.params().at("color.lin0.weight_v").value().array() == w_before.array()).all());
-  const optim::ColourStep real = editor.step();
-  CHECK(real.iter == dry.iter);
-  CHECK(real.loss == dry.loss);
+  const auto steps = test::dry_then_real_step(editor, model, "color.lin0.weight_v");
+  const optim::ColourStep &dry = steps.dry, &real = steps.real;
   CHECK(real.batch == dry.batch);
   CHECK((real.d_rgb.array() == dry.d_rgb.array()).all());
-  REQUIRE(real.grads.size() == dry.grads.size());
-  double g = 0;
-  for (std::size_t k = 0; k < real.grads.size(); ++k) {
-    CHECK((real.grads[k].array() == dry.grads[k].array()).all());
-    g += real.grads[k].norm();
-  }
-  CHECK(g > 0);
-  CHECK((model.params().at("color.lin0.weight_v").value().array() != w_before.array()).any());  // updated
   // dL/d(rendered colour): one row per batch entry, finite, not all zero.
   CHECK(real.d_rgb.rows() == o.batch);
   CHECK(real.d_rgb.allFinite());
@@ -181,7 +159,7 @@ struct Recolour {
   Recolour() {
     ad::Var<float> v = model.params().at("variance");
     v.mutable_value().setConstant(0.5f);
-    source = model_surface(model);
+    source = grid_surface(model, 20);
     source.C = colour_extraction(model, source.V, vertex_normals(source), cams, {.render = ro}).C;
   }
   optim::ColourEditReport edit(const Mesh& target, double tol, optim::ColourLoss loss = optim::ColourLoss::Pair) {

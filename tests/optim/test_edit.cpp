@@ -10,7 +10,7 @@
 #include <mneu/extract/colour_extraction.hpp>
 #include <mneu/optim/edit.hpp>
 #include <mneu/optim/scripted_edits.hpp>
-#include "scene_mesh.hpp"
+#include "fixtures.hpp"
 
 namespace test_edit {  // each test file in its own namespace: the suites are unity builds
 
@@ -20,12 +20,7 @@ namespace {
 
 // The model's zero level set on a 16^3 grid, grey.
 Mesh model_surface(const NeusModel& model) {
-  const RegularGrid g = make_grid(16, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(model, g);
-  const auto r = marching_tets(g, values.data(), 0.f);
-  Mesh m;
-  m.V = r.V;
-  m.F = r.F;
+  Mesh m = grid_surface(model, 16);
   m.C = Tensorf::Constant(m.V.rows(), 4, 0.5f);
   return m;
 }

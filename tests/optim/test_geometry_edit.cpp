@@ -10,6 +10,7 @@
 #include <mneu/mesh/marching_tets.hpp>
 #include <mneu/optim/geometry_edit.hpp>
 #include <mneu/optim/geometry_editor.hpp>
+#include "fixtures.hpp"
 
 namespace test_geometry_edit {  // each test file in its own namespace: the suites are unity builds
 
@@ -240,7 +241,6 @@ TEST_CASE("a dry geometry step changes nothing: the next step is the same step, 
   const Mesh source = sphere(0.45f, Eigen::Vector3f::Zero(), 24);
   const Mesh target = sphere(0.5f, Eigen::Vector3f(0.05f, 0.f, 0.f), 24);
   NeusModel model(ModelConfig::small(), 1);
-  const Tensorf w_before = model.params().at("sdf.lin0.weight_v").value();
   optim::GeometryEditOptions o;
   o.depths = {5};
   o.target_samples = 5000;
@@ -248,21 +248,10 @@ TEST_CASE("a dry geometry step changes nothing: the next step is the same step, 
   o.preserve_points = 256;
   optim::GeometryEditor editor(model, source, target, o);
   editor.set_depth(5);
-  const optim::GeometryStep dry = editor.step(false);
-  CHECK((model.params().at("sdf.lin0.weight_v").value().array() == w_before.array()).all());
-  const optim::GeometryStep real = editor.step();
-  CHECK(real.iter == dry.iter);
+  const auto steps = test::dry_then_real_step(editor, model, "sdf.lin0.weight_v");
+  const optim::GeometryStep &dry = steps.dry, &real = steps.real;
   CHECK(real.chamfer == dry.chamfer);
-  CHECK(real.loss == dry.loss);
   CHECK((real.dV.array() == dry.dV.array()).all());
-  REQUIRE(real.grads.size() == dry.grads.size());
-  double g = 0;
-  for (std::size_t k = 0; k < real.grads.size(); ++k) {
-    CHECK((real.grads[k].array() == dry.grads[k].array()).all());
-    g += real.grads[k].norm();
-  }
-  CHECK(g > 0);
-  CHECK((model.params().at("sdf.lin0.weight_v").value().array() != w_before.array()).any());  // updated
   CHECK(editor.step().iter == 1);
 }
 

@@ -13,7 +13,7 @@
 #include <mneu/optim/geometry_edit.hpp>
 #include <mneu/optim/metrics.hpp>
 #include <mneu/optim/scripted_edits.hpp>
-#include "scene_mesh.hpp"
+#include "fixtures.hpp"
 
 namespace test_scripted_edits {  // each test file in its own namespace: the suites are unity builds
 

@@ -6,6 +6,7 @@
 #include <mneu/core/parallel.hpp>
 #include <mneu/field/scene.hpp>
 #include <mneu/optim/train.hpp>
+#include "fixtures.hpp"
 
 namespace test_train {  // each test file in its own namespace: the suites are unity builds
 
@@ -13,18 +14,7 @@ using namespace mneu;
 
 namespace {
 
-optim::TrainOptions tiny(long iters, const std::string& ckpt) {
-  optim::TrainOptions o;
-  o.iters = iters;
-  o.batch_rays = 32;
-  o.render.n_samples = 8;
-  o.render.n_importance = 8;
-  o.render.up_sample_steps = 2;
-  o.seed = 3;
-  o.checkpoint_every = 5;
-  o.checkpoint_path = ckpt;
-  return o;
-}
+optim::TrainOptions tiny(long iters, const std::string& ckpt) { return test::tiny_training(iters, ckpt, 3); }
 
 std::vector<float> flat(const NeusModel& m) {
   std::vector<float> v;

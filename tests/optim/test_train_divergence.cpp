@@ -10,6 +10,7 @@
 #include <mneu/core/error.hpp>
 #include <mneu/field/scene.hpp>
 #include <mneu/optim/train.hpp>
+#include "fixtures.hpp"
 
 namespace test_train_divergence {  // each test file in its own namespace: the suites are unity builds
 
@@ -17,18 +18,7 @@ using namespace mneu;
 
 namespace {
 
-optim::TrainOptions tiny(long iters, const std::string& ckpt) {
-  optim::TrainOptions o;
-  o.iters = iters;
-  o.batch_rays = 32;
-  o.render.n_samples = 8;
-  o.render.n_importance = 8;
-  o.render.up_sample_steps = 2;
-  o.seed = 5;
-  o.checkpoint_every = 5;
-  o.checkpoint_path = ckpt;
-  return o;
-}
+optim::TrainOptions tiny(long iters, const std::string& ckpt) { return test::tiny_training(iters, ckpt, 5); }
 
 std::filesystem::path fresh_dir(const char* name) {
   const auto d = std::filesystem::temp_directory_path() / name;

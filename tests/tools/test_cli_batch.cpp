@@ -7,8 +7,8 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include <mneu/core/atomic_file.hpp>
-#include <mneu/core/npy.hpp>
 
 namespace test_cli_batch {  // each test file in its own namespace: the suites are unity builds
 
@@ -17,27 +17,9 @@ using nlohmann::json;
 
 namespace {
 
-fs::path fresh(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_batch" / name;
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path fresh(const std::string& name) { return test_fixtures::fresh_dir("cli_batch", name); }
 
 // A 12^3 sphere SDF: `mneu extract --grid` on it takes milliseconds.
-std::string sphere_npy(const fs::path& d) {
-  const int n = 12;
-  std::vector<float> v(std::size_t(n) * n * n);
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j)
-      for (int k = 0; k < n; ++k) {
-        const float x = -1 + 2.f * i / (n - 1), y = -1 + 2.f * j / (n - 1), z = -1 + 2.f * k / (n - 1);
-        v[(std::size_t(i) * n + j) * n + k] = std::sqrt(x * x + y * y + z * z) - 0.6f;
-      }
-  const std::string p = (d / "s.npy").string();
-  mneu::write_npy(p, v.data(), {n, n, n});
-  return p;
-}
 
 json read_json(const fs::path& p) { return json::parse(mneu::read_file(p.string())); }
 
@@ -49,7 +31,7 @@ std::string ok_job(const std::string& id, const std::string& npy) {
 
 TEST_CASE("mneu batch --shard i/n partitions the jobs: every job in exactly one shard, j % n == i") {
   const fs::path d = fresh("shard");
-  const std::string npy = sphere_npy(d);
+  const std::string npy = test_fixtures::sphere_npy(d);
   const int n_jobs = 7, n = 3;
   {
     std::ofstream m(d / "m.jsonl");
@@ -83,7 +65,7 @@ TEST_CASE("mneu batch --shard i/n partitions the jobs: every job in exactly one 
 
 TEST_CASE("mneu batch: a failing job does not stop the others, and a re-run skips the jobs already done") {
   const fs::path d = fresh("fail");
-  const std::string npy = sphere_npy(d);
+  const std::string npy = test_fixtures::sphere_npy(d);
   {
     std::ofstream m(d / "m.jsonl");
     m << ok_job("first", npy) << "\n";
@@ -118,7 +100,7 @@ TEST_CASE("mneu batch: a failing job does not stop the others, and a re-run skip
 
 TEST_CASE("mneu batch: a malformed manifest line is an error naming the line, and nothing runs") {
   const fs::path d = fresh("bad");
-  const std::string npy = sphere_npy(d);
+  const std::string npy = test_fixtures::sphere_npy(d);
   auto write = [&](const std::vector<std::string>& lines) {
     std::ofstream m(d / "m.jsonl");
     for (const auto& l : lines) m << l << "\n";

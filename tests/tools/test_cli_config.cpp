@@ -6,8 +6,8 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include <mneu/core/atomic_file.hpp>
-#include <mneu/core/npy.hpp>
 #include <mneu/mesh/ply.hpp>
 
 namespace test_cli_config {  // each test file in its own namespace: the suites are unity builds
@@ -16,31 +16,13 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
-fs::path fresh(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_config" / name;
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
-std::string sphere_npy(const fs::path& d) {
-  const int n = 12;
-  std::vector<float> v(std::size_t(n) * n * n);
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j)
-      for (int k = 0; k < n; ++k) {
-        const float x = -1 + 2.f * i / (n - 1), y = -1 + 2.f * j / (n - 1), z = -1 + 2.f * k / (n - 1);
-        v[(std::size_t(i) * n + j) * n + k] = std::sqrt(x * x + y * y + z * z) - 0.6f;
-      }
-  const std::string p = (d / "s.npy").string();
-  mneu::write_npy(p, v.data(), {n, n, n});
-  return p;
-}
+fs::path fresh(const std::string& name) { return test_fixtures::fresh_dir("cli_config", name); }
 void write(const fs::path& p, const std::string& s) { std::ofstream(p) << s; }
 }  // namespace
 
 TEST_CASE("--config: keys mirror the long options, the command line overrides them") {
   const fs::path d = fresh("keys");
-  const std::string npy = sphere_npy(d);
+  const std::string npy = test_fixtures::sphere_npy(d);
   // threshold 0.2 from the file makes a smaller sphere than the default 0.
   write(d / "c.json", json{{"grid", npy}, {"output", (d / "a.ply").string()}, {"threshold", -0.2}, {"quiet", true}}.dump());
   CHECK(run_cli("--config " + (d / "c.json").string() + " extract").status == 0);
@@ -59,7 +41,7 @@ TEST_CASE("--config: keys mirror the long options, the command line overrides th
 
 TEST_CASE("--config: unknown keys, wrong kinds and bad JSON are errors naming the file and the key") {
   const fs::path d = fresh("bad");
-  const std::string npy = sphere_npy(d);
+  const std::string npy = test_fixtures::sphere_npy(d);
   write(d / "u.json", json{{"grid", npy}, {"output", (d / "x.ply").string()}, {"iterz", 3}}.dump());
   auto r = run_cli("--config " + (d / "u.json").string() + " extract");
   CHECK(r.status == 1);
@@ -79,7 +61,7 @@ TEST_CASE("--config: unknown keys, wrong kinds and bad JSON are errors naming th
 
 TEST_CASE("--run-dir records the resolved options and the log, and relative outputs land in it") {
   const fs::path d = fresh("run");
-  const std::string npy = sphere_npy(d);
+  const std::string npy = test_fixtures::sphere_npy(d);
   const fs::path rd = d / "run1";
   auto r = run_cli("--run-dir " + rd.string() + " extract --grid " + npy + " -o mesh.ply --res 12");
   CHECK(r.status == 0);

@@ -9,6 +9,7 @@
 #include <map>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include "neus_case.hpp"
 #include <mneu/core/image.hpp>
 #include <mneu/core/npy.hpp>
@@ -22,11 +23,7 @@ namespace fs = std::filesystem;
 using namespace mneu;
 
 namespace {
-fs::path tmpdir() {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_dataset";
-  fs::create_directories(d);
-  return d;
-}
+fs::path tmpdir() { return test_fixtures::suite_dir("cli_dataset"); }
 
 // A valid NeuS/IDR folder of 3 views, 16 x 16 (cameras_sphere.npz, image/, mask/).
 void write_neus(const fs::path& dir) { write_neus_case(dir, 3, 16); }

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include <mneu/field/model.hpp>
 #include <mneu/extract/extract.hpp>
 #include <mneu/mesh/mesh.hpp>
@@ -17,11 +18,7 @@ using namespace mneu;
 
 namespace {
 
-fs::path tmpdir() {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_edit";
-  fs::create_directories(d);
-  return d;
-}
+fs::path tmpdir() { return test_fixtures::suite_dir("cli_edit"); }
 
 std::string bytes(const fs::path& p) {
   std::ifstream f(p, std::ios::binary);

@@ -4,7 +4,7 @@
 #include <fstream>
 
 #include "cli_util.hpp"
-#include <mneu/core/npy.hpp>
+#include "fixtures.hpp"
 #include <mneu/mesh/ply.hpp>
 #include <mneu/mesh/topology.hpp>
 
@@ -13,24 +13,12 @@ namespace test_cli_extract {  // each test file in its own namespace: the suites
 namespace fs = std::filesystem;
 
 namespace {
-fs::path tmpdir() {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_extract";
-  fs::create_directories(d);
-  return d;
-}
+fs::path tmpdir() { return test_fixtures::suite_dir("cli_extract"); }
 }  // namespace
 
 TEST_CASE("mneu extract --grid turns an SDF volume into a closed mesh") {
   const fs::path d = tmpdir();
-  const int n = 40;
-  std::vector<float> v(std::size_t(n) * n * n);
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j)
-      for (int k = 0; k < n; ++k) {
-        const float x = -1 + 2.f * i / (n - 1), y = -1 + 2.f * j / (n - 1), z = -1 + 2.f * k / (n - 1);
-        v[(std::size_t(i) * n + j) * n + k] = std::sqrt(x * x + y * y + z * z) - 0.6f;
-      }
-  mneu::write_npy((d / "s.npy").string(), v.data(), {n, n, n});
+  test_fixtures::sphere_npy(d, 40);
   const std::string out = (d / "s.ply").string();
   fs::remove(out);
   auto r = run_cli("extract --grid " + (d / "s.npy").string() + " -o " + out);

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include <mneu/core/atomic_file.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/model.hpp>
@@ -25,12 +26,7 @@ using nlohmann::json;
 
 namespace {
 
-fs::path fresh(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_grad" / name;
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path fresh(const std::string& name) { return test_fixtures::fresh_dir("cli_grad", name); }
 
 // A UV sphere of radius r (NeuS space, untagged), optionally coloured.
 mneu::Mesh uv_sphere(float r, int nu, int nv, bool colour) {

@@ -8,6 +8,7 @@
 #include <Eigen/Geometry>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include <mneu/core/image.hpp>
 #include <mneu/mesh/mesh.hpp>
 #include <mneu/mesh/ply.hpp>
@@ -18,11 +19,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-fs::path tmpdir() {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_motion";
-  fs::create_directories(d);
-  return d;
-}
+fs::path tmpdir() { return test_fixtures::suite_dir("cli_motion"); }
 
 const std::string kModel = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
 

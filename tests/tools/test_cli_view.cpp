@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include "view_util.hpp"
 #include <mneu/core/atomic_file.hpp>
 #include <mneu/core/image.hpp>
@@ -32,12 +33,7 @@ using view_test::Process;
 
 namespace {
 
-fs::path fresh(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_view" / name;
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path fresh(const std::string& name) { return test_fixtures::fresh_dir("cli_view", name); }
 
 // NeuS -> world of the test model: scale 2 and a shift, so that world and NeuS space differ.
 Eigen::Matrix4d test_scale_mat() {

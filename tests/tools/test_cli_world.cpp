@@ -7,6 +7,7 @@
 #include <map>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include "neus_case.hpp"
 #include <mneu/core/image.hpp>
 #include <mneu/core/npy.hpp>
@@ -22,11 +23,7 @@ namespace fs = std::filesystem;
 using namespace mneu;
 
 namespace {
-fs::path tmpdir() {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_world";
-  fs::create_directories(d);
-  return d;
-}
+fs::path tmpdir() { return test_fixtures::suite_dir("cli_world"); }
 const std::string kCkpt = std::string(MNEU_TEST_DATA) + "/neus/ckpt_001000.pth";
 
 // world = S * neus: scale 2.5, translated.

@@ -57,22 +57,12 @@ struct Opts {
   bool skip_reference = false, skip_edits = false, json = false, paper = false;
 };
 
-Mesh extract_mesh(const NeusModel& model, int res) {
-  const RegularGrid g = make_grid(res, Eigen::Vector3f::Constant(-1.f), Eigen::Vector3f::Constant(1.f));
-  const auto values = evaluate_grid(model, g);
-  const auto r = marching_tets(g, values.data(), 0.f);
-  Mesh m;
-  m.V = r.V;
-  m.F = r.F;
-  return m;
-}
-
 double mb(std::uint64_t b) { return double(b) / 1048576.0; }
 
 nlohmann::json bench_reference(const Opts& o, const Globals& g) {
   nlohmann::json out = nlohmann::json::array();
   const NeusModel model = o.timing_model.empty() ? NeusModel(ModelConfig::neus(), g.seed + 1) : load_model(o.timing_model);
-  const Mesh source = extract_mesh(model, 64);
+  const Mesh source = grid_surface(model, 64);
   // Target: the source deformed (the top pulled up), a typical local edit.
   optim::ScriptedEditOptions so;
   so.body_centre = Eigen::Vector3d::Zero();
@@ -169,7 +159,7 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
     write_ply(f, m);
     return read_ply(f);
   };
-  Mesh src = extract_mesh(base, o.res);
+  Mesh src = grid_surface(base, o.res);
   const auto cams = sphere_cameras(o.views, 2.5, 256, 256, 0.9);
   src.C = colour_extraction(base, src.V, vertex_normals(src), cams).C;
   src = through_ply(src, "source.ply");
