@@ -5,10 +5,12 @@
 #include <cmath>
 #include <filesystem>
 #include <limits>
+#include <map>
 
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
+#include "fixtures.hpp"
 #include <mneu/core/atomic_file.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/model.hpp>
@@ -24,12 +26,7 @@ using nlohmann::json;
 
 namespace {
 
-fs::path fresh(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / "mneu_test_cli_grad" / name;
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path fresh(const std::string& name) { return test_fixtures::fresh_dir("cli_grad", name); }
 
 // A UV sphere of radius r (NeuS space, untagged), optionally coloured.
 mneu::Mesh uv_sphere(float r, int nu, int nv, bool colour) {
@@ -250,6 +247,35 @@ TEST_CASE("mneu grad shows the edit's own first step: its gradients are those of
     check_same(norms_of(json::parse(r.out.substr(r.out.find('{'), r.out.rfind('}') - r.out.find('{') + 1))),
                editor.step(false).grads);
   }
+}
+
+TEST_CASE("mneu grad's step options are mneu edit's: the same names, defaults and help") {
+  // grad binds the library's option structs through the helpers edit uses: every option of its
+  // Geometry and Colour groups but the single depth is one of edit's, with edit's default and help, and
+  // the depth's default is the first of edit's schedule.
+  const CliResult r = run_cli("help options --json");
+  REQUIRE(r.status == 0);
+  const json j = json::parse(r.out);
+  std::map<std::string, json> edit;
+  for (const auto& o : j["commands"]["edit"]) edit[o["name"].get<std::string>()] = o;
+  int shared = 0;
+  for (const auto& o : j["commands"]["grad"]) {
+    const std::string name = o["name"], group = o["group"];
+    if (group != "Geometry" && group != "Colour") continue;
+    CAPTURE(name);
+    if (name == "--octree-depth") {
+      REQUIRE(edit.count("--octree-depths"));
+      const json depths = json::parse(edit["--octree-depths"]["default"].get<std::string>());
+      REQUIRE(depths.size() > 0);
+      CHECK(o["default"].get<std::string>() == std::to_string(depths[0].get<int>()));
+      continue;
+    }
+    REQUIRE(edit.count(name));
+    CHECK(o["default"] == edit[name]["default"]);
+    CHECK(o["help"] == edit[name]["help"]);
+    ++shared;
+  }
+  CHECK(shared >= 15);  // the loss, the octree, the pairs and cameras, the painted test
 }
 
 }  // namespace test_cli_grad
