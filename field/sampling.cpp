@@ -7,6 +7,7 @@
 #include <limits>
 #include <numeric>
 
+#include <mneu/core/random.hpp>
 #include <mneu/field/render.hpp>
 #include <mneu/field/render_core.hpp>
 #include <mneu/field/surface_bound.hpp>
@@ -277,15 +278,9 @@ std::vector<float> linspace(float a, float b, int n) {
 }
 
 JitterStream::JitterStream(std::uint64_t seed, std::uint64_t chunk)
-    : s(seed * 0x9E3779B97F4A7C15ull ^ (chunk + 1) * 0xD1B54A32D192ED03ull) {}
+    : s(seed * kSplitmixGamma ^ (chunk + 1) * 0xD1B54A32D192ED03ull) {}
 
-double JitterStream::next() {
-  std::uint64_t z = (s += 0x9E3779B97F4A7C15ull);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  z ^= z >> 31;
-  return double(z >> 11) * 0x1.0p-53;
-}
+double JitterStream::next() { return unit_double(splitmix64_next(s)); }
 
 Tensorf sdf_at(const NeusModel& model, const Tensorf& pts, const PointWarp* warp) {
   if (!warp) return model.sdf_infer(pts, false, false).sdf;
