@@ -62,6 +62,7 @@ TEST_CASE("a mistyped command or option is named with the nearest one, in mneu's
                         Case{"help rendr", "did you mean 'render'?"},
                         Case{"train builtin -o x.safetensors --iter 5", "`mneu train` has no option --iter; did you mean --iters?"},
                         Case{"render m.safetensors --orbt 3 -o v", "did you mean --orbit?"},
+                        Case{"render m.safetensors --orbit 3 --up y -o v", "has no option --up; did you mean --orbit-up?"},
                         Case{"extract m.safetensors -o m.ply --colours --veiws 8", "did you mean --views?"},
                         Case{"info", "`mneu info` needs model"},
                         Case{"import ckpt.pth", "`mneu import` needs -o,--output"},

@@ -284,6 +284,11 @@ std::string nearest(const std::string& word, const std::vector<std::string>& can
       }
     std::size_t dist = d[n][m];
     if (word.size() >= 3 && c.rfind(word, 0) == 0) dist = std::min<std::size_t>(dist, 1);
+    // An option whose last word is the one given (--up for --orbit-up) is what was meant, before any
+    // option it merely begins (--up-steps).
+    if (word.size() > 2 && word.rfind("--", 0) == 0 && c.size() > word.size() &&
+        c.compare(c.size() - (word.size() - 1), word.size() - 1, "-" + word.substr(2)) == 0)
+      dist = 0;
     if (dist < best_d) best_d = dist, best = c;
   }
   const std::size_t core = word.size() > 2 && word.rfind("--", 0) == 0 ? word.size() - 2 : word.size();
