@@ -6,3 +6,5 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 bash tools/setup.sh chromium chromium-driver
 python3 tests/browser/test_view.py --mneu "${1:-build/bin/mneu}"
+# and the demo's report (a toy demo: about 30 s more)
+python3 tests/browser/test_view.py --mneu "${1:-build/bin/mneu}" --demo

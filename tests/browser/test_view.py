@@ -447,7 +447,7 @@ def make_demo(mneu, out):
     if not run([mneu, 'demo', '-o', demo, '--force', '--res', '32', '--size', '48', '--views', '4', '--depths', '5',
                 '--iters', '2', '--color-iters', '2', '-q'], 'a toy mneu demo writes index.html'):
         return None
-    edits = [e['edit'] for e in json.load(open(os.path.join(demo, 'metrics.json')))['edits']]
+    edits = [e['name'] for e in json.load(open(os.path.join(demo, 'metrics.json')))['edits']]
     return {'models': [os.path.abspath('tests/data/models/scene_small.safetensors'), os.path.join(demo, 'edit_add.safetensors')],
             'meshes': [os.path.join(demo, 'source.ply'), os.path.join(demo, 'edit_add.ply')], 'added': False,
             'report': os.path.join(demo, 'index.html'),

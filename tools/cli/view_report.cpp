@@ -144,7 +144,7 @@ void write_demo_report(const std::string& dir, const Globals& g) {
     std::vector<std::string> edits;
     if (in.metrics.is_object() && in.metrics.value("edits", json()).is_array())
       for (const auto& e : in.metrics["edits"])
-        if (e.value("edit", json()).is_string()) edits.push_back(e["edit"].get<std::string>());
+        if (e.value("name", json()).is_string()) edits.push_back(e["name"].get<std::string>());  // "edit" is its summary
     for (const auto& e : edits) {
       in.meshes.push_back(path("edit_" + e + ".ply"));
       in.images.push_back({e + ": before", e, path("render_" + e + "_before.png"), std::nullopt});
