@@ -13,10 +13,8 @@ src=$(cd "$(dirname "$0")/.." && pwd)
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/mneu_install.XXXXXX")
 trap 'rm -rf "$tmp"' EXIT
 jobs=${JOBS:-2}
-launcher=()
-if command -v ccache > /dev/null; then
-  launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
-fi
+source "$src/tools/generator.sh"
+ccache_launcher
 build=${1:-}
 if [ -z "$build" ]; then
   build=$tmp/build

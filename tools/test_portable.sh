@@ -6,8 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source tools/generator.sh
-launcher=()
-command -v ccache > /dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+ccache_launcher
 cmake -S . -B build-portable $(generator_for build-portable) -DCMAKE_BUILD_TYPE=Release -DMNEU_NATIVE=OFF \
   -DMNEU_BUILD_TESTS=ON "${launcher[@]}" > /dev/null
 cmake --build build-portable -j"$(nproc)" --target test_core test_autodiff
