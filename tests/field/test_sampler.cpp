@@ -74,6 +74,12 @@ Pair render_both(const NeusModel& m, const Tensorf& rays, RenderOptions ro = sma
   return p;
 }
 
+// PSNR of colours a against b (values in [0, 1]); identical colours give 300 dB.
+double psnr_db(const Tensorf& a, const Tensorf& b) {
+  const double mse = (a - b).squaredNorm() / double(a.size());
+  return 10 * std::log10(1.0 / std::max(mse, 1e-30));
+}
+
 // Per ray: |fast - exact| colour <= the fast render's dropped weight (colours lie in [0, 1]) plus the
 // last bits the network's batches differ in; weight sum and depth agree up to the transmittance a
 // terminated ray left (at most the termination threshold) and rounding.
@@ -232,8 +238,7 @@ TEST_CASE("grid placement renders like the exact sampler: PSNR >= 45 dB, every r
     CAPTURE(name);
     RenderOptions ro;  // the default grid (64^3): the interpolation the samples are placed on
     const Pair p = render_both(c.model, rays, ro);
-    const double mse = (p.fast.rgb - p.exact.rgb).squaredNorm() / double(p.exact.rgb.size());
-    const double psnr = 10 * std::log10(1.0 / mse);
+    const double psnr = psnr_db(p.fast.rgb, p.exact.rgb);
     const float worst_rgb = (p.fast.rgb - p.exact.rgb).cwiseAbs().maxCoeff();
     const float worst_ws = (p.fast.weight_sum - p.exact.weight_sum).cwiseAbs().maxCoeff();
     const float worst_depth = (p.fast.depth - p.exact.depth).cwiseAbs().maxCoeff();
@@ -300,8 +305,7 @@ TEST_CASE("with grid placement, the frozen-density cache's colours are the exact
     const FrozenRays f = freeze_rays(c.model, rays, ro, 1e-4f);
     REQUIRE(f.n_rays == e.n_rays);
     const Tensorf ce = frozen_colour_infer(c.model, e), cf = frozen_colour_infer(c.model, f);
-    const double mse = (ce - cf).squaredNorm() / double(ce.size());
-    const double psnr = 10 * std::log10(1.0 / std::max(mse, 1e-30));
+    const double psnr = psnr_db(cf, ce);
     const float worst = (ce - cf).cwiseAbs().maxCoeff();
     MESSAGE(name << ": cached colours fast vs exact PSNR " << psnr << " dB, worst ray " << worst << "; kept samples "
                  << f.kept() << " vs " << e.kept() << ", weight sums differ by at most "
