@@ -255,6 +255,7 @@ void append_dense_vertices(Mesh& target, std::vector<std::uint8_t>& painted, con
   target.F.conservativeResize(nf + d.F.rows(), 3);
   target.F.bottomRows(d.F.rows()) = d.F.array() + std::int32_t(nv);
   painted.insert(painted.end(), dense.painted.begin(), dense.painted.end());
+  target.scalars.clear();  // the supervision reads positions, faces and colours; the dense vertices have no scalars
 }
 
 }  // namespace mneu::optim

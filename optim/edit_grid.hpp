@@ -96,7 +96,8 @@ DenseColourVertices dense_colour_vertices(const NeusModel& model, const Mesh& so
                                           const EditGridOptions& opt = {});
 
 // The colour step's supervision: the target mesh and its flags with the dense vertices appended (faces
-// re-indexed; the dense faces are a separate piece, so vertex normals stay each surface's own).
+// re-indexed; the dense faces are a separate piece, so vertex normals stay each surface's own). The
+// target's per-vertex scalars are dropped (the dense vertices have none).
 void append_dense_vertices(Mesh& target, std::vector<std::uint8_t>& painted, const DenseColourVertices& dense);
 
 }  // namespace mneu::optim

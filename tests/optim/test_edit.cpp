@@ -110,6 +110,8 @@ TEST_CASE("a colour edit with colour_depth also supervises the model's surface e
   Mesh target = source;
   for (Eigen::Index i = 0; i < target.V.rows(); ++i)
     if (target.V(i, 2) > 0.25f) target.C.row(i) << 0.9f, 0.1f, 0.1f, 1.f;
+  // An extracted mesh's per-vertex scalar, as `mneu extract --colors` writes (the dense vertices have none).
+  target.scalars.push_back({"views", std::vector<float>(std::size_t(target.V.rows()), 3.f)});
   optim::EditOptions eo = small_edit(optim::EditMode::Colour);
   eo.measure_preservation = false;
   eo.cameras = sphere_cameras(6, 2.5, 24, 24, 0.9);
