@@ -109,6 +109,7 @@ ad::Var<float> vertex_colours_taped(const NeusModel& model, const VisiblePairs& 
   if (vp.vertex.empty()) return ad::constant(Tensorf(Tensorf::Constant(nv, 3, opt.fallback)));
   RenderOptions ro = opt.render;
   ro.perturb = false;
+  ro.sampler = Sampler::exact;  // the taped reference: every sample on the tape
   return average_per_vertex(render_rays_train(model, vp.rays, ro, 0).rgb, vp, nv, opt.fallback);
 }
 

@@ -98,10 +98,19 @@ RaySamples place_samples(const NeusModel& model, const Tensorf& rays, const Rend
 
 // Training render with the tape: colour reaches every network, the Eikonal term is NeuS's
 // gradient_error (mean over samples with |x| < 1.2 of (|grad| - 1)^2).
+// With opt.sampler fast, only the samples whose weight can matter are on the tape (train_render.cpp:
+// the rest keep an alpha estimated from the placement's SDF values, without colour, within
+// opt.termination and opt.refine_budget per ray, and the Eikonal term is over the kept samples and one
+// in eight of the others);
+// exact puts every sample on the tape, as renderer.py.
 struct TrainRender {
   ad::Var<float> rgb;         // R x 3
   ad::Var<float> weight_sum;  // R x 1
   ad::Var<float> eikonal;     // 1 x 1
+  std::int64_t samples = 0;           // samples of the batch's rays, background ones included
+  std::int64_t taped_sdf = 0;         // of them, rendered by the SDF and colour networks on the tape
+  std::int64_t taped_background = 0;  // rendered by the background NeRF on the tape
+  std::int64_t taped_eikonal = 0;     // dropped samples on the SDF tape for the Eikonal term only (fast)
 };
 TrainRender render_rays_train(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt,
                               std::uint64_t seed);

@@ -215,6 +215,7 @@ TrainProgress progress_of(const TrainLoss& l, const TrainRender& tr, const Adam&
   p.psnr = 20.f * std::log10(1.f / std::sqrt(std::max(mse, 1e-12f)));
   p.lr = adam.current_lr(0);
   p.it_per_s = double(it + 1 - start) / (now_seconds() - t0);
+  p.taped_per_ray = double(tr.taped_sdf + tr.taped_eikonal) / double(std::max<Eigen::Index>(1, tr.rgb.value().rows()));
   return p;
 }
 

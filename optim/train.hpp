@@ -27,7 +27,7 @@ struct TrainOptions {
   float eikonal_weight = 0.1f;
   float mask_weight = 0.1f;
   bool use_mask = true;    // when the dataset has masks
-  RenderOptions render;    // perturb is switched on for training
+  RenderOptions render;    // perturb is switched on for training; sampler fast tapes only samples that can matter
   std::uint64_t seed = 0;
   long checkpoint_every = 0;    // 0: only at the end
   std::string checkpoint_path;  // model file; its optimizer state goes to <path>.adam
@@ -38,6 +38,7 @@ struct TrainProgress {
   long iter = 0, iters = 0;
   float loss = 0, color_loss = 0, eikonal = 0, psnr = 0;
   double lr = 0, it_per_s = 0;
+  double taped_per_ray = 0;  // samples per ray on the SDF tape (fast sampler: the kept ones and the Eikonal-only ones)
 };
 
 // Trains in place from iteration `start` (0, or the resumed checkpoint's). Calls progress after each

@@ -62,29 +62,37 @@ int run(const Opts& o, const Globals& g) {
   nlohmann::json rows = nlohmann::json::array();
   double t_train = 0, t_last = now_seconds();
   if (!o.json)
-    std::printf("bench train: preset %s, %d views %dx%d, %d rays, %d+%d samples, lr %.1e; held-out %d views\n"
-                "%8s %10s %10s %12s %12s\n",
+    std::printf("bench train: preset %s, %d views %dx%d, %d rays, %d+%d samples, sampler %s, lr %.1e; held-out %d "
+                "views\n%8s %10s %10s %12s %12s %12s\n",
                 o.preset.c_str(), o.scene_views, o.scene_size, o.scene_size, to.batch_rays, to.render.n_samples,
-                to.render.n_importance, to.lr, o.eval_views,
-                "iter", "train_s", "batch_dB", "masked_dB", "full_dB");
+                to.render.n_importance, to.render.sampler == Sampler::fast ? "fast" : "exact", to.lr, o.eval_views,
+                "iter", "train_s", "batch_dB", "masked_dB", "full_dB", "taped/ray");
   float batch_psnr = 0;
+  double taped_sum = 0;  // taped SDF samples per ray, summed over the iterations since the last evaluation
+  long taped_iters = 0;
   auto evaluate = [&](long it) {
     const double m = optim::evaluate_psnr(model, eval, 1, 1000, ro);
     const double f = optim::evaluate_psnr(model, eval_full, 1, 1000, ro);
+    const double taped = taped_sum / double(std::max(1L, taped_iters));
     rows.push_back({{"iter", it}, {"train_s", t_train}, {"batch_psnr", batch_psnr}, {"masked_psnr", m},
-                    {"full_psnr", f}});
-    if (!o.json) std::printf("%8ld %10.1f %10.2f %12.2f %12.2f\n", it, t_train, batch_psnr, m, f);
+                    {"full_psnr", f}, {"taped_per_ray", taped}});
+    if (!o.json) std::printf("%8ld %10.1f %10.2f %12.2f %12.2f %12.1f\n", it, t_train, batch_psnr, m, f, taped);
     std::fflush(stdout);
+    taped_sum = 0;
+    taped_iters = 0;
   };
   optim::train(model, ds, to, [&](const optim::TrainProgress& p) {
     const double now = now_seconds();
     t_train += now - t_last;
     batch_psnr = p.psnr;
+    taped_sum += p.taped_per_ray;
+    ++taped_iters;
     if (p.iter % o.eval_every == 0 || p.iter == to.iters) evaluate(p.iter);
     t_last = now_seconds();  // evaluation time is not training time
   });
   if (!o.out.empty()) save_model(model, o.out);
   nlohmann::json j = {{"preset", o.preset}, {"iters", to.iters}, {"rays", to.batch_rays}, {"lr", to.lr},
+                      {"sampler", to.render.sampler == Sampler::fast ? "fast" : "exact"},
                       {"views", o.scene_views}, {"size", o.scene_size}, {"rows", rows},
                       {"peak_rss_mb", double(peak_rss_bytes()) / 1048576.0}};
   if (o.json) std::printf("%s\n", j.dump(2).c_str());
@@ -105,7 +113,8 @@ RegisterBench reg("train", "train the small preset on the built-in scene: held-o
                     opt(sub, "-o,--output", o->out, "also write the trained model (.safetensors)");
                     flag(sub, "--force", o->force, "overwrite an existing output");
                     flag(sub, "--json", o->json, "print JSON");
-                    examples(sub, {"mneu --threads 2 bench train --iters 8000 --lr 4e-3 --eval-every 1000"});
+                    examples(sub, {"mneu --threads 2 bench train --iters 8000 --lr 4e-3 --eval-every 1000",
+                                   "mneu --threads 1 bench train --sampler exact --eval-every 500"});
                     return [o, &g]() { return run(*o, g); };
                   });
 

@@ -46,7 +46,8 @@ void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints) {
     opt(sub, "--stop-after", to.stop_after, "stop after this iteration, writing its checkpoint (continue with --resume)")
         .min(1).allow("-1").group(g);
   }
-  bind_ray_samples(sub, to.render, "Training rays");  // rendered with the tape: no sampler choice
+  bind_sampler(sub, to.render.sampler, "Training rays");
+  bind_ray_samples(sub, to.render, "Training rays");
 }
 
 namespace {
