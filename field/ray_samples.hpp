@@ -6,6 +6,10 @@
 
 namespace mneu::ray {
 
+// Throws mneu::Error unless rays is N x 6 with finite values and non-zero directions (near/far divide
+// by d.d: a zero direction would make every output NaN).
+void check(const Tensorf& rays);
+
 // R*S x 3 points o + z d, ray-major.
 Tensorf points_at(const Tensorf& rays, const Tensorf& z);
 // Distances between samples (the last gets sample_dist) and mid-interval distances, both R x S.

@@ -19,15 +19,6 @@ using Eigen::Index;
 
 namespace {
 
-void check_rays(const Tensorf& rays) {
-  if (rays.cols() != 6) throw Error("render: rays must be N x 6 (origin, direction), got " + std::to_string(rays.cols()) + " columns");
-  for (Index r = 0; r < rays.rows(); ++r) {
-    if (!rays.row(r).allFinite()) throw Error("render: ray " + std::to_string(r) + " contains NaN or Inf");
-    // near/far divide by d.d: a zero direction would make every output NaN.
-    if (!(rays.row(r).tail<3>().squaredNorm() > 0.f)) throw Error("render: ray " + std::to_string(r) + " has a zero direction");
-  }
-}
-
 // Per ray of a shaded chunk: colour = sum of weight x colour over the columns whose colour is known,
 // depth = sum of weight x mid-sample distance, weight sum, normal = sum of weight x gradient over the
 // inner samples inside the unit sphere; the weight of columns without a colour, and the transmittance
@@ -77,6 +68,14 @@ void add_stats(RenderStats& s, const ShadedChunk& c, const RaySamples& rs, const
 }  // namespace
 
 namespace ray {
+
+void check(const Tensorf& rays) {
+  if (rays.cols() != 6) throw Error("render: rays must be N x 6 (origin, direction), got " + std::to_string(rays.cols()) + " columns");
+  for (Index r = 0; r < rays.rows(); ++r) {
+    if (!rays.row(r).allFinite()) throw Error("render: ray " + std::to_string(r) + " contains NaN or Inf");
+    if (!(rays.row(r).tail<3>().squaredNorm() > 0.f)) throw Error("render: ray " + std::to_string(r) + " has a zero direction");
+  }
+}
 
 Tensorf points_at(const Tensorf& rays, const Tensorf& z) {
   const Index R = z.rows(), S = z.cols();
@@ -150,7 +149,7 @@ RaySamples place_samples(const NeusModel& model, const Tensorf& rays, const Rend
 }
 
 RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, std::uint64_t seed) {
-  check_rays(rays);
+  ray::check(rays);
   const Index N = rays.rows();
   const int n_out = resolved_outside(model, opt);
   const auto bound = bound_for(model, opt);

@@ -32,15 +32,6 @@ using ad::Var;
 
 namespace {
 
-void check_train_rays(const Tensorf& rays, const RenderOptions& opt) {
-  if (rays.cols() != 6) throw Error("render: rays must be N x 6 (origin, direction), got " + std::to_string(rays.cols()) + " columns");
-  for (Index r = 0; r < rays.rows(); ++r) {
-    if (!rays.row(r).allFinite()) throw Error("render: ray " + std::to_string(r) + " contains NaN or Inf");
-    if (!(rays.row(r).tail<3>().squaredNorm() > 0.f)) throw Error("render: ray " + std::to_string(r) + " has a zero direction");
-  }
-  if (opt.warp) throw Error("render: the training render does not take a warp (bending is inference only)");
-}
-
 // Per-ray colour and weight sum from alpha (R x St) and colour (R x 3 St), as render_core composites.
 void composite_taped(const Var<float>& alpha, const Var<float>& color, bool white, TrainRender& tr) {
   using namespace ad;
@@ -267,7 +258,8 @@ TrainRender render_fast(const NeusModel& model, const Tensorf& rays, const Rende
 }  // namespace
 
 TrainRender render_rays_train(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, std::uint64_t seed) {
-  check_train_rays(rays, opt);
+  ray::check(rays);
+  if (opt.warp) throw Error("render: the training render does not take a warp (bending is inference only)");
   RaySamples rs;
   {
     ad::NoGrad off;
