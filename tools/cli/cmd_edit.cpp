@@ -149,7 +149,14 @@ int run(const Opts& o, const Globals& g) {
     col.update(p.iter, d);
   };
   cb.stage = [&](const std::string& stage, const optim::EditReport& r) {
-    if (stage == "geometry") geo.done();
+    if (stage == "match") {
+      geo.start();
+      col.start();
+    }
+    if (stage == "geometry") {
+      geo.done();
+      col.start();
+    }
     if (stage == "colour") col.done();
     print_stage(stage, r, g.quiet);
   };

@@ -32,16 +32,26 @@ class Progress {
   Progress(std::string stage, long total, bool quiet)
       : stage_(std::move(stage)), total_(total), quiet_(quiet), tty_(stderr_is_tty()), t0_(now_seconds()) {}
   // Reports item `done` of total with a free-form detail ("loss 0.12 psnr 24.1").
+  // The rate and ETA count from the first update on, so what came before it (setup, a cache built in
+  // the first item, earlier stages) does not stretch the estimate; the first line has neither.
   void update(long done, const std::string& detail) {
     if (quiet_) return;
-    const double now = now_seconds(), el = now - t0_;
-    if (tty_ ? now - last_ < 0.2 && done < total_ : now - last_ < 10.0 && done < total_) return;
+    const double now = now_seconds();
+    if (first_t_ < 0) {
+      first_t_ = now;
+      first_done_ = done;
+    } else if (tty_ ? now - last_ < 0.2 && done < total_ : now - last_ < 10.0 && done < total_) {
+      return;
+    }
     last_ = now;
-    const double rate = el > 0 ? double(done) / el : 0;
-    const double eta = rate > 0 ? double(total_ - done) / rate : 0;
+    const double el = now - first_t_;
+    const double rate = el > 0 && done > first_done_ ? double(done - first_done_) / el : 0;
     char buf[512];
-    std::snprintf(buf, sizeof buf, "%s %ld/%ld %s %.2f/s eta %s", stage_.c_str(), done, total_, detail.c_str(), rate,
-                  fmt_time(eta).c_str());
+    if (rate > 0)
+      std::snprintf(buf, sizeof buf, "%s %ld/%ld %s %.2f/s eta %s", stage_.c_str(), done, total_, detail.c_str(), rate,
+                    fmt_time(double(total_ - done) / rate).c_str());
+    else
+      std::snprintf(buf, sizeof buf, "%s %ld/%ld %s", stage_.c_str(), done, total_, detail.c_str());
     if (tty_)
       std::fprintf(stderr, "\r\033[K%s", buf);
     else
@@ -56,6 +66,12 @@ class Progress {
   static void note(const std::string& line) {
     std::fprintf(stderr, "%smneu: %s\n", stderr_is_tty() ? "\r\033[K" : "", line.c_str());
     std::fflush(stderr);
+  }
+  // The stage begins now (for a line made before an earlier stage ran): "done in" counts from here.
+  void start() {
+    t0_ = now_seconds();
+    first_t_ = -1;
+    last_ = -1e9;
   }
   void done(const std::string& detail = "") {
     if (quiet_) return;
@@ -75,6 +91,8 @@ class Progress {
   long total_;
   bool quiet_, tty_;
   double t0_, last_ = -1e9;
+  double first_t_ = -1;  // time of the first update (-1: none yet)
+  long first_done_ = 0;
 };
 
 // A progress line for a library call that reports (done, total) as it goes (RenderOptions::progress):
