@@ -7,6 +7,29 @@ namespace mneu {
 
 using Eigen::Index;
 
+namespace {
+
+// The fast render's depth differs from the exact one's by a little (grid placement): pairs within
+// opt.recheck_margin of the depth test's tolerance are rendered again by the exact sampler.
+void recheck_borderline(const NeusModel& model, const Tensorf& R, const std::vector<std::pair<Index, float>>& pair,
+                        const ColourExtractionOptions& opt, RenderOptions ro, RenderResult& rr) {
+  std::vector<Index> near;
+  for (std::size_t k = 0; k < pair.size(); ++k)
+    if (std::abs(std::abs(rr.depth(Index(k), 0) - pair[k].second) - opt.eps) < opt.recheck_margin) near.push_back(Index(k));
+  if (near.empty()) return;
+  Tensorf Rn(Index(near.size()), 6);
+  for (std::size_t j = 0; j < near.size(); ++j) Rn.row(Index(j)) = R.row(near[j]);
+  ro.sampler = Sampler::exact;
+  ro.progress = nullptr;
+  const RenderResult ex = render_rays(model, Rn, ro);
+  for (std::size_t j = 0; j < near.size(); ++j) {
+    rr.depth(near[j], 0) = ex.depth(Index(j), 0);
+    rr.rgb.row(near[j]) = ex.rgb.row(Index(j));
+  }
+}
+
+}  // namespace
+
 VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tensorf& N,
                            const std::vector<Camera>& cameras, const ColourExtractionOptions& opt) {
   if (V.cols() != 3 || N.rows() != V.rows() || N.cols() != 3)
@@ -38,7 +61,8 @@ VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tenso
   for (std::size_t k = 0; k < rays.size(); ++k) R.row(Index(k)) = rays[k];
   RenderOptions ro = opt.render;
   ro.perturb = false;
-  const RenderResult rr = rays.empty() ? RenderResult{} : render_rays(model, R, ro);
+  RenderResult rr = rays.empty() ? RenderResult{} : render_rays(model, R, ro);
+  if (ro.sampler == Sampler::fast && opt.recheck_margin > 0) recheck_borderline(model, R, pair, opt, ro, rr);
   VisiblePairs vp;
   std::vector<Index> keep;
   for (std::size_t k = 0; k < pair.size(); ++k)

@@ -19,6 +19,10 @@ namespace mneu {
 
 struct ColourExtractionOptions {
   float eps = 0.2f;                     // depth-test tolerance, NeuS units
+  // Fast sampler: a pair whose rendered depth is within this of the depth test's tolerance (either
+  // side) is rendered again by the exact sampler, whose depth and colour it then takes, so that a
+  // decision the fast render's small depth differences could flip is the exact renderer's (0: none).
+  float recheck_margin = 0.1f;
   float fallback = 0.5f;                // grey for vertices no camera sees
   RenderOptions render;                 // the renderer's settings (perturb stays off)
 };

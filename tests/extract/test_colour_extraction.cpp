@@ -1,5 +1,8 @@
 #include <doctest/doctest.h>
 
+#include <cmath>
+
+#include <mneu/core/npy.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/extract/colour_extraction.hpp>
 #include <mneu/extract/extract.hpp>
@@ -18,7 +21,8 @@ TEST_CASE("a vertex seen by one camera gets the colour of an independent render 
   ro.n_samples = 32;
   ro.n_importance = 32;
   ro.up_sample_steps = 2;
-  const ColourExtraction ce = colour_extraction(model, m.V, N, {cam}, {.eps = 0.2f, .render = ro});
+  // No re-check: every pair keeps the render of the options given (a re-checked pair takes the exact one's).
+  const ColourExtraction ce = colour_extraction(model, m.V, N, {cam}, {.eps = 0.2f, .recheck_margin = 0.f, .render = ro});
   int seen = 0, checked = 0;
   for (Eigen::Index i = 0; i < m.V.rows(); ++i) {
     const Eigen::Vector3f p = m.V.row(i).transpose();
@@ -54,6 +58,62 @@ TEST_CASE("the depth test rejects vertices hidden behind another surface") {
   Camera cam = look_at({0, 0, 0.05}, {0, 0, -1}, {0, 1, 0}, 64, 64, 2.5);
   const ColourExtraction ce = colour_extraction(model, m.V, N, {cam});
   for (float v : ce.views) CHECK(v == 0.f);
+}
+
+// The fast sampler's depths differ from the exact ones' by a little, so a pair near the depth test's
+// tolerance could pass with one and fail with the other; such pairs are rendered again by the exact
+// sampler (ColourExtractionOptions::recheck_margin, 0.1). On a soft field with a background NeRF, a
+// sharp one and the trained small model: at most 0.2 % of the decisions differ from exact's, never more
+// than without the re-check, and over the three at most half as many.
+TEST_CASE("with the fast sampler the depth test decides as the exact sampler on all but a few borderline pairs") {
+  const std::string data = std::string(MNEU_TEST_DATA);
+  LoadOptions lo;
+  lo.scale = read_npz(data + "/neus/expected.npz").at("scale").values_f32().at(0);
+  struct C {
+    std::string name;
+    NeusModel model;
+  };
+  std::vector<C> cases;
+  cases.push_back({"fixture soft (inv_s 22)", load_model(data + "/neus/ckpt_001000.pth", lo)});
+  cases.push_back({"fixture sharp (inv_s 2000)", load_model(data + "/neus/ckpt_001000.pth", lo)});
+  {
+    ad::Var<float> v = cases.back().model.variance();
+    v.mutable_value()(0, 0) = float(std::log(2000.0) / 10.0);
+  }
+  cases.push_back({"scene_small", load_model(data + "/models/scene_small.safetensors")});
+  const std::vector<Camera> cams = sphere_cameras(8, 2.5, 32, 32, 0.9);
+  int total_checked = 0, total_unchecked = 0;
+  for (C& c : cases) {
+    CAPTURE(c.name);
+    const Mesh m = grid_surface(c.model, 24);
+    const Tensorf N = vertex_normals(m);
+    ColourExtractionOptions o;
+    o.render.sampler = Sampler::exact;
+    const VisiblePairs exact = visible_pairs(c.model, m.V, N, cams, o);
+    o.render.sampler = Sampler::fast;
+    const VisiblePairs fast = visible_pairs(c.model, m.V, N, cams, o);
+    o.recheck_margin = 0.f;
+    const VisiblePairs unchecked = visible_pairs(c.model, m.V, N, cams, o);
+    auto differ = [&](const VisiblePairs& a) {
+      std::vector<char> in(std::size_t(exact.candidates), 0), ia(std::size_t(exact.candidates), 0);
+      for (std::int64_t k : exact.candidate) in[std::size_t(k)] = 1;
+      for (std::int64_t k : a.candidate) ia[std::size_t(k)] = 1;
+      int n = 0;
+      for (std::size_t k = 0; k < in.size(); ++k) n += in[k] != ia[k];
+      return n;
+    };
+    MESSAGE(c.name << ": " << exact.candidates << " candidate pairs, " << exact.vertex.size() << " kept by exact; decisions "
+                   << "that differ: " << differ(fast) << " with the re-check, " << differ(unchecked) << " without");
+    REQUIRE(fast.candidates == exact.candidates);
+    CHECK(exact.vertex.size() > 100);
+    const int df = differ(fast), du = differ(unchecked);
+    CHECK(df <= du);
+    CHECK(df <= exact.candidates / 500);
+    total_checked += df;
+    total_unchecked += du;
+  }
+  REQUIRE(total_unchecked > 0);
+  CHECK(2 * total_checked <= total_unchecked);
 }
 
 }  // namespace test_colour_extraction
