@@ -1,12 +1,10 @@
 #include <doctest/doctest.h>
 
-#include <cmath>
-
-#include <mneu/core/npy.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/extract/colour_extraction.hpp>
 #include <mneu/extract/extract.hpp>
 #include <mneu/mesh/mesh.hpp>
+#include "neus_fixture.hpp"
 
 namespace test_colour_extraction {  // each test file in its own namespace: the suites are unity builds
 
@@ -66,21 +64,14 @@ TEST_CASE("the depth test rejects vertices hidden behind another surface") {
 // sharp one and the trained small model: at most 0.2 % of the decisions differ from exact's, never more
 // than without the re-check, and over the three at most half as many.
 TEST_CASE("with the fast sampler the depth test decides as the exact sampler on all but a few borderline pairs") {
-  const std::string data = std::string(MNEU_TEST_DATA);
-  LoadOptions lo;
-  lo.scale = read_npz(data + "/neus/expected.npz").at("scale").values_f32().at(0);
   struct C {
     std::string name;
     NeusModel model;
   };
   std::vector<C> cases;
-  cases.push_back({"fixture soft (inv_s 22)", load_model(data + "/neus/ckpt_001000.pth", lo)});
-  cases.push_back({"fixture sharp (inv_s 2000)", load_model(data + "/neus/ckpt_001000.pth", lo)});
-  {
-    ad::Var<float> v = cases.back().model.variance();
-    v.mutable_value()(0, 0) = float(std::log(2000.0) / 10.0);
-  }
-  cases.push_back({"scene_small", load_model(data + "/models/scene_small.safetensors")});
+  cases.push_back({"fixture soft (inv_s 22)", neus_fixture::fixture()});
+  cases.push_back({"fixture sharp (inv_s 2000)", neus_fixture::fixture(2000)});
+  cases.push_back({"scene_small", neus_fixture::scene_small()});
   const std::vector<Camera> cams = sphere_cameras(8, 2.5, 32, 32, 0.9);
   int total_checked = 0, total_unchecked = 0;
   for (C& c : cases) {

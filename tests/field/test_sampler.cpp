@@ -13,7 +13,6 @@
 #include <vector>
 
 #include <mneu/autodiff/ops.hpp>
-#include <mneu/core/npy.hpp>
 #include <mneu/core/parallel.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/frozen_density.hpp>
@@ -21,6 +20,7 @@
 #include <mneu/field/render.hpp>
 #include <mneu/field/render_core.hpp>
 #include <mneu/field/surface_bound.hpp>
+#include "neus_fixture.hpp"
 
 namespace test_sampler {  // each test file in its own namespace: the suites are unity builds
 
@@ -29,20 +29,8 @@ using Eigen::Index;
 
 namespace {
 
-const std::string kData = std::string(MNEU_TEST_DATA);
-
-NeusModel fixture(double inv_s = 0) {
-  LoadOptions lo;
-  lo.scale = read_npz(kData + "/neus/expected.npz").at("scale").values_f32().at(0);
-  NeusModel m = load_model(kData + "/neus/ckpt_001000.pth", lo);
-  if (inv_s > 0) {
-    ad::Var<float> v = m.variance();
-    v.mutable_value()(0, 0) = float(std::log(inv_s) / 10.0);
-  }
-  return m;
-}
-
-NeusModel scene_small() { return load_model(kData + "/models/scene_small.safetensors"); }
+using neus_fixture::fixture;
+using neus_fixture::scene_small;
 
 // Camera rays of a small view (many miss the object, some graze it) plus rays through the centre.
 Tensorf test_rays(int size) {

@@ -11,10 +11,10 @@
 
 #include <mneu/autodiff/backward.hpp>
 #include <mneu/autodiff/ops.hpp>
-#include <mneu/core/npy.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/model.hpp>
 #include <mneu/field/render.hpp>
+#include "neus_fixture.hpp"
 
 namespace test_train_render {  // each test file in its own namespace: the suites are unity builds
 
@@ -23,18 +23,8 @@ using Eigen::Index;
 
 namespace {
 
-const std::string kData = std::string(MNEU_TEST_DATA);
-
-NeusModel fixture(double inv_s = 0) {
-  LoadOptions lo;
-  lo.scale = read_npz(kData + "/neus/expected.npz").at("scale").values_f32().at(0);
-  NeusModel m = load_model(kData + "/neus/ckpt_001000.pth", lo);
-  if (inv_s > 0) {
-    ad::Var<float> v = m.variance();
-    v.mutable_value()(0, 0) = float(std::log(inv_s) / 10.0);
-  }
-  return m;
-}
+using neus_fixture::fixture;
+using neus_fixture::scene_small;
 
 // A training-like batch: rays of two views, many on the object, some past it.
 Tensorf batch_rays() {
@@ -86,7 +76,7 @@ TEST_CASE("fast training render with nothing dropped (termination and budget 0) 
     bool background;
   };
   std::vector<C> cases;
-  cases.push_back({"scene_small (no background)", load_model(kData + "/models/scene_small.safetensors"), false});
+  cases.push_back({"scene_small (no background)", scene_small(), false});
   cases.push_back({"fixture (background NeRF)", fixture(), true});
   const Tensorf rays = batch_rays();
   for (C& c : cases) {
@@ -118,7 +108,7 @@ TEST_CASE("fast training render, default thresholds: close colours and gradient,
   std::vector<C> cases;
   cases.push_back({"fixture soft (inv_s 22)", fixture(), 1.0});
   cases.push_back({"fixture sharp (inv_s 2000)", fixture(2000), 0.2});
-  cases.push_back({"scene_small (trained)", load_model(kData + "/models/scene_small.safetensors"), 0.5});
+  cases.push_back({"scene_small (trained)", scene_small(), 0.5});
   const Tensorf rays = batch_rays();
   for (C& c : cases) {
     CAPTURE(c.name);
