@@ -59,18 +59,49 @@ Var<float> eikonal_term(const Var<float>& gradient, const Tensorf& pts) {
   return div(sum(mul(err, constant(relax))), scalar(float(relax.sum()) + 1e-5f));
 }
 
+// A batch's samples as render_core sees them: R rays of S inner samples (points at the mid-points of
+// their intervals, R*S x 3, ray-major) and n_out background samples, St = S + n_out per ray.
+struct BatchSamples {
+  Index R = 0, S = 0, n_out = 0, St = 0;
+  float sample_dist = 0;
+  Tensorf dist, mid;  // R x S
+  Tensorf pts, dirs;  // R*S x 3
+};
+
+BatchSamples batch_samples(const Tensorf& rays, const RaySamples& rs, const RenderOptions& opt) {
+  BatchSamples b;
+  b.R = rays.rows();
+  b.S = rs.z.cols();
+  b.n_out = rs.z_out.cols();
+  b.St = b.S + b.n_out;
+  b.sample_dist = 2.f / float(opt.n_samples);
+  ray::dists_and_mids(rs.z, b.sample_dist, b.dist, b.mid);
+  b.pts = ray::points_at(rays, b.mid);
+  b.dirs = ray::repeat_dirs(rays, b.S);
+  return b;
+}
+
+// The background's samples over the whole feed (renderer.py's z_vals_feed): points and directions
+// (R*St x 3) and interval lengths (R*St x 1).
+void background_samples(const Tensorf& rays, const RaySamples& rs, const BatchSamples& b, Tensorf& pts, Tensorf& dirs,
+                        Tensorf& dist) {
+  Tensorf mid;
+  ray::dists_and_mids(ray::background_feed(rs.z, rs.z_out), b.sample_dist, dist, mid);
+  dist.resize(b.R * b.St, 1);
+  pts = ray::points_at(rays, mid);
+  dirs = ray::repeat_dirs(rays, b.St);
+}
+
 TrainRender render_exact(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, const RaySamples& rs) {
   using namespace ad;
-  const Index R = rays.rows(), S = rs.z.cols(), n_out = rs.z_out.cols(), St = S + n_out;
-  const float sample_dist = 2.f / float(opt.n_samples);
-  Tensorf dist, mid;
-  ray::dists_and_mids(rs.z, sample_dist, dist, mid);
-  const Tensorf pts = ray::points_at(rays, mid), dirs = ray::repeat_dirs(rays, S);
-  const Var<float> P = constant(pts), D = constant(dirs);
+  const BatchSamples b = batch_samples(rays, rs, opt);
+  const Index R = b.R, S = b.S, n_out = b.n_out, St = b.St;
+  const Tensorf& pts = b.pts;
+  const Var<float> P = constant(pts), D = constant(b.dirs);
   const SdfOutput so = model.sdf_forward(P, true);
   const Var<float> col = model.color_forward(P, so.gradient, D, so.feature);  // (R*S) x 3
   const Var<float> inv_s = clamp(model.inv_s_forward(), 1e-6f, 1e6f);
-  Tensorf half_dist = dist * 0.5f;
+  Tensorf half_dist = b.dist * 0.5f;
   half_dist.resize(R * S, 1);
   Var<float> alpha = reshape(neus::sample_alpha(so.sdf, rowdot(D, so.gradient), half_dist, inv_s, opt.cos_anneal_ratio), R, S);
   Var<float> color = reshape(col, R, S * 3);
@@ -81,11 +112,9 @@ TrainRender render_exact(const NeusModel& model, const Tensorf& rays, const Rend
         inside(r, k) = pts.row(r * S + k).norm() < 1.f ? 1.f : 0.f;
         for (int c = 0; c < 3; ++c) inside3(r, k * 3 + c) = inside(r, k);
       }
-    const Tensorf zf = ray::background_feed(rs.z, rs.z_out);
-    Tensorf dist_b, mid_b;
-    ray::dists_and_mids(zf, sample_dist, dist_b, mid_b);
-    dist_b.resize(R * St, 1);
-    const NerfOutput bo = model.background_forward(ray::points_at(rays, mid_b), ray::repeat_dirs(rays, St));
+    Tensorf pts_b, dirs_b, dist_b;
+    background_samples(rays, rs, b, pts_b, dirs_b, dist_b);
+    const NerfOutput bo = model.background_forward(pts_b, dirs_b);
     const Var<float> ab = reshape(neus::background_alpha(bo.alpha, dist_b), R, St);
     const Var<float> cb = reshape(bo.rgb, R, St * 3);
     alpha = concat_cols(std::vector<Var<float>>{neus::select(inside, alpha, slice_cols(ab, 0, S)), slice_cols(ab, S, n_out)});
@@ -199,16 +228,13 @@ Tensorf rows_of(const Tensorf& a, const std::vector<Index>& idx) {
 
 TrainRender render_fast(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, const RaySamples& rs) {
   using namespace ad;
-  const Index R = rays.rows(), S = rs.z.cols(), n_out = rs.z_out.cols(), St = S + n_out;
-  const float sample_dist = 2.f / float(opt.n_samples);
-  Tensorf dist, mid;
-  ray::dists_and_mids(rs.z, sample_dist, dist, mid);
-  const Tensorf pts = ray::points_at(rays, mid), dirs = ray::repeat_dirs(rays, S);
-  const Tensorf ends = interval_ends(model, rays, rs, sample_dist);
+  const BatchSamples b = batch_samples(rays, rs, opt);
+  const Index R = b.R, S = b.S, St = b.St;
+  const Tensorf ends = interval_ends(model, rays, rs, b.sample_dist);
   TrainPlan plan;
   plan.alpha = Tensorf::Zero(R * St, 1);
   const float inv_s_now = std::clamp(model.inv_s(), 1e-6f, 1e6f);
-  for (Index r = 0; r < R; ++r) plan_ray(r, ends, dist, pts, n_out > 0, inv_s_now, opt, St, plan);
+  for (Index r = 0; r < R; ++r) plan_ray(r, ends, b.dist, b.pts, b.n_out > 0, inv_s_now, opt, St, plan);
 
   Var<float> alpha = constant(plan.alpha);
   Var<float> color = constant(Tensorf(Tensorf::Zero(R * St, 3)));
@@ -218,32 +244,31 @@ TrainRender render_fast(const NeusModel& model, const Tensorf& rays, const Rende
   std::vector<Index> on_tape = plan.sdf_inner;  // the kept samples first, then the Eikonal-only ones
   on_tape.insert(on_tape.end(), plan.eikonal_inner.begin(), plan.eikonal_inner.end());
   if (!on_tape.empty()) {
-    const Tensorf p = rows_of(pts, on_tape);
+    const Tensorf p = rows_of(b.pts, on_tape);
     const SdfOutput so = model.sdf_forward(constant(p), true);
     tr.eikonal = eikonal_term(so.gradient, p);
     if (K > 0) {
+      // The kept samples' rows of the SDF outputs (all of them when no sample is there for the Eikonal term alone).
       std::vector<Index> first(static_cast<std::size_t>(K));
       std::iota(first.begin(), first.end(), Index(0));
       const bool all = K == Index(on_tape.size());
-      const Var<float> P = constant(all ? p : rows_of(p, first)), D = constant(rows_of(dirs, plan.sdf_inner));
-      const Var<float> g = all ? so.gradient : gather_rows(so.gradient, first);
-      const Var<float> col = model.color_forward(P, g, D, all ? so.feature : gather_rows(so.feature, first));
+      auto kept = [&](const Var<float>& v) { return all ? v : gather_rows(v, first); };
+      const Var<float> P = constant(all ? p : rows_of(p, first)), D = constant(rows_of(b.dirs, plan.sdf_inner));
+      const Var<float> g = kept(so.gradient);
+      const Var<float> col = model.color_forward(P, g, D, kept(so.feature));
       const Var<float> inv_s = clamp(model.inv_s_forward(), 1e-6f, 1e6f);
       Tensorf half_dist(K, 1);
-      for (Index i = 0; i < K; ++i) half_dist(i, 0) = dist(plan.sdf_inner[std::size_t(i)] / S, plan.sdf_inner[std::size_t(i)] % S) * 0.5f;
-      const Var<float> f = all ? so.sdf : gather_rows(so.sdf, first);
+      for (Index i = 0; i < K; ++i) half_dist(i, 0) = b.dist(plan.sdf_inner[std::size_t(i)] / S, plan.sdf_inner[std::size_t(i)] % S) * 0.5f;
+      const Var<float> f = kept(so.sdf);
       const Var<float> a = neus::sample_alpha(f, rowdot(D, g), half_dist, inv_s, opt.cos_anneal_ratio);
       alpha = add(alpha, scatter_add_rows(a, plan.sdf_feed, R * St));
       color = add(color, scatter_add_rows(col, plan.sdf_feed, R * St));
     }
   }
   if (!plan.bg_feed.empty()) {
-    const Tensorf zf = ray::background_feed(rs.z, rs.z_out);
-    Tensorf dist_b, mid_b;
-    ray::dists_and_mids(zf, sample_dist, dist_b, mid_b);
-    dist_b.resize(R * St, 1);
-    const NerfOutput bo = model.background_forward(rows_of(ray::points_at(rays, mid_b), plan.bg_feed),
-                                                   rows_of(ray::repeat_dirs(rays, St), plan.bg_feed));
+    Tensorf pts_b, dirs_b, dist_b;
+    background_samples(rays, rs, b, pts_b, dirs_b, dist_b);
+    const NerfOutput bo = model.background_forward(rows_of(pts_b, plan.bg_feed), rows_of(dirs_b, plan.bg_feed));
     alpha = add(alpha, scatter_add_rows(neus::background_alpha(bo.alpha, rows_of(dist_b, plan.bg_feed)), plan.bg_feed, R * St));
     color = add(color, scatter_add_rows(bo.rgb, plan.bg_feed, R * St));
   }
