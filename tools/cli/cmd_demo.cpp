@@ -256,15 +256,7 @@ int run(const Opts& o, const Globals& g) {
       col.update(p.iter, d);
     };
     cb.stage = [&](const std::string& stage, const optim::EditReport&) {
-      if (stage == "match") {
-        geo.start();
-        col.start();
-      }
-      if (stage == "geometry") {
-        geo.done();
-        col.start();
-      }
-      if (stage == "colour") col.done();
+      edit_stage_lines(stage, geo, col);
     };
     cb.warning = [](const std::string& w) { Progress::note("warning: " + w); };
     const optim::EditReport rep = optim::edit(edited, source, se.target, eo, cb);

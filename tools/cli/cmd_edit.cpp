@@ -149,15 +149,7 @@ int run(const Opts& o, const Globals& g) {
     col.update(p.iter, d);
   };
   cb.stage = [&](const std::string& stage, const optim::EditReport& r) {
-    if (stage == "match") {
-      geo.start();
-      col.start();
-    }
-    if (stage == "geometry") {
-      geo.done();
-      col.start();
-    }
-    if (stage == "colour") col.done();
+    edit_stage_lines(stage, geo, col);
     print_stage(stage, r, g.quiet);
   };
   cb.warning = [](const std::string& w) { std::fprintf(stderr, "mneu: warning: %s\n", w.c_str()); };

@@ -95,6 +95,20 @@ class Progress {
   long first_done_ = 0;
 };
 
+// An edit's two lines (optim::EditCallbacks::stage reports "match", "geometry", "colour" as each ends):
+// each line starts when its stage begins and is done when the stage ends.
+inline void edit_stage_lines(const std::string& stage, Progress& geometry, Progress& colour) {
+  if (stage == "match") {
+    geometry.start();
+    colour.start();
+  }
+  if (stage == "geometry") {
+    geometry.done();
+    colour.start();
+  }
+  if (stage == "colour") colour.done();
+}
+
 // A progress line for a library call that reports (done, total) as it goes (RenderOptions::progress):
 // the line starts at the first report, when the total is known. Keep the returned function's owner
 // alive for the call; call finish() after it for the final line.
