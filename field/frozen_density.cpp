@@ -31,13 +31,16 @@ struct ChunkOut {
 };
 
 // Splits one shaded chunk into kept colour-network samples and everything frozen (see the header).
-void keep_samples(const ShadedChunk& c, bool white, float min_weight, ChunkOut& co) {
+void keep_samples(const ShadedChunk& c, bool white, float min_weight, float budget, ChunkOut& co) {
   co.constant_rgb = Tensorf::Zero(c.R, 3);
   co.dropped = Tensorf::Zero(c.R, 1);
   co.depth.resize(c.R, 1);
   co.weight_sum.resize(c.R, 1);
   co.count.assign(std::size_t(c.R), 0);
+  std::vector<std::pair<float, Index>> cand;  // (weight, column) of the ray's candidates
+  std::vector<char> gone(std::size_t(c.St));
   for (Index r = 0; r < c.R; ++r) {
+    cand.clear();
     float ws = 0.f, depth = 0.f, drop = 0.f;
     Eigen::Vector3f rgb = Eigen::Vector3f::Zero();
     const Index end = c.end[std::size_t(r)];
@@ -53,14 +56,29 @@ void keep_samples(const ShadedChunk& c, bool white, float min_weight, ChunkOut& 
       if (!c.network[q]) {
         for (int ch = 0; ch < 3; ++ch) rgb[ch] += w * c.colour(Index(q), ch);
       } else if (c.state[q] == 1 && w >= min_weight && w > 0.f) {
-        co.sample.push_back(r * c.S + k);
-        co.w.push_back(w);
-        ++co.count[std::size_t(r)];
+        cand.emplace_back(w, k);
       } else {
         drop += w;
       }
     }
     if (end < c.St) drop += c.transmittance(r, 0);
+    // The budget: the lightest candidates go while the ray's dropped mass stays within it.
+    std::fill(gone.begin(), gone.end(), char(0));
+    if (budget > 0.f) {
+      std::vector<std::pair<float, Index>> light = cand;
+      std::sort(light.begin(), light.end());
+      for (const auto& [w, k] : light) {
+        if (drop + w > budget) break;
+        drop += w;
+        gone[std::size_t(k)] = 1;
+      }
+    }
+    for (const auto& [w, k] : cand) {
+      if (gone[std::size_t(k)]) continue;
+      co.sample.push_back(r * c.S + k);
+      co.w.push_back(w);
+      ++co.count[std::size_t(r)];
+    }
     if (white) rgb.array() += 1.f - ws;
     for (int ch = 0; ch < 3; ++ch) co.constant_rgb(r, ch) = rgb[ch];
     co.dropped(r, 0) = drop;
@@ -83,12 +101,14 @@ void keep_samples(const ShadedChunk& c, bool white, float min_weight, ChunkOut& 
 
 }  // namespace
 
-FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt_in, float min_weight) {
+FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt_in, float min_weight,
+                       float budget) {
   if (rays.cols() != 6) throw Error("freeze_rays: rays must be N x 6 (origin, direction)");
   for (Index r = 0; r < rays.rows(); ++r)
     if (!rays.row(r).allFinite() || !(rays.row(r).tail<3>().squaredNorm() > 0.f))
       throw Error("freeze_rays: ray " + std::to_string(r) + " is not finite or has a zero direction");
   if (!(min_weight >= 0)) throw Error("freeze_rays: min_weight must be >= 0");
+  if (!(budget >= 0 && budget < 1)) throw Error("freeze_rays: budget must be in [0, 1)");
   if (opt_in.warp) throw Error("freeze_rays: a warped (bent) render cannot be cached; the colour edit works on the unwarped field");
   RenderOptions opt = opt_in;
   opt.perturb = false;
@@ -99,24 +119,26 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   // Given those samples, the fast sampler drops only samples the cache would drop too: a provably empty one weighs at most
   // the empty alpha (1e-5) times a transmittance <= 1.0001, and past the termination every remaining one
   // is lighter than min_weight; the others are weighed with alphas from the placement's SDF values and
-  // those of weight >= min_weight evaluated (their alphas then exact). So it prunes only when
-  // min_weight is above the empty weight.
+  // those of weight >= min_weight evaluated (their alphas then exact), or, with a budget, the heaviest
+  // of them until the weight left is at most the budget. So it prunes only when min_weight is above the
+  // empty weight or a budget is given.
   std::shared_ptr<const SurfaceBound> bound;
   ShadingOptions so;
   so.colours = false;
-  if (opt.sampler == Sampler::fast && min_weight > 1.001f * neus::empty_alpha()) {
+  if (opt.sampler == Sampler::fast && (min_weight > 1.001f * neus::empty_alpha() || budget > 0.f)) {
     bound = cached_bound(model, opt.bound);
     so.prune = true;
     so.bound = bound.get();
-    so.termination = std::min(opt.termination, min_weight);
+    so.termination = std::min(opt.termination, std::max(min_weight, budget));
     so.refine_min_weight = min_weight;
+    so.refine_budget = budget;
   }
   const std::size_t chunk = std::size_t(std::max(opt.chunk_rays, 1));
   std::vector<ChunkOut> outs(num_chunks(std::size_t(N), chunk));
   parallel_chunks(std::size_t(N), chunk, opt.progress, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
     const Tensorf rc = rays.middleRows(Index(b0), Index(e0 - b0));
     const RaySamples rs = sampling::place(model, rc, opt, n_out, so.bound, 0, ci);
-    keep_samples(shade(model, rc, rs, opt, so), opt.white_background, min_weight, outs[ci]);
+    keep_samples(shade(model, rc, rs, opt, so), opt.white_background, min_weight, budget, outs[ci]);
   });
   FrozenRays fr;
   fr.n_rays = N;

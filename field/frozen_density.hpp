@@ -10,12 +10,16 @@
 // alpha / cumprod of render_core, background mixing outside the unit sphere), and keeps only the samples that
 //   - take their colour from the colour network (all inner samples without a background NeRF; those with
 //     |x| < 1 with one, as the renderer mixes), and
-//   - have weight w_i >= min_weight.
+//   - have weight w_i >= min_weight, and
+//   - are not among the lightest of their ray that `budget` drops: of the samples left, the lightest go
+//     (lightest first) while the dropped weight mass of the ray stays at most budget (0: none).
 // Per ray it records the weight mass of the dropped colour-network samples (`dropped`) and the frozen
 // colour of everything that is not the colour network (background-NeRF samples, the white background):
 //   colour(ray) = constant_rgb(ray) + sum_{kept i} w_i c_theta(x_i, d, n_i, f_i).
 // Colours lie in [0,1], so |colour_full - colour_cached| <= dropped(ray) in every channel (plus float
-// rounding): that is the bound the tests check. min_weight = 0 keeps every sample (exact).
+// rounding): that is the bound the tests check. min_weight = 0 and budget = 0 keep every sample (exact).
+// A budget bounds the cache's colour error per ray directly (the colour edit uses 1e-3, the render's
+// refine_budget); min_weight alone bounds each dropped sample, not their sum.
 //
 // Per step only the colour network runs, on the kept samples of the rays of the batch, with the tape:
 // frozen_colour (R' x 3) reaches the colour parameters and nothing else.
@@ -49,7 +53,7 @@ struct FrozenRays {
 
 // rays: N x 6 as render_rays; opt.perturb is ignored (off). Deterministic, parallel over fixed ray chunks.
 FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt,
-                       float min_weight = 1e-4f);
+                       float min_weight = 1e-4f, float budget = 0.f);
 
 // Colours of all cached rays without the tape (N x 3).
 Tensorf frozen_colour_infer(const NeusModel& model, const FrozenRays& fr);

@@ -224,7 +224,7 @@ class Walk {
 
   // Per ray, the heaviest network samples are evaluated by the networks (exact alpha, gradient and
   // feature) until the weight left without is at most refine_budget (render) or every sample of weight
-  // >= refine_min_weight is (cache); then the weights are recomputed with the exact alphas. Returns
+  // >= refine_min_weight is, or (with a refine_budget) the weight left is at most it (cache); then the weights are recomputed with the exact alphas. Returns
   // whether a terminated ray's exact transmittance is above the termination again (it is resumed).
   bool refine() {
     std::vector<std::pair<Index, Index>> want;
@@ -244,7 +244,9 @@ class Walk {
       }
       std::sort(cand.begin(), cand.end(), [](const auto& a, const auto& b) { return a.first > b.first || (a.first == b.first && a.second < b.second); });
       for (const auto& [w, k] : cand) {
-        if (so_.colours ? mass <= so_.refine_budget : w < so_.refine_min_weight) break;
+        const bool enough = so_.colours ? mass <= so_.refine_budget
+                                        : w < so_.refine_min_weight || (so_.refine_budget > 0 && mass <= so_.refine_budget);
+        if (enough) break;
         chosen_[col(r, k)] = 1;
         mass -= w;
         if (c_.state[col(r, k)] == 4) want.emplace_back(r, k);

@@ -19,7 +19,8 @@
 //    interval, which NeuS's importance samples make short where the weight is); then per ray the
 //    heaviest of them are evaluated by the networks, with their exact alphas, until the weight left
 //    without a network evaluation is at most `refine_budget` (render) or every sample of weight >=
-//    `refine_min_weight` is (the frozen cache). The weight whose colour was not computed is reported
+//    `refine_min_weight` is, or the weight left is at most a non-zero `refine_budget` (the frozen
+//    cache). The weight whose colour was not computed is reported
 //    per ray (`dropped`); colours lie in [0, 1], so with exact alphas it would bound the colour error in
 //    every channel, and the interpolated alphas of the lightest samples add a second-order error that
 //    tests/field/test_sampler.cpp and `mneu bench render` measure.
@@ -39,7 +40,7 @@ struct ShadingOptions {
   bool prune = false;
   const SurfaceBound* bound = nullptr;  // provably empty samples (prune only; ignored with a warp)
   float termination = 0.f;              // stop a ray once its transmittance is below this (prune only)
-  float refine_budget = 0.f;            // per ray, weight left without network evaluation (prune, colours)
+  float refine_budget = 0.f;            // per ray, weight left without network evaluation (prune; without colours, > 0 only)
   float refine_min_weight = 0.f;        // evaluate every sample at least this heavy (prune, no colours)
   bool colours = true;                  // false: no colour network at all (the frozen cache keeps samples)
 };

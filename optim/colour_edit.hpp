@@ -49,6 +49,10 @@ struct ColourEditOptions {
   double aug_min_distance = 1.5;
   float edited_fraction = 0.25f;  // paper: at least a quarter
   float min_weight = 1e-4f;       // frozen-density pruning threshold
+  // Per pair ray, the weight mass the frozen-density cache may leave without colour (its lightest
+  // samples; field/frozen_density.hpp): the cached colour is within it of the render in every channel,
+  // and each step evaluates the colour network at fewer samples (0: min_weight alone).
+  float cache_budget = 1e-3f;
   // At most this many (vertex, camera) pairs are cached and drawn from (a cached pair costs ~10 kB at
   // 64 + 64 samples): beyond it a deterministic, evenly strided subset is kept, painted pairs first (up to
   // half of it). The errors of the report are still measured on every visible pair.

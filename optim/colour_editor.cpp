@@ -176,7 +176,7 @@ struct ColourEditor::Impl {
       sel_vertex[j] = vp.vertex[std::size_t(sel[j])];
     }
     for (std::size_t k = 0; k < sel.size(); ++k) (painted[std::size_t(sel_vertex[k])] ? edited : other).push_back(Index(k));
-    fr = freeze_rays(model, sel_rays, ro, opt.min_weight);
+    fr = freeze_rays(model, sel_rays, ro, opt.min_weight, opt.cache_budget);
     rep.seconds_cache = now_seconds() - t0;
     rep.pairs = std::int64_t(vp.vertex.size());
     rep.supervised_pairs = std::int64_t(sel.size());

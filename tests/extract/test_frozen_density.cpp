@@ -1,5 +1,8 @@
 #include <doctest/doctest.h>
 
+#include <algorithm>
+#include <functional>
+
 #include <mneu/autodiff/backward.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/parallel.hpp>
@@ -80,6 +83,44 @@ TEST_CASE("frozen colours equal render_rays within the dropped weight mass, per 
       MESSAGE("min_weight " << mw << ": kept " << fr.kept() << " of " << fr.total_samples << " samples, max dropped mass "
                             << fr.dropped.maxCoeff() << ", max |error| " << (c - full.rgb).cwiseAbs().maxCoeff());
     }
+  }
+}
+
+TEST_CASE("a cache budget drops each ray's lightest samples while the dropped mass stays within it; the colour bound holds") {
+  NeusModel model(small_with_background(), 5);
+  sharpen(model, 0.5f);
+  const Tensorf rays = view_rays(12);
+  const RenderOptions ro = small_render();
+  const RenderResult full = render_rays(model, rays, ro);
+  const float mw = 1e-4f;
+  const FrozenRays base = freeze_rays(model, rays, ro, mw);
+  for (float budget : {1e-3f, 1e-2f}) {
+    CAPTURE(budget);
+    const FrozenRays fr = freeze_rays(model, rays, ro, mw, budget);
+    REQUIRE(fr.n_rays == base.n_rays);
+    CHECK(fr.kept() < base.kept());
+    const Tensorf c = frozen_colour_infer(model, fr);
+    int violations = 0, over_budget = 0, not_lightest = 0, not_greedy = 0;
+    for (Index r = 0; r < rays.rows(); ++r) {
+      for (int ch = 0; ch < 3; ++ch)
+        if (std::abs(c(r, ch) - full.rgb(r, ch)) > fr.dropped(r, 0) + 2e-5f) ++violations;
+      // Never more dropped than the budget, unless min_weight alone dropped more.
+      if (fr.dropped(r, 0) > std::max(budget, base.dropped(r, 0)) + 1e-6f) ++over_budget;
+      // The kept samples are the heaviest of the ray's min_weight ones, and one more would not fit.
+      std::vector<float> all(base.weights.data() + base.offset[std::size_t(r)], base.weights.data() + base.offset[std::size_t(r) + 1]);
+      std::vector<float> kept(fr.weights.data() + fr.offset[std::size_t(r)], fr.weights.data() + fr.offset[std::size_t(r) + 1]);
+      std::sort(all.begin(), all.end(), std::greater<>());
+      std::sort(kept.begin(), kept.end(), std::greater<>());
+      if (kept.size() > all.size() || !std::equal(kept.begin(), kept.end(), all.begin())) ++not_lightest;
+      if (!kept.empty() && kept.size() < all.size() && fr.dropped(r, 0) + kept.back() <= budget) ++not_greedy;
+    }
+    CHECK(violations == 0);
+    CHECK(over_budget == 0);
+    CHECK(not_lightest == 0);
+    CHECK(not_greedy == 0);
+    MESSAGE("budget " << budget << ": kept " << fr.kept() << " of " << base.kept() << " (min_weight " << mw
+                      << " alone), max dropped mass " << fr.dropped.maxCoeff() << ", max |error| "
+                      << (c - full.rgb).cwiseAbs().maxCoeff());
   }
 }
 

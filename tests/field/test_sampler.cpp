@@ -290,18 +290,26 @@ TEST_CASE("with grid placement, the frozen-density cache's colours are the exact
     ro.sampler = Sampler::exact;
     const FrozenRays e = freeze_rays(c.model, rays, ro, 1e-4f);
     ro.sampler = Sampler::fast;
-    const FrozenRays f = freeze_rays(c.model, rays, ro, 1e-4f);
-    REQUIRE(f.n_rays == e.n_rays);
-    const Tensorf ce = frozen_colour_infer(c.model, e), cf = frozen_colour_infer(c.model, f);
-    const double psnr = psnr_db(cf, ce);
-    const float worst = (ce - cf).cwiseAbs().maxCoeff();
-    MESSAGE(name << ": cached colours fast vs exact PSNR " << psnr << " dB, worst ray " << worst << "; kept samples "
-                 << f.kept() << " vs " << e.kept() << ", weight sums differ by at most "
-                 << (f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff());
-    CHECK(psnr >= 45);
-    CHECK(worst <= 0.05f);
-    CHECK((f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff() <= 0.05f);
-    CHECK((f.depth - e.depth).cwiseAbs().maxCoeff() <= 0.2f);
+    Index kept_min_weight = 0;
+    // min_weight alone, then with a budget of 1e-3 (optim::ColourEditOptions::cache_budget's default),
+    // which keeps fewer samples.
+    for (float budget : {0.f, 1e-3f}) {
+      CAPTURE(budget);
+      const FrozenRays f = freeze_rays(c.model, rays, ro, 1e-4f, budget);
+      REQUIRE(f.n_rays == e.n_rays);
+      const Tensorf ce = frozen_colour_infer(c.model, e), cf = frozen_colour_infer(c.model, f);
+      const double psnr = psnr_db(cf, ce);
+      const float worst = (ce - cf).cwiseAbs().maxCoeff();
+      MESSAGE(name << ", budget " << budget << ": cached colours fast vs exact PSNR " << psnr << " dB, worst ray "
+                   << worst << "; kept samples " << f.kept() << " vs " << e.kept()
+                   << ", weight sums differ by at most " << (f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff());
+      CHECK(psnr >= 45);
+      CHECK(worst <= 0.05f);
+      CHECK((f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff() <= 0.05f);
+      CHECK((f.depth - e.depth).cwiseAbs().maxCoeff() <= 0.2f);
+      if (budget == 0.f) kept_min_weight = f.kept();
+      else CHECK(f.kept() < kept_min_weight);
+    }
   }
 }
 

@@ -87,25 +87,41 @@ json errors_255(std::vector<double> err) {
 }
 
 // The colour edit's frozen-density cache (field/frozen_density.hpp) of the visible pairs' rays (at most
-// the colour edit's max_pairs, the first ones), built with both samplers at the colour edit's min_weight:
-// seconds and the cached colours' difference.
+// the colour edit's max_pairs, the first ones): the exact sampler at the colour edit's min_weight (the
+// reference: its cost does not depend on the pruning), the fast one at min_weight alone, and the fast one
+// with the colour edit's budget too (its default): seconds, kept samples and the cached colours'
+// difference from the reference.
 json cache_check(const NeusModel& model, const Tensorf& pair_rays) {
   const optim::ColourEditOptions ceo;
   const Tensorf rays = pair_rays.topRows(std::min<Index>(pair_rays.rows(), Index(ceo.max_pairs)));
   RenderOptions ro = ceo.render;
-  FrozenRays fr[2];
-  double sec[2];
-  for (int s = 0; s < 2; ++s) {
+  FrozenRays fr[3];
+  double sec[3];
+  for (int s = 0; s < 3; ++s) {
     ro.sampler = s == 0 ? Sampler::exact : Sampler::fast;
     const double t0 = now_seconds();
-    fr[s] = freeze_rays(model, rays, ro, ceo.min_weight);
+    fr[s] = freeze_rays(model, rays, ro, ceo.min_weight, s == 2 ? ceo.cache_budget : 0.f);
     sec[s] = now_seconds() - t0;
   }
-  const Tensorf c0 = frozen_colour_infer(model, fr[0]), c1 = frozen_colour_infer(model, fr[1]);
-  std::vector<double> err;
-  for (Index i = 0; i < c0.size(); ++i) err.push_back(255.0 * std::abs(double(c0.data()[i]) - double(c1.data()[i])));
-  return {{"rays", rays.rows()}, {"seconds_exact", sec[0]}, {"seconds_fast", sec[1]}, {"speedup", sec[0] / sec[1]},
-          {"kept_exact", fr[0].kept()}, {"kept_fast", fr[1].kept()}, {"colour_error_255", errors_255(std::move(err))}};
+  const Tensorf c0 = frozen_colour_infer(model, fr[0]);
+  auto errors = [&](int s) {
+    const Tensorf c1 = frozen_colour_infer(model, fr[s]);
+    std::vector<double> err;
+    for (Index i = 0; i < c0.size(); ++i) err.push_back(255.0 * std::abs(double(c0.data()[i]) - double(c1.data()[i])));
+    return errors_255(std::move(err));
+  };
+  return {{"rays", rays.rows()},
+          {"budget", ceo.cache_budget},
+          {"seconds_exact", sec[0]},
+          {"seconds_fast_min_weight", sec[1]},
+          {"seconds_fast", sec[2]},
+          {"speedup_min_weight", sec[0] / sec[1]},
+          {"speedup", sec[0] / sec[2]},
+          {"kept_exact", fr[0].kept()},
+          {"kept_fast_min_weight", fr[1].kept()},
+          {"kept_fast", fr[2].kept()},
+          {"colour_error_255_min_weight", errors(1)},
+          {"colour_error_255", errors(2)}};
 }
 
 // The coloured-extraction check: a mesh of the model's SDF, its visible pairs and vertex colours from
@@ -264,14 +280,18 @@ int run(const Opts& o, const Globals& g) {
                   c["colour_error_mean_255"].get<double>(), c["colour_error_p99_255"].get<double>(),
                   c["seconds_exact"].get<double>(), c["seconds_fast"].get<double>(), c["speedup"].get<double>());
       const json& k = c["colour_edit_cache"];
-      std::printf("colour edit's cache (%lld pair rays, min weight %g): %.1f s exact, %.1f s fast (%.2fx); kept samples "
-                  "%lld exact, %lld fast; cached colours fast vs exact: mean %.3f/255, 99th percentile %.3f/255, max "
-                  "%.3f/255\n",
+      const json &e1 = k["colour_error_255_min_weight"], &e2 = k["colour_error_255"];
+      std::printf("colour edit's cache (%lld pair rays, min weight %g): %.1f s exact; fast %.1f s (%.2fx), %lld kept "
+                  "samples against exact's %lld, cached colours against exact's: mean %.3f/255, 99th percentile %.3f/255, "
+                  "max %.3f/255; with the budget %g (the colour edit's default): %.1f s (%.2fx), %lld kept, mean %.3f/255, "
+                  "99th percentile %.3f/255, max %.3f/255\n",
                   (long long)k["rays"].get<std::int64_t>(), double(optim::ColourEditOptions{}.min_weight),
-                  k["seconds_exact"].get<double>(), k["seconds_fast"].get<double>(), k["speedup"].get<double>(),
-                  (long long)k["kept_exact"].get<std::int64_t>(), (long long)k["kept_fast"].get<std::int64_t>(),
-                  k["colour_error_255"]["mean"].get<double>(), k["colour_error_255"]["p99"].get<double>(),
-                  k["colour_error_255"]["max"].get<double>());
+                  k["seconds_exact"].get<double>(), k["seconds_fast_min_weight"].get<double>(),
+                  k["speedup_min_weight"].get<double>(), (long long)k["kept_fast_min_weight"].get<std::int64_t>(),
+                  (long long)k["kept_exact"].get<std::int64_t>(), e1["mean"].get<double>(), e1["p99"].get<double>(),
+                  e1["max"].get<double>(), k["budget"].get<double>(), k["seconds_fast"].get<double>(),
+                  k["speedup"].get<double>(), (long long)k["kept_fast"].get<std::int64_t>(), e2["mean"].get<double>(),
+                  e2["p99"].get<double>(), e2["max"].get<double>());
     }
   }
   return 0;
