@@ -105,9 +105,9 @@ std::vector<std::uint8_t> target_flags(const EditDiff& diff, const EditOptions& 
 }
 
 // The colour stage's mesh after a geometry stage (the paper's two steps: the colours go onto the edited
-// field's surface): the field's mesh on the finest octree grid, each vertex with the target's colour at
-// its closest point there and the flag of the nearest corner of that target face (0 where the field's
-// surface stayed farther than two finest cells from the target).
+// field's surface): the field's mesh on the finest octree grid, its colours and flags transferred from
+// the target (transfer_targets; flag 0 where the field's surface stayed farther than two finest cells
+// from the target).
 Mesh edited_field_mesh(const NeusModel& model, const Mesh& source, const Mesh& target,
                        const std::vector<std::uint8_t>& tflags, const GeometryEditOptions& go,
                        std::vector<std::uint8_t>& flags) {
@@ -118,21 +118,9 @@ Mesh edited_field_mesh(const NeusModel& model, const Mesh& source, const Mesh& t
   Mesh m;
   m.V = r.V;
   m.F = r.F;
-  m.C.resize(m.V.rows(), 4);
-  flags.assign(std::size_t(m.V.rows()), 0);
-  const std::vector<SurfacePoint> cp = closest_surface_points(target, m.V);
-  const float far2 = 4 * g.cell * g.cell;
-  for (Eigen::Index i = 0; i < m.V.rows(); ++i) {
-    const SurfacePoint& s = cp[std::size_t(i)];
-    m.C.row(i).setZero();
-    int corner = 0;
-    for (int k = 0; k < 3; ++k) {
-      m.C.row(i) += s.bary[k] * target.C.row(target.F(s.face, k));
-      if (s.bary[k] > s.bary[corner]) corner = k;
-    }
-    m.C(i, 3) = 1;
-    if (s.d2 <= far2) flags[std::size_t(i)] = tflags[std::size_t(target.F(s.face, corner))];
-  }
+  TransferredTargets t = transfer_targets(target, tflags, m.V, 2 * g.cell);
+  m.C = std::move(t.colours);
+  flags = std::move(t.flags);
   return m;
 }
 

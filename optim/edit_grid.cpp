@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <optional>
 #include <string>
 
@@ -222,21 +223,35 @@ DenseColourVertices dense_colour_vertices(const NeusModel& model, const Mesh& so
   m.F.resize(Index(faces.size()), 3);
   for (std::size_t i = 0; i < faces.size(); ++i)
     for (int k = 0; k < 3; ++k) m.F(Index(i), k) = std::int32_t(remap[std::size_t(r.F(faces[i], k))]);
-  // Colours and flags of the closest target surface points, interpolated barycentrically.
-  const std::vector<SurfacePoint> cp = m.V.rows() > 0 ? closest_surface_points(target, m.V) : std::vector<SurfacePoint>{};
-  m.C.resize(m.V.rows(), 4);
-  out.painted.assign(std::size_t(m.V.rows()), 0);
-  for (Index i = 0; i < m.V.rows(); ++i) {
+  // Every kept vertex lies within the region margin of a colour target: no distance limit.
+  TransferredTargets t = transfer_targets(target, colour_targets, m.V, std::numeric_limits<float>::infinity());
+  m.C = std::move(t.colours);
+  out.painted = std::move(t.flags);
+  return out;
+}
+
+TransferredTargets transfer_targets(const Mesh& target, const std::vector<std::uint8_t>& target_flags,
+                                    const Tensor<float>& V, float max_distance) {
+  if (!target.has_colors()) fail("target mesh", "has no vertex colours to transfer");
+  if (target_flags.size() != std::size_t(target.V.rows()))
+    fail("colour targets", std::to_string(target_flags.size()) + " flags for " + std::to_string(target.V.rows()) +
+                               " target vertices");
+  TransferredTargets out;
+  out.colours.resize(V.rows(), 4);
+  out.flags.assign(std::size_t(V.rows()), 0);
+  if (V.rows() == 0) return out;
+  const std::vector<SurfacePoint> cp = closest_surface_points(target, V);
+  const float far2 = max_distance * max_distance;
+  for (Index i = 0; i < V.rows(); ++i) {
     const SurfacePoint& p = cp[std::size_t(i)];
     Eigen::RowVector4f c = Eigen::RowVector4f::Zero();
-    float flag = 0;
+    int corner = 0;
     for (int k = 0; k < 3; ++k) {
-      const Index v = target.F(p.face, k);
-      c += p.bary[k] * target.C.row(v);
-      flag += p.bary[k] * float(colour_targets[std::size_t(v)] != 0);
+      c += p.bary[k] * target.C.row(target.F(p.face, k));
+      if (p.bary[k] > p.bary[corner]) corner = k;
     }
-    m.C.row(i) = c.cwiseMax(0.f).cwiseMin(1.f);
-    out.painted[std::size_t(i)] = flag >= 0.5f;
+    out.colours.row(i) = c.cwiseMax(0.f).cwiseMin(1.f);
+    if (p.d2 <= far2) out.flags[std::size_t(i)] = target_flags[std::size_t(target.F(p.face, corner))];
   }
   return out;
 }

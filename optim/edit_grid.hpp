@@ -78,15 +78,27 @@ EditGrid edit_grid(const Mesh& source, const Mesh& target, int depth, const Edit
 // depth), near the colour targets, with target colours transferred from the target mesh.
 struct DenseColourVertices {
   // The extracted surface's faces whose three vertices lie within the grid's region margin of a colour
-  // target vertex: V, F, and C (RGBA) = the target's colour interpolated at the closest target surface
-  // point (mesh/edit_match.hpp's closest_surface_points).
+  // target vertex: V, F, and C (RGBA) transferred from the target (transfer_targets).
   Mesh mesh;
-  // Per vertex of mesh: 1 where the target's colour-target indicator, interpolated at the closest target
-  // point, is >= 0.5 (its colour is a target), else 0 (held like the rest of the surface).
+  // Per vertex of mesh: the colour-target flag transferred from the target (transfer_targets): non-zero
+  // where its colour is a target, else 0 (held like the rest of the surface).
   std::vector<std::uint8_t> painted;
   std::int64_t grid_nodes = 0;
   int rest_depth = 0;
 };
+
+// The colour step's one rule for vertices of the field's own surface that take their targets from the
+// target mesh (the edited field's mesh after a geometry stage, the dense colour vertices): each point of
+// V takes the RGBA colour of the closest point of the target's surface (mesh/closest_point.hpp),
+// interpolated barycentrically and clamped to [0, 1], and the flag of that face's corner nearest to it
+// (largest barycentric coordinate), or 0 where that closest point is farther than max_distance (the
+// field's surface left the target there).
+struct TransferredTargets {
+  Tensor<float> colours;             // #V x 4
+  std::vector<std::uint8_t> flags;   // #V
+};
+TransferredTargets transfer_targets(const Mesh& target, const std::vector<std::uint8_t>& target_flags,
+                                    const Tensor<float>& V, float max_distance);
 
 // model: the field whose surface carries the colours (after the geometry step, the edited one); target:
 // the painted mesh (with colours; Error otherwise); colour_targets: #target V flags (painted, or painted

@@ -249,3 +249,42 @@ TEST_CASE("dense colour vertices: many more supervised vertices in the painted r
 }
 
 }  // namespace test_edit_grid
+
+namespace test_edit_grid {
+
+TEST_CASE("transfer_targets: the closest target point's colour, the flag of its nearest corner, none beyond the distance") {
+  // One triangle in z = 0: corners red, green, blue; flags 0, 1, 2.
+  Mesh target;
+  target.V.resize(3, 3);
+  target.V << 0, 0, 0, 1, 0, 0, 0, 1, 0;
+  target.F.resize(1, 3);
+  target.F << 0, 1, 2;
+  target.C.resize(3, 4);
+  target.C << 1, 0, 0, 1, 0, 1, 0, 1, 0, 0, 1, 1;
+  const std::vector<std::uint8_t> flags{0, 1, 2};
+  Tensorf V(5, 3);
+  V << 0.1f, 0.1f, 0.05f,   // nearest corner 0: bary (0.8, 0.1, 0.1)
+      0.7f, 0.2f, -0.05f,   // corner 1: bary (0.1, 0.7, 0.2)
+      0.1f, 0.6f, 0.1f,     // corner 2: bary (0.3, 0.1, 0.6)
+      0.5f, 0.f, 0.f,       // on the edge 0-1, bary (0.5, 0.5, 0): the first of the tied corners
+      0.1f, 0.7f, 0.5f;     // above corner 2, farther than 0.3 from the triangle
+  const optim::TransferredTargets t = optim::transfer_targets(target, flags, V, 0.3f);
+  REQUIRE(t.colours.rows() == 5);
+  const float expect_c[5][4] = {{0.8f, 0.1f, 0.1f, 1}, {0.1f, 0.7f, 0.2f, 1}, {0.3f, 0.1f, 0.6f, 1}, {0.5f, 0.5f, 0, 1},
+                                {0.2f, 0.1f, 0.7f, 1}};
+  const std::uint8_t expect_f[5] = {0, 1, 2, 0, 0};
+  for (int i = 0; i < 5; ++i) {
+    CAPTURE(i);
+    for (int ch = 0; ch < 4; ++ch) CHECK(t.colours(i, ch) == doctest::Approx(expect_c[i][ch]).epsilon(1e-5));
+    CHECK(int(t.flags[std::size_t(i)]) == int(expect_f[i]));
+  }
+  // Without the distance limit the far point takes corner 2's flag.
+  CHECK(optim::transfer_targets(target, flags, V, 1.f).flags[4] == 2);
+  // A target without colours, or flags of the wrong length: a clear error.
+  Mesh plain = target;
+  plain.C.resize(0, 4);
+  CHECK_THROWS_AS(optim::transfer_targets(plain, flags, V, 1.f), Error);
+  CHECK_THROWS_AS(optim::transfer_targets(target, {0, 1}, V, 1.f), Error);
+}
+
+}  // namespace test_edit_grid

@@ -271,6 +271,9 @@ Register reg("bench", "benchmarks: figures printed, not tests", [](CLI::App& sub
   }
   examples(sub, {"mneu --threads 2 bench mlp", "mneu help bench edit"});
   return [runners]() -> int {
+    // A bench can run for hours and prints each figure as it is measured: line-buffered, a log written
+    // to a file or a pipe shows them as they come, not at exit.
+    std::setvbuf(stdout, nullptr, _IOLBF, 0);
     for (auto& [s, run] : *runners)
       if (s->parsed()) return run();
     return 2;
