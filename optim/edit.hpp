@@ -83,7 +83,7 @@ struct EditReport {
   // The schema (keys present only for the stages that ran):
   //   mode, edit (the summary), diff {unchanged, moved, added, removed, painted};
   //   geometry: chamfer_before, chamfer_after, chamfer_ratio, vertex_chamfer_before, vertex_chamfer_after,
-  //     depths, iters_per_depth, lr, preserve_weight, refresh_every, octree_nodes_per_depth, node_evaluations, node_evaluations_fraction,
+  //     depths, iters_per_depth, lr, preserve_weight, refresh_every, node_schedule (band or per-node), octree_nodes_per_depth, node_evaluations, node_evaluations_fraction,
   //     missed_sign_changes, preserve_anchors, full_passes, steps, lr_final, step_backs [{depth, iter,
   //     back_to, reason, lr_before, lr_after}];
   //   colour: painted_error_before, painted_error_after, unpainted_error_before, unpainted_error_after,

@@ -21,6 +21,7 @@ void geometry_json(json& j, const GeometryEditReport& g, const GeometryEditOptio
   j["lr"] = o.lr;
   j["preserve_weight"] = o.preserve_weight;
   j["refresh_every"] = o.refresh_every;
+  j["node_schedule"] = o.node_schedule_per_node ? "per-node" : "band";
   j["octree_nodes_per_depth"] = g.nodes_per_depth;
   j["node_evaluations"] = g.nodes_evaluated;
   j["node_evaluations_fraction"] = double(g.nodes_evaluated) / double(std::max<std::int64_t>(g.nodes_stepped, 1));

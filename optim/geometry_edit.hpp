@@ -61,6 +61,13 @@ struct GeometryEditOptions {
   // step before had not re-evaluated them. refresh_every = 1 evaluates every node at every step (the
   // paper's).
   int refresh_every = 10;
+  // node_schedule_per_node: instead of the band, each kept node is re-evaluated once its own rate of
+  // change times the steps since its evaluation reaches node_rate_fraction of its value
+  // (optim/node_cache.hpp, per_node); the crossing edges' nodes and those within one finest cell of 0 at
+  // every step. 0.1: on tests/optim/test_geometry_edit.cpp's young network, 0.5 missed 53 sign changes,
+  // 0.25 missed 11, 0.125 one, 0.1 and 0.0625 none (40 % and 43 % of node evaluations).
+  bool node_schedule_per_node = false;
+  float node_rate_fraction = 0.1f;
   float active_band = 3.f;
   float drift_fraction = 0.5f;
   int probes = 256;

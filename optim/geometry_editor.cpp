@@ -157,6 +157,9 @@ void GeometryEditor::set_depth(int depth) {
   co.refresh_every = s.opt.refresh_every;
   co.drift_fraction = s.opt.drift_fraction;
   co.probes = s.opt.probes;
+  co.per_node = s.opt.node_schedule_per_node;
+  co.floor = s.current.cell;
+  co.rate_fraction = s.opt.node_rate_fraction;
   s.cache.emplace(s.current.tm.nodes, co, s.opt.refresh_every > 1 ? &s.tree : nullptr);
   s.control.restart(s.it);
   s.k = 0;

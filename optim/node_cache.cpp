@@ -23,7 +23,8 @@ const char* to_string(PassKind k) {
 NodeCache::NodeCache(const Tensorf& nodes, const NodeCacheOptions& opt, const KdTree<float>* target)
     : nodes_(nodes), opt_(opt), near_target_(std::size_t(nodes.rows()), 0), crossing_(std::size_t(nodes.rows()), 0),
       evaluated_(std::size_t(nodes.rows()), 1), last_(std::size_t(nodes.rows()), 1) {
-  if (!target) return;
+  if (opt.per_node) rate_.assign(std::size_t(nodes.rows()), -1.f), at_pass_.assign(std::size_t(nodes.rows()), 0);
+  if (!target || opt.per_node) return;
   std::vector<Index> idx;
   std::vector<float> d2;
   target->nearest(nodes, idx, d2);
@@ -49,6 +50,7 @@ std::int64_t NodeCache::full_pass(const NeusModel& model, bool rest_only) {
   for (std::size_t j = 0; j < fresh.size(); ++j) {
     const std::size_t i = rest_only ? std::size_t(list[j]) : j;
     if (count && !last_[i] && ((fresh[j] < 0) != (values_[i] < 0))) ++missed_;
+    if (!rate_.empty()) note_rate(i, fresh[j], count);
     values_[i] = fresh[j];
   }
   std::fill(evaluated_.begin(), evaluated_.end(), char(1));
@@ -70,6 +72,7 @@ float NodeCache::evaluate(const NeusModel& model, const std::vector<std::int64_t
       if (flipped) *flipped = true;
       if (!last_[i]) ++missed_;
     }
+    if (!rate_.empty()) note_rate(i, v[j], true);
     values_[i] = v[j];
     evaluated_[i] = 1;
   }
@@ -85,6 +88,7 @@ NodePass NodeCache::update(const NeusModel& model) {
     pass.evaluated = full_pass(model, false);
     return pass;
   }
+  if (opt_.per_node) return per_node_pass(model);
   ++since_full_;
   const std::size_t n = evaluated_.size();
   last_.swap(evaluated_);
@@ -95,17 +99,60 @@ NodePass NodeCache::update(const NeusModel& model) {
   }
   std::fill(evaluated_.begin(), evaluated_.end(), char(0));
   drift_ += evaluate(model, list, nullptr);
-  // Probes: every stride-th kept node, from an offset that moves each pass.
-  std::vector<std::int64_t> probes;
-  if (opt_.probes > 0 && !kept.empty()) {
-    const std::size_t stride = std::max<std::size_t>(1, kept.size() / std::size_t(opt_.probes));
-    for (std::size_t j = passes_ % stride; j < kept.size(); j += stride) probes.push_back(kept[j]);
-  }
+  const std::vector<std::int64_t> probes = probes_of(kept);
   bool flipped = false;
   const float probe_change = evaluate(model, probes, &flipped);
   pass.drift = std::max(drift_, probe_change);
   pass.evaluated = std::int64_t(list.size() + probes.size());
   if (flipped || (opt_.drift_fraction > 0 && pass.drift >= opt_.drift_fraction * opt_.band)) {
+    pass.kind = flipped ? PassKind::Probe : PassKind::Drift;
+    pass.evaluated += full_pass(model, true);  // the rest of the nodes, before the mesh is extracted
+  }
+  return pass;
+}
+
+std::vector<std::int64_t> NodeCache::probes_of(const std::vector<std::int64_t>& kept) const {
+  std::vector<std::int64_t> probes;
+  if (opt_.probes > 0 && !kept.empty()) {
+    const std::size_t stride = std::max<std::size_t>(1, kept.size() / std::size_t(opt_.probes));
+    for (std::size_t j = passes_ % stride; j < kept.size(); j += stride) probes.push_back(kept[j]);
+  }
+  return probes;
+}
+
+void NodeCache::note_rate(std::size_t i, float v, bool had_value) {
+  if (had_value) {
+    const std::uint64_t steps = std::max<std::uint64_t>(1, passes_ - at_pass_[i]);
+    const float r = std::abs(v - values_[i]) / float(steps);
+    rate_[i] = rate_[i] < 0 ? r : std::max(r, 0.5f * rate_[i]);
+  }
+  at_pass_[i] = passes_;
+}
+
+NodePass NodeCache::per_node_pass(const NeusModel& model) {
+  NodePass pass;
+  ++since_full_;
+  const std::size_t n = evaluated_.size();
+  last_.swap(evaluated_);
+  std::fill(evaluated_.begin(), evaluated_.end(), char(0));
+  const float safety = 1.f / opt_.rate_fraction;
+  std::vector<std::int64_t> list, kept;
+  for (std::size_t i = 0; i < n; ++i) {
+    const float a = std::abs(values_[i]);
+    bool active = crossing_[i] || a < opt_.floor;
+    // Its own rate, from its last two evaluations, times the steps since; the band while it has none.
+    if (!active) active = rate_[i] < 0 ? a < opt_.band : safety * rate_[i] * float(passes_ - at_pass_[i]) >= a;
+    (active ? list : kept).push_back(std::int64_t(i));
+  }
+  pass.drift = evaluate(model, list, nullptr);  // this step's measured motion
+  const std::vector<std::int64_t> probes = probes_of(kept);
+  bool flipped = false;
+  pass.drift = std::max(pass.drift, evaluate(model, probes, &flipped));
+  pass.evaluated = std::int64_t(list.size() + probes.size());
+  // The band's guard as well: a field that moves fast gets its full passes as with the band.
+  drift_ += pass.drift;
+  pass.drift = drift_;
+  if (flipped || (opt_.drift_fraction > 0 && drift_ >= opt_.drift_fraction * opt_.band)) {
     pass.kind = flipped ? PassKind::Probe : PassKind::Drift;
     pass.evaluated += full_pass(model, true);  // the rest of the nodes, before the mesh is extracted
   }
@@ -124,6 +171,7 @@ void NodeCache::audit(const NeusModel& model) {
 
 void NodeCache::invalidate() {
   values_.clear();
+  std::fill(rate_.begin(), rate_.end(), -1.f);
   std::fill(crossing_.begin(), crossing_.end(), char(0));
   std::fill(evaluated_.begin(), evaluated_.end(), char(1));
 }

@@ -13,6 +13,13 @@
 // reaches drift_fraction x band, or a probe changed sign, the pass becomes a full pass at once, before
 // the mesh is extracted: on a fast-moving field (a network near its initialisation, a large step) full
 // passes come as often as the motion needs, on a slow one every refresh_every-th pass at most.
+// With per_node, the band gives way to each node's own schedule: a kept node is re-evaluated once its
+// own rate of change (from its last two evaluations; the largest of the newest and half the one before)
+// times the steps since its evaluation reaches rate_fraction x |its value|; the nodes of the last step's
+// crossing edges and those within `floor` of 0 are re-evaluated at every pass, a node without a rate yet
+// while within `band` of 0; nothing else (not even the target's neighbourhood, where most of an edit's
+// nodes are). A probe's sign change makes it a full pass, and a full pass comes at least every
+// refresh_every-th pass: what missed_sign_changes audits.
 // missed_sign_changes counts the nodes found with a changed sign (by any pass) that the pass before had
 // not re-evaluated: the mesh of that pass used a stale sign there, and may have had a surface too many or
 // too few (a node re-evaluated because a crossing edge made it active counts too; a lower bound: a node
@@ -32,6 +39,9 @@ struct NodeCacheOptions {
   int refresh_every = 10;      // a full pass at least every refresh_every passes (1: every pass)
   float drift_fraction = 0.5f; // a full pass once the measured motion reaches this fraction of the band (0: never)
   int probes = 256;            // kept nodes evaluated per partial pass as probes of the motion (0: none)
+  bool per_node = false;       // each node's own schedule from its rate of change instead of the band (see above)
+  float floor = 0;             // per_node: nodes within this of 0 are re-evaluated at every pass (NeuS units)
+  float rate_fraction = 0.1f;  // per_node: re-evaluated once rate x steps reaches this fraction of |value|
 };
 
 enum class PassKind : std::uint8_t { Partial, Scheduled, Drift, Probe, Fresh };
@@ -67,6 +77,11 @@ class NodeCache {
 
  private:
   std::int64_t full_pass(const NeusModel& model, bool rest_only);
+  NodePass per_node_pass(const NeusModel& model);
+  // per_node: node i's rate of change from its value before (if it had one) and v, now.
+  void note_rate(std::size_t i, float v, bool had_value);
+  // The kept nodes whose probes are due (every stride-th, from an offset that moves each pass).
+  std::vector<std::int64_t> probes_of(const std::vector<std::int64_t>& kept) const;
   // Evaluates the nodes of `list`; returns the largest change of their values.
   float evaluate(const NeusModel& model, const std::vector<std::int64_t>& list, bool* flipped);
 
@@ -75,6 +90,8 @@ class NodeCache {
   std::vector<char> near_target_, crossing_;
   std::vector<char> evaluated_, last_;  // evaluated by this pass, by the pass before
   std::vector<float> values_;
+  std::vector<float> rate_;             // per_node: change per pass (NeuS units; -1: not known yet)
+  std::vector<std::uint64_t> at_pass_;  // per_node: the pass of the last evaluation
   float drift_ = 0;
   int since_full_ = 0;
   std::uint64_t passes_ = 0;

@@ -125,6 +125,48 @@ TEST_CASE("the motion guard turns a partial step into a full pass before a fast-
   CHECK(on.nodes_evaluated < on.nodes_stepped);  // still incremental between the full passes it needs
 }
 
+TEST_CASE("the per-node schedule evaluates fewer nodes than the band, misses no sign change and cuts the Chamfer as much") {
+  // The first test's edit (a young network: its whole surface moves) at two depths, and a fast one: a
+  // shifted sphere at lr 1e-2, where nearly every pass is a full one either way (so only the result is
+  // compared). Without the band's drift guard the per-node schedule ended such an edit 16x further from
+  // the target (7.4e-4 against 4.6e-5, another seed) with none counted missed.
+  const Mesh source = sphere(0.45f, Eigen::Vector3f::Zero());
+  struct Case {
+    const char* name;
+    Mesh target;
+    double lr;
+    bool fewer;  // expect fewer node evaluations than the band
+  };
+  const Case cases[] = {{"larger, shifted sphere, lr 3e-3", sphere(0.55f, Eigen::Vector3f(0.1f, 0.f, 0.f)), 3e-3, true},
+                        {"sphere shifted up, lr 1e-2", sphere(0.5f, Eigen::Vector3f(0.f, 0.15f, 0.f)), 1e-2, false}};
+  for (const Case& c : cases) {
+    const std::string name = c.name;
+    CAPTURE(name);
+    optim::GeometryEditOptions o;
+    o.depths = {5, 6};
+    o.iters_per_depth = 40;
+    o.lr = c.lr;
+    o.target_samples = 20000;
+    o.eikonal_points = 1024;
+    auto run = [&](bool per_node) {
+      NeusModel model(ModelConfig::small(), 1);
+      optim::GeometryEditOptions oo = o;
+      oo.node_schedule_per_node = per_node;
+      return optim::geometry_edit(model, source, c.target, oo);
+    };
+    const auto band = run(false), node = run(true);
+    auto frac = [](const optim::GeometryEditReport& r) { return double(r.nodes_evaluated) / double(r.nodes_stepped); };
+    MESSAGE(name << ": band " << 100 * frac(band) << "% of node evaluations, " << band.full_passes << " full passes, "
+            << band.missed_sign_changes << " missed, Chamfer " << band.chamfer_before << " -> " << band.chamfer_after
+            << "; per node " << 100 * frac(node) << "%, " << node.full_passes << " full passes, "
+            << node.missed_sign_changes << " missed, Chamfer -> " << node.chamfer_after);
+    if (c.fewer) CHECK(frac(node) < 0.9 * frac(band));  // measured: 52 % against 67 %
+    CHECK(node.missed_sign_changes == 0);
+    CHECK(node.chamfer_after < 1.5 * band.chamfer_after);
+    CHECK(node.chamfer_after * 5 < node.chamfer_before);
+  }
+}
+
 TEST_CASE("a geometry edit with a step far too large steps back, lowers the step and finishes") {
   // The field's own surface as the target (nothing to do), at a learning rate that wrecks the surface
   // within a few steps: the step control goes back to the last healthy state with a smaller rate, each

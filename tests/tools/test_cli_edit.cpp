@@ -10,6 +10,7 @@
 #include <mneu/field/model.hpp>
 #include <mneu/extract/extract.hpp>
 #include <mneu/mesh/mesh.hpp>
+#include <mneu/optim/geometry_edit.hpp>
 
 namespace test_cli_edit {  // each test file in its own namespace: the suites are unity builds
 
@@ -129,13 +130,14 @@ TEST_CASE("mneu edit --metrics writes Chamfer before/after, colour errors and th
   CHECK(j["color_loss"] == "pair");
   CHECK(j["unpainted_targets"] == "render");
   CHECK(j["preserve_weight"].get<double>() > 0);
+  CHECK(j["node_schedule"] == (optim::GeometryEditOptions{}.node_schedule_per_node ? "per-node" : "band"));
   // --paper: the paper's choices, and an option given as well wins.
   fs::remove(out);
   fs::remove(met);
   const auto p = run_cli("edit " + fx.model.string() + " --source " + fx.source.string() + " --target " + tp.string() +
                          " -o " + out.string() + " --metrics " + met.string() +
                          " --mode both --octree-depths 4 --iters-per-depth 2 --color-iters 3 --color-batch 32 --views 2 --metrics-views 1"
-                         " --metrics-size 8 -q --paper --refresh-every 4");
+                         " --metrics-size 8 -q --paper --refresh-every 4 --node-schedule per-node");
   CAPTURE(p.out);
   REQUIRE(p.status == 0);
   std::ifstream g(met);
@@ -144,6 +146,7 @@ TEST_CASE("mneu edit --metrics writes Chamfer before/after, colour errors and th
   CHECK(q["unpainted_targets"] == "vertex");
   CHECK(q["preserve_weight"].get<double>() == 0);
   CHECK(q["refresh_every"].get<int>() == 4);
+  CHECK(q["node_schedule"] == "per-node");
   // --color-tol: a threshold above every colour change finds nothing painted.
   fs::remove(out);
   const auto t2 = run_cli("edit " + fx.model.string() + " --source " + fx.source.string() + " --target " + tp.string() +

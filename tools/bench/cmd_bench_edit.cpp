@@ -51,6 +51,7 @@ struct Opts {
   double timing_lr = optim::GeometryEditOptions{}.lr;
   std::string timing_model;
   int refresh_every = optim::GeometryEditOptions{}.refresh_every;
+  bool per_node = optim::GeometryEditOptions{}.node_schedule_per_node;
   std::vector<std::string> only;  // scripted edits to run (empty: all four)
   int res = 96, views = 32;
   int metrics_views = 6, metrics_size = 64;
@@ -86,6 +87,7 @@ nlohmann::json bench_reference(const Opts& o, const Globals& g) {
       go.iters_per_depth = o.depth_iters;
       go.lr = o.timing_lr;
       go.refresh_every = refresh;
+      go.node_schedule_per_node = o.per_node;
       go.seed = g.seed;
       std::vector<double> t;
       std::int64_t verts = 0;
@@ -182,6 +184,7 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
     eo.geometry.depths = o.depths;
     eo.geometry.iters_per_depth = o.iters;
     eo.geometry.lr = o.lr;
+    eo.geometry.node_schedule_per_node = o.per_node;
     eo.geometry.seed = g.seed;
     eo.colour.iters = o.color_iters;
     eo.colour.seed = g.seed;
@@ -246,6 +249,8 @@ void declare(CLI::App& sub, Opts& o) {
       "initialisation, where 1e-3 diverges)").above(0);
   opt(sub, "--timing-model", o.timing_model, "time this model instead of the reference network at its initialisation");
   opt(sub, "--refresh-every", o.refresh_every, "the incremental run's longest interval between full passes").min(1);
+  opt_enum(sub, "--node-schedule", o.per_node, {{"band", false}, {"per-node", true}},
+           "incremental evaluation between full passes (mneu edit --node-schedule), timing and scripted edits");
   opt(sub, "--only", o.only, "scripted edits to run (default all)").list()
       .choices({{"add"}, {"remove"}, {"deform"}, {"paint"}});
   opt(sub, "--res", o.res, "source mesh grid resolution").range(2, 4096);

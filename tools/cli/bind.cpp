@@ -86,6 +86,10 @@ void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std
   opt(sub, "--lr", eo.lr, "Adam learning rate (the paper's 1e-3)").above(0).group(group);
   opt(sub, "--refresh-every", eo.refresh_every, "evaluate every octree node every N steps, between them only nodes near "
       "the surface and the target (1: every node every step)").min(1).group(group);
+  opt_enum(sub, "--node-schedule", eo.node_schedule_per_node, {{"band", false}, {"per-node", true}},
+           "between full passes re-evaluate the nodes near the surface and the target (band) or each node once the "
+           "field's measured motion since its evaluation reaches half its value (per-node)")
+      .group(group);
   bind_geometry_loss(sub, eo, group);
   bind_geometry_octree(sub, eo, group);
 }
