@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 
 #include <mneu/extract/extract.hpp>
 
@@ -89,19 +90,24 @@ NodePass NodeCache::update(const NeusModel& model) {
     return pass;
   }
   if (opt_.per_node) return per_node_pass(model);
+  // The band: the nodes near the target, the last crossing edges' and those within the band of 0.
+  return partial_pass(model, [&](std::size_t i) { return near_target_[i] || crossing_[i] || std::abs(values_[i]) < opt_.band; }, false);
+}
+
+NodePass NodeCache::partial_pass(const NeusModel& model, const std::function<bool(std::size_t)>& active,
+                                 bool probes_in_drift) {
+  NodePass pass;
   ++since_full_;
   const std::size_t n = evaluated_.size();
   last_.swap(evaluated_);
   std::vector<std::int64_t> list, kept;
-  for (std::size_t i = 0; i < n; ++i) {
-    const bool active = near_target_[i] || crossing_[i] || std::abs(values_[i]) < opt_.band;
-    (active ? list : kept).push_back(std::int64_t(i));
-  }
+  for (std::size_t i = 0; i < n; ++i) (active(i) ? list : kept).push_back(std::int64_t(i));
   std::fill(evaluated_.begin(), evaluated_.end(), char(0));
-  drift_ += evaluate(model, list, nullptr);
+  const float change = evaluate(model, list, nullptr);
   const std::vector<std::int64_t> probes = probes_of(kept);
   bool flipped = false;
   const float probe_change = evaluate(model, probes, &flipped);
+  drift_ += probes_in_drift ? std::max(change, probe_change) : change;
   pass.drift = std::max(drift_, probe_change);
   pass.evaluated = std::int64_t(list.size() + probes.size());
   if (flipped || (opt_.drift_fraction > 0 && pass.drift >= opt_.drift_fraction * opt_.band)) {
@@ -130,33 +136,18 @@ void NodeCache::note_rate(std::size_t i, float v, bool had_value) {
 }
 
 NodePass NodeCache::per_node_pass(const NeusModel& model) {
-  NodePass pass;
-  ++since_full_;
-  const std::size_t n = evaluated_.size();
-  last_.swap(evaluated_);
-  std::fill(evaluated_.begin(), evaluated_.end(), char(0));
   const float safety = 1.f / opt_.rate_fraction;
-  std::vector<std::int64_t> list, kept;
-  for (std::size_t i = 0; i < n; ++i) {
-    const float a = std::abs(values_[i]);
-    bool active = crossing_[i] || a < opt_.floor;
-    // Its own rate, from its last two evaluations, times the steps since; the band while it has none.
-    if (!active) active = rate_[i] < 0 ? a < opt_.band : safety * rate_[i] * float(passes_ - at_pass_[i]) >= a;
-    (active ? list : kept).push_back(std::int64_t(i));
-  }
-  pass.drift = evaluate(model, list, nullptr);  // this step's measured motion
-  const std::vector<std::int64_t> probes = probes_of(kept);
-  bool flipped = false;
-  pass.drift = std::max(pass.drift, evaluate(model, probes, &flipped));
-  pass.evaluated = std::int64_t(list.size() + probes.size());
-  // The band's guard as well: a field that moves fast gets its full passes as with the band.
-  drift_ += pass.drift;
-  pass.drift = drift_;
-  if (flipped || (opt_.drift_fraction > 0 && drift_ >= opt_.drift_fraction * opt_.band)) {
-    pass.kind = flipped ? PassKind::Probe : PassKind::Drift;
-    pass.evaluated += full_pass(model, true);  // the rest of the nodes, before the mesh is extracted
-  }
-  return pass;
+  // The band's guard is kept (probes' changes counted in the drift): a field that moves fast gets its
+  // full passes as with the band.
+  return partial_pass(
+      model,
+      [&](std::size_t i) {
+        const float a = std::abs(values_[i]);
+        if (crossing_[i] || a < opt_.floor) return true;
+        // Its own rate, from its last two evaluations, times the steps since; the band while it has none.
+        return rate_[i] < 0 ? a < opt_.band : safety * rate_[i] * float(passes_ - at_pass_[i]) >= a;
+      },
+      true);
 }
 
 void NodeCache::mark_crossing(const SparseNodeGrad& g) {

@@ -25,6 +25,7 @@
 // too few (a node re-evaluated because a crossing edge made it active counts too; a lower bound: a node
 // may change sign and back between two evaluations).
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include <mneu/core/tensor.hpp>
@@ -77,6 +78,9 @@ class NodeCache {
 
  private:
   std::int64_t full_pass(const NeusModel& model, bool rest_only);
+  // A partial pass: the nodes `active` picks, probes among the rest, the drift guard (the probes' change
+  // added to the drift with probes_in_drift, else only bounding this pass's).
+  NodePass partial_pass(const NeusModel& model, const std::function<bool(std::size_t)>& active, bool probes_in_drift);
   NodePass per_node_pass(const NeusModel& model);
   // per_node: node i's rate of change from its value before (if it had one) and v, now.
   void note_rate(std::size_t i, float v, bool had_value);
