@@ -28,6 +28,7 @@ struct ChunkOut {
   Tensorf pts, nrm, dirs, feat;  // the kept samples' rows
   Tensorf constant_rgb, dropped, depth, weight_sum;
   std::int64_t total = 0;
+  std::int64_t placement_sdf = 0, shading_sdf = 0;
 };
 
 // Splits one shaded chunk into kept colour-network samples and everything frozen (see the header).
@@ -138,15 +139,26 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   parallel_chunks(std::size_t(N), chunk, opt.progress, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
     const Tensorf rc = rays.middleRows(Index(b0), Index(e0 - b0));
     const RaySamples rs = sampling::place(model, rc, opt, n_out, so.bound, 0, ci);
-    keep_samples(shade(model, rc, rs, opt, so), opt.white_background, min_weight, budget, outs[ci]);
+    const ShadedChunk sc = shade(model, rc, rs, opt, so);
+    keep_samples(sc, opt.white_background, min_weight, budget, outs[ci]);
+    outs[ci].placement_sdf = rs.evaluated + sc.placement_evaluations;
+    outs[ci].shading_sdf = sc.sdf_evaluations;
   });
   FrozenRays fr;
   fr.n_rays = N;
-  Index K = 0, F = 0;
-  for (const ChunkOut& co : outs) {
-    K += Index(co.w.size());
-    F = std::max<Index>(F, co.feat.cols());
+  // Each chunk's first kept sample and first ray; the chunks are then copied in parallel (the features
+  // are K x d_feature: a serial copy was a large part of the fast sampler's cache at 2 threads).
+  std::vector<Index> k0(outs.size() + 1, 0), r0(outs.size() + 1, 0);
+  Index F = 0;
+  for (std::size_t c = 0; c < outs.size(); ++c) {
+    k0[c + 1] = k0[c] + Index(outs[c].w.size());
+    r0[c + 1] = r0[c] + outs[c].constant_rgb.rows();
+    F = std::max<Index>(F, outs[c].feat.cols());
+    fr.total_samples += outs[c].total;
+    fr.placement_sdf += outs[c].placement_sdf;
+    fr.shading_sdf += outs[c].shading_sdf;
   }
+  const Index K = k0.back();
   fr.points.resize(K, 3);
   fr.normals.resize(K, 3);
   fr.dirs.resize(K, 3);
@@ -157,9 +169,12 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   fr.depth.resize(N, 1);
   fr.weight_sum.resize(N, 1);
   fr.offset.assign(std::size_t(N) + 1, 0);
-  Index k = 0, r0 = 0;
-  for (ChunkOut& co : outs) {
-    const Index n = Index(co.w.size()), R = co.constant_rgb.rows();
+  for (std::size_t c = 0; c < outs.size(); ++c)
+    for (Index r = 0; r < outs[c].constant_rgb.rows(); ++r)
+      fr.offset[std::size_t(r0[c] + r + 1)] = fr.offset[std::size_t(r0[c] + r)] + outs[c].count[std::size_t(r)];
+  parallel_chunks(outs.size(), 1, [&](std::size_t c, std::size_t, std::size_t) {
+    ChunkOut& co = outs[c];
+    const Index k = k0[c], n = Index(co.w.size()), r = r0[c], R = co.constant_rgb.rows();
     if (n > 0) {
       fr.points.middleRows(k, n) = co.pts;
       fr.normals.middleRows(k, n) = co.nrm;
@@ -167,16 +182,12 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
       if (co.feat.cols() == F) fr.features.middleRows(k, n) = co.feat;
       for (Index j = 0; j < n; ++j) fr.weights(k + j, 0) = co.w[std::size_t(j)];
     }
-    fr.constant_rgb.middleRows(r0, R) = co.constant_rgb;
-    fr.dropped.middleRows(r0, R) = co.dropped;
-    fr.depth.middleRows(r0, R) = co.depth;
-    fr.weight_sum.middleRows(r0, R) = co.weight_sum;
-    for (Index r = 0; r < R; ++r) fr.offset[std::size_t(r0 + r + 1)] = fr.offset[std::size_t(r0 + r)] + co.count[std::size_t(r)];
-    fr.total_samples += co.total;
-    k += n;
-    r0 += R;
-    co = ChunkOut{};  // release the chunk as it is merged: peak memory stays near one copy of the cache
-  }
+    fr.constant_rgb.middleRows(r, R) = co.constant_rgb;
+    fr.dropped.middleRows(r, R) = co.dropped;
+    fr.depth.middleRows(r, R) = co.depth;
+    fr.weight_sum.middleRows(r, R) = co.weight_sum;
+    co = ChunkOut{};  // release the chunk as it is copied: peak memory stays near one copy of the cache
+  });
   return fr;
 }
 

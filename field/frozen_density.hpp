@@ -47,6 +47,9 @@ struct FrozenRays {
   Tensorf depth;         // n_rays x 1: the renderer's depth (all samples)
   Tensorf weight_sum;    // n_rays x 1
   std::int64_t total_samples = 0;  // colour-network samples before pruning
+  // The SDF evaluations freezing took: to place samples (NeuS's up-sampling, or the fast sampler's
+  // values at placed samples), and with gradient and feature at shaded samples.
+  std::int64_t placement_sdf = 0, shading_sdf = 0;
 
   Eigen::Index kept() const { return points.rows(); }
 };

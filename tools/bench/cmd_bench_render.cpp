@@ -104,6 +104,13 @@ json cache_check(const NeusModel& model, const Tensorf& pair_rays) {
     sec[s] = now_seconds() - t0;
   }
   const Tensorf c0 = frozen_colour_infer(model, fr[0]);
+  // SDF evaluations per pair ray: to place samples, and with gradient and feature.
+  auto per_ray_evaluations = [&] {
+    json j = json::array();
+    const double n = double(std::max<Index>(rays.rows(), 1));
+    for (const FrozenRays& f : fr) j.push_back({{"placement", double(f.placement_sdf) / n}, {"shading", double(f.shading_sdf) / n}});
+    return j;
+  };
   auto errors = [&](int s) {
     const Tensorf c1 = frozen_colour_infer(model, fr[s]);
     std::vector<double> err;
@@ -120,6 +127,7 @@ json cache_check(const NeusModel& model, const Tensorf& pair_rays) {
           {"kept_exact", fr[0].kept()},
           {"kept_fast_min_weight", fr[1].kept()},
           {"kept_fast", fr[2].kept()},
+          {"sdf_per_ray", per_ray_evaluations()},
           {"colour_error_255_min_weight", errors(1)},
           {"colour_error_255", errors(2)}};
 }
@@ -292,6 +300,11 @@ int run(const Opts& o, const Globals& g) {
                   e1["max"].get<double>(), k["budget"].get<double>(), k["seconds_fast"].get<double>(),
                   k["speedup"].get<double>(), (long long)k["kept_fast"].get<std::int64_t>(), e2["mean"].get<double>(),
                   e2["p99"].get<double>(), e2["max"].get<double>());
+      const json& ev = k["sdf_per_ray"];
+      std::printf("  SDF evaluations per pair ray (placement + with gradient): exact %.1f + %.1f; fast %.1f + %.1f; "
+                  "with the budget %.1f + %.1f\n",
+                  ev[0]["placement"].get<double>(), ev[0]["shading"].get<double>(), ev[1]["placement"].get<double>(),
+                  ev[1]["shading"].get<double>(), ev[2]["placement"].get<double>(), ev[2]["shading"].get<double>());
     }
   }
   return 0;
