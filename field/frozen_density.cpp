@@ -100,6 +100,55 @@ void keep_samples(const ShadedChunk& c, bool white, float min_weight, float budg
   }
 }
 
+// The chunks' kept samples and frozen values, in ray order, as one cache. Each chunk's first kept sample
+// and first ray are known beforehand, so the chunks are copied in parallel (the features are
+// K x d_feature: a serial copy was a large part of the fast sampler's cache at 2 threads).
+FrozenRays merge_chunks(std::vector<ChunkOut>& outs, Index N) {
+  FrozenRays fr;
+  fr.n_rays = N;
+  std::vector<Index> k0(outs.size() + 1, 0), r0(outs.size() + 1, 0);
+  Index F = 0;
+  for (std::size_t c = 0; c < outs.size(); ++c) {
+    k0[c + 1] = k0[c] + Index(outs[c].w.size());
+    r0[c + 1] = r0[c] + outs[c].constant_rgb.rows();
+    F = std::max<Index>(F, outs[c].feat.cols());
+    fr.total_samples += outs[c].total;
+    fr.placement_sdf += outs[c].placement_sdf;
+    fr.shading_sdf += outs[c].shading_sdf;
+  }
+  const Index K = k0.back();
+  fr.points.resize(K, 3);
+  fr.normals.resize(K, 3);
+  fr.dirs.resize(K, 3);
+  fr.features.resize(K, F);
+  fr.weights.resize(K, 1);
+  fr.constant_rgb.resize(N, 3);
+  fr.dropped.resize(N, 1);
+  fr.depth.resize(N, 1);
+  fr.weight_sum.resize(N, 1);
+  fr.offset.assign(std::size_t(N) + 1, 0);
+  for (std::size_t c = 0; c < outs.size(); ++c)
+    for (Index r = 0; r < outs[c].constant_rgb.rows(); ++r)
+      fr.offset[std::size_t(r0[c] + r + 1)] = fr.offset[std::size_t(r0[c] + r)] + outs[c].count[std::size_t(r)];
+  parallel_chunks(outs.size(), 1, [&](std::size_t c, std::size_t, std::size_t) {
+    ChunkOut& co = outs[c];
+    const Index k = k0[c], n = Index(co.w.size()), r = r0[c], R = co.constant_rgb.rows();
+    if (n > 0) {
+      fr.points.middleRows(k, n) = co.pts;
+      fr.normals.middleRows(k, n) = co.nrm;
+      fr.dirs.middleRows(k, n) = co.dirs;
+      if (co.feat.cols() == F) fr.features.middleRows(k, n) = co.feat;
+      for (Index j = 0; j < n; ++j) fr.weights(k + j, 0) = co.w[std::size_t(j)];
+    }
+    fr.constant_rgb.middleRows(r, R) = co.constant_rgb;
+    fr.dropped.middleRows(r, R) = co.dropped;
+    fr.depth.middleRows(r, R) = co.depth;
+    fr.weight_sum.middleRows(r, R) = co.weight_sum;
+    co = ChunkOut{};  // release the chunk as it is copied: peak memory stays near one copy of the cache
+  });
+  return fr;
+}
+
 }  // namespace
 
 FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt_in, float min_weight,
@@ -144,51 +193,7 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
     outs[ci].placement_sdf = rs.evaluated + sc.placement_evaluations;
     outs[ci].shading_sdf = sc.sdf_evaluations;
   });
-  FrozenRays fr;
-  fr.n_rays = N;
-  // Each chunk's first kept sample and first ray; the chunks are then copied in parallel (the features
-  // are K x d_feature: a serial copy was a large part of the fast sampler's cache at 2 threads).
-  std::vector<Index> k0(outs.size() + 1, 0), r0(outs.size() + 1, 0);
-  Index F = 0;
-  for (std::size_t c = 0; c < outs.size(); ++c) {
-    k0[c + 1] = k0[c] + Index(outs[c].w.size());
-    r0[c + 1] = r0[c] + outs[c].constant_rgb.rows();
-    F = std::max<Index>(F, outs[c].feat.cols());
-    fr.total_samples += outs[c].total;
-    fr.placement_sdf += outs[c].placement_sdf;
-    fr.shading_sdf += outs[c].shading_sdf;
-  }
-  const Index K = k0.back();
-  fr.points.resize(K, 3);
-  fr.normals.resize(K, 3);
-  fr.dirs.resize(K, 3);
-  fr.features.resize(K, F);
-  fr.weights.resize(K, 1);
-  fr.constant_rgb.resize(N, 3);
-  fr.dropped.resize(N, 1);
-  fr.depth.resize(N, 1);
-  fr.weight_sum.resize(N, 1);
-  fr.offset.assign(std::size_t(N) + 1, 0);
-  for (std::size_t c = 0; c < outs.size(); ++c)
-    for (Index r = 0; r < outs[c].constant_rgb.rows(); ++r)
-      fr.offset[std::size_t(r0[c] + r + 1)] = fr.offset[std::size_t(r0[c] + r)] + outs[c].count[std::size_t(r)];
-  parallel_chunks(outs.size(), 1, [&](std::size_t c, std::size_t, std::size_t) {
-    ChunkOut& co = outs[c];
-    const Index k = k0[c], n = Index(co.w.size()), r = r0[c], R = co.constant_rgb.rows();
-    if (n > 0) {
-      fr.points.middleRows(k, n) = co.pts;
-      fr.normals.middleRows(k, n) = co.nrm;
-      fr.dirs.middleRows(k, n) = co.dirs;
-      if (co.feat.cols() == F) fr.features.middleRows(k, n) = co.feat;
-      for (Index j = 0; j < n; ++j) fr.weights(k + j, 0) = co.w[std::size_t(j)];
-    }
-    fr.constant_rgb.middleRows(r, R) = co.constant_rgb;
-    fr.dropped.middleRows(r, R) = co.dropped;
-    fr.depth.middleRows(r, R) = co.depth;
-    fr.weight_sum.middleRows(r, R) = co.weight_sum;
-    co = ChunkOut{};  // release the chunk as it is copied: peak memory stays near one copy of the cache
-  });
-  return fr;
+  return merge_chunks(outs, N);
 }
 
 Tensorf frozen_colour_infer(const NeusModel& model, const FrozenRays& fr) {
