@@ -316,4 +316,22 @@ TEST_CASE("render, query, import and info --help list their options and defaults
   CHECK(run_cli("info --help").out.find("--json") != std::string::npos);
 }
 
+TEST_CASE("bench edit --save-model writes the fitted reference model, with --skip-edits too; it needs --model reference") {
+  const Scratch s("benchfit");
+  // Two SDF and one colour iteration: the file and its inv_s are the point, not the fit.
+  CliResult r = run_cli("--threads 2 bench edit --model reference --fit-sdf-iters 2 --fit-color-iters 1 --fit-inv-s 150 "
+                        "--save-model " + q(s / "young.safetensors") + " --skip-reference --skip-edits");
+  INFO(r.out);
+  REQUIRE(r.status == 0);
+  CHECK(r.out.find("inv_s 150") != std::string::npos);
+  r = run_cli("info " + q(s / "young.safetensors"));
+  CHECK(r.status == 0);
+  CHECK(r.out.find("inv_s = exp(10 variance) = 150") != std::string::npos);
+  CHECK(r.out.find("background NeRF: off") != std::string::npos);
+  r = run_cli("bench edit --save-model " + q(s / "x.safetensors") + " --skip-reference --skip-edits");
+  CHECK(r.status == 2);
+  CHECK(r.out.find("--save-model saves the fitted model of --model reference; --model is not given") != std::string::npos);
+  CHECK_FALSE(std::filesystem::exists(s / "x.safetensors"));
+}
+
 }  // namespace test_cli_model

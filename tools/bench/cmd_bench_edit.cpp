@@ -41,6 +41,7 @@ namespace bench_edit_cmd {  // named: the CLI is a unity build
 struct Opts {
   std::string model, save_model;
   long fit_sdf_iters = optim::FitSceneOptions{}.sdf_iters, fit_color_iters = optim::FitSceneOptions{}.color_iters;
+  double fit_inv_s = optim::FitSceneOptions{}.inv_s;
   std::vector<int> depths{7, 8, 9};
   int depth_iters = 12;    // timed iterations per depth on the reference network (> refresh_every)
   int iters = 100;         // geometry iterations per depth for the scripted edits
@@ -123,24 +124,36 @@ nlohmann::json bench_reference(const Opts& o, const Globals& g) {
   return out;
 }
 
+// The reference architecture without the background NeRF (the scene's background is constant), fitted
+// to the built-in scene; saved to --save-model when given.
+NeusModel fitted_reference(const Opts& o, const Globals& g) {
+  ModelConfig cfg = ModelConfig::neus();
+  cfg.nerf.enabled = false;
+  NeusModel fitted(cfg, g.seed + 1);
+  optim::FitSceneOptions fo;
+  fo.sdf_iters = o.fit_sdf_iters;
+  fo.color_iters = o.fit_color_iters;
+  fo.inv_s = float(o.fit_inv_s);
+  fo.seed = g.seed;
+  const double tf = now_seconds();
+  const auto fr = optim::fit_scene(fitted, ProceduralScene(), fo);
+  std::printf("\nreference network (SDF 8 x 256, colour 4 x 256, no background) fitted to the built-in scene: %ld + %ld "
+              "iterations, %.1f s; SDF error %.4f near the surface, %.4f in the cube; colour error %.4f; inv_s %g\n",
+              fo.sdf_iters, fo.color_iters, now_seconds() - tf, fr.sdf_mae_near, fr.sdf_mae_uniform, fr.color_mae,
+              double(fo.inv_s));
+  if (!o.save_model.empty()) {
+    save_model(fitted, o.save_model);
+    std::printf("wrote %s\n", o.save_model.c_str());
+  }
+  std::fflush(stdout);
+  return fitted;
+}
+
 nlohmann::json bench_edits(const Opts& o, const Globals& g) {
   const std::string path = o.model.empty() ? std::string("tests/data/models/scene_small.safetensors") : o.model;
   std::optional<NeusModel> fitted;
   if (path == "reference") {
-    // The reference architecture without the background NeRF (the scene's background is constant).
-    ModelConfig cfg = ModelConfig::neus();
-    cfg.nerf.enabled = false;
-    fitted.emplace(cfg, g.seed + 1);
-    optim::FitSceneOptions fo;
-    fo.sdf_iters = o.fit_sdf_iters;
-    fo.color_iters = o.fit_color_iters;
-    fo.seed = g.seed;
-    const double tf = now_seconds();
-    const auto fr = optim::fit_scene(*fitted, ProceduralScene(), fo);
-    std::printf("\nreference network (SDF 8 x 256, colour 4 x 256, no background) fitted to the built-in scene: %ld + %ld "
-                "iterations, %.1f s; SDF error %.4f near the surface, %.4f in the cube; colour error %.4f\n",
-                fo.sdf_iters, fo.color_iters, now_seconds() - tf, fr.sdf_mae_near, fr.sdf_mae_uniform, fr.color_mae);
-    if (!o.save_model.empty()) save_model(*fitted, o.save_model);
+    fitted.emplace(fitted_reference(o, g));
   } else if (!std::filesystem::exists(path)) {
     throw Error(path, "", "not found: pass --model (a model of the built-in scene, `mneu train builtin`, or `reference`)");
   }
@@ -226,7 +239,12 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
 }
 
 int bench_edit(const Opts& o, const Globals& g) {
+  if (!o.save_model.empty() && o.model != "reference")
+    throw UsageError("--save-model saves the fitted model of --model reference; --model is " +
+                     (o.model.empty() ? std::string("not given") : "'" + o.model + "'"));
   nlohmann::json j;
+  // The fitted model alone (--skip-edits --save-model): the scripted edits would fit it otherwise.
+  if (o.skip_edits && o.model == "reference" && !o.save_model.empty()) fitted_reference(o, g);
   if (!o.skip_reference) j["reference_depths"] = bench_reference(o, g);
   if (!o.skip_edits) j["scripted_edits"] = bench_edits(o, g);
   j["peak_rss_mb"] = mb(peak_rss_bytes());
@@ -240,6 +258,8 @@ void declare(CLI::App& sub, Opts& o) {
   opt(sub, "--save-model", o.save_model, "with --model reference: save the fitted model here");
   opt(sub, "--fit-sdf-iters", o.fit_sdf_iters, "with --model reference: SDF fitting iterations").min(0);
   opt(sub, "--fit-color-iters", o.fit_color_iters, "with --model reference: colour fitting iterations").min(0);
+  opt(sub, "--fit-inv-s", o.fit_inv_s,
+      "with --model reference: the fitted model's inv_s (e.g. 150 with short fits: a young network)").min(1e-3);
   opt(sub, "--octree-depths", o.depths, "octree depths, coarse to fine").list().range(1, 12);
   opt(sub, "--depth-iters", o.depth_iters, "timed iterations per depth (reference network)").min(1);
   opt(sub, "--iters-per-depth", o.iters, "geometry iterations per depth (scripted edits)").min(1);
@@ -263,7 +283,8 @@ void declare(CLI::App& sub, Opts& o) {
   flag(sub, "--paper", o.paper, "the scripted edits with the paper's choices (mneu edit --paper)");
   examples(sub, {"mneu bench edit --skip-reference --octree-depths 6,7 --iters-per-depth 40",
                  "mneu bench edit --skip-reference --only paint --paper",
-                 "mneu bench edit --model reference --skip-edits --octree-depths 7,8,9"});
+                 "mneu bench edit --model reference --fit-sdf-iters 150 --fit-color-iters 60 --fit-inv-s 150 "
+                 "--save-model young.safetensors --skip-reference --skip-edits"});
 }
 
 RegisterBench reg("edit", "editing: time per iteration and peak RSS per octree depth (reference network); the four scripted edits end to end",
