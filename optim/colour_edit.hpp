@@ -53,8 +53,9 @@ struct ColourEditOptions {
   // samples; field/frozen_density.hpp): the cached colour is within it of the render in every channel,
   // and each step evaluates the colour network at fewer samples (0: min_weight alone).
   float cache_budget = 1e-3f;
-  // At most this many (vertex, camera) pairs are cached and drawn from (a cached pair costs ~10 kB at
-  // 64 + 64 samples): beyond it a deterministic, evenly strided subset is kept, painted pairs first (up to
+  // At most this many (vertex, camera) pairs are cached and drawn from (a kept sample costs about 1 kB,
+  // its 256 features most of it: a pair of the fitted reference model kept 42 samples, 4.5 GB for 100k
+  // pairs, and a young one with its weight spread along the ray more): beyond it a deterministic, evenly strided subset is kept, painted pairs first (up to
   // half of it). The errors of the report are still measured on every visible pair.
   std::int64_t max_pairs = 100000;
   // The target of an unpainted pair: true (mneu's default) = the colour the source model renders for that
