@@ -126,13 +126,11 @@ FrozenRays merge_chunks(std::vector<ChunkOut>& outs, Index N) {
   fr.dropped.resize(N, 1);
   fr.depth.resize(N, 1);
   fr.weight_sum.resize(N, 1);
-  fr.offset.assign(std::size_t(N) + 1, 0);
-  for (std::size_t c = 0; c < outs.size(); ++c)
-    for (Index r = 0; r < outs[c].constant_rgb.rows(); ++r)
-      fr.offset[std::size_t(r0[c] + r + 1)] = fr.offset[std::size_t(r0[c] + r)] + outs[c].count[std::size_t(r)];
+  fr.offset.assign(std::size_t(N) + 1, K);
   parallel_chunks(outs.size(), 1, [&](std::size_t c, std::size_t, std::size_t) {
     ChunkOut& co = outs[c];
     const Index k = k0[c], n = Index(co.w.size()), r = r0[c], R = co.constant_rgb.rows();
+    for (Index i = 0, o = k; i < R; o += co.count[std::size_t(i)], ++i) fr.offset[std::size_t(r + i)] = o;
     if (n > 0) {
       fr.points.middleRows(k, n) = co.pts;
       fr.normals.middleRows(k, n) = co.nrm;

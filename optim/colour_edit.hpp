@@ -55,8 +55,8 @@ struct ColourEditOptions {
   float cache_budget = 1e-3f;
   // At most this many (vertex, camera) pairs are cached and drawn from (a kept sample costs about 1 kB,
   // its 256 features most of it: a pair of the fitted reference model kept 42 samples, 4.5 GB for 100k
-  // pairs, and a young one with its weight spread along the ray more): beyond it a deterministic, evenly strided subset is kept, painted pairs first (up to
-  // half of it). The errors of the report are still measured on every visible pair.
+  // pairs, and a young one with its weight spread along the ray more): beyond it a deterministic, evenly
+  // strided subset is kept, painted pairs first (up to half of it). The errors of the report are still measured on every visible pair.
   std::int64_t max_pairs = 100000;
   // The target of an unpainted pair: true (mneu's default) = the colour the source model renders for that
   // very (vertex, camera) pair, so what was not painted keeps its view-dependent look; false (the paper's
