@@ -11,21 +11,23 @@ namespace {
 
 // The fast render's depth differs from the exact one's by a little (grid placement): pairs within
 // opt.recheck_margin of the depth test's tolerance are rendered again by the exact sampler.
-void recheck_borderline(const NeusModel& model, const Tensorf& R, const std::vector<std::pair<Index, float>>& pair,
-                        const ColourExtractionOptions& opt, RenderOptions ro, RenderResult& rr) {
+// Returns how many.
+std::int64_t recheck_borderline(const NeusModel& model, const Tensorf& R, const std::vector<std::pair<Index, float>>& pair,
+                                const ColourExtractionOptions& opt, RenderOptions ro, RenderResult& rr) {
   std::vector<Index> near;
   for (std::size_t k = 0; k < pair.size(); ++k)
     if (std::abs(std::abs(rr.depth(Index(k), 0) - pair[k].second) - opt.eps) < opt.recheck_margin) near.push_back(Index(k));
-  if (near.empty()) return;
+  if (near.empty()) return 0;
   Tensorf Rn(Index(near.size()), 6);
   for (std::size_t j = 0; j < near.size(); ++j) Rn.row(Index(j)) = R.row(near[j]);
   ro.sampler = Sampler::exact;
-  ro.progress = nullptr;
+  ro.progress = opt.recheck_progress;
   const RenderResult ex = render_rays(model, Rn, ro);
   for (std::size_t j = 0; j < near.size(); ++j) {
     rr.depth(near[j], 0) = ex.depth(Index(j), 0);
     rr.rgb.row(near[j]) = ex.rgb.row(Index(j));
   }
+  return std::int64_t(near.size());
 }
 
 }  // namespace
@@ -62,8 +64,8 @@ VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tenso
   RenderOptions ro = opt.render;
   ro.perturb = false;
   RenderResult rr = rays.empty() ? RenderResult{} : render_rays(model, R, ro);
-  if (ro.sampler == Sampler::fast && opt.recheck_margin > 0) recheck_borderline(model, R, pair, opt, ro, rr);
   VisiblePairs vp;
+  if (ro.sampler == Sampler::fast && opt.recheck_margin > 0) vp.rechecked = recheck_borderline(model, R, pair, opt, ro, rr);
   std::vector<Index> keep;
   for (std::size_t k = 0; k < pair.size(); ++k)
     if (std::abs(rr.depth(Index(k), 0) - pair[k].second) <= opt.eps) keep.push_back(Index(k));  // depth test
@@ -84,6 +86,8 @@ ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, con
   const VisiblePairs vp = visible_pairs(model, V, N, cameras, opt);
   const Index nv = V.rows();
   ColourExtraction out;
+  out.pairs = std::int64_t(vp.vertex.size());
+  out.rechecked = vp.rechecked;
   out.C = Tensorf::Zero(nv, 4);
   out.views.assign(std::size_t(nv), 0.f);
   for (std::size_t k = 0; k < vp.vertex.size(); ++k) {

@@ -8,6 +8,8 @@
 //   depth test   |depth(o -> p) - |p - o|| <= eps (eps 0.2 in NeuS space), depth rendered by the field.
 // The colour of a visible vertex is the NeuS rendered colour of the ray o -> p, averaged over the cameras
 // that pass all tests. Vertices no camera sees get the fallback colour (neutral grey 0.5) and views = 0.
+#include <cstdint>
+#include <functional>
 #include <vector>
 
 #include <mneu/field/camera.hpp>
@@ -23,6 +25,9 @@ struct ColourExtractionOptions {
   // side) is rendered again by the exact sampler, whose depth and colour it then takes, so that a
   // decision the fast render's small depth differences could flip is the exact renderer's (0: none).
   float recheck_margin = 0.1f;
+  // Progress of that exact re-render, in pairs (done, total), reported after render.progress's pass ends:
+  // its own count, as it runs at the exact sampler's rate. Empty: none.
+  std::function<void(std::int64_t done, std::int64_t total)> recheck_progress;
   float fallback = 0.5f;                // grey for vertices no camera sees
   RenderOptions render;                 // the renderer's settings (perturb stays off)
 };
@@ -30,6 +35,7 @@ struct ColourExtractionOptions {
 struct ColourExtraction {
   Tensorf C;                 // #V x 4 RGBA in [0,1], alpha 1
   std::vector<float> views;  // #V: number of cameras that saw each vertex
+  std::int64_t pairs = 0, rechecked = 0;  // visible pairs; candidates rendered again by the exact sampler
 };
 
 // The (vertex, camera) pairs that pass all three tests: ray o -> p per pair (N x 6) and its vertex.
@@ -41,6 +47,7 @@ struct VisiblePairs {
   // each kept pair's index among them.
   std::int64_t candidates = 0;
   std::vector<std::int64_t> candidate;
+  std::int64_t rechecked = 0;  // candidates rendered again by the exact sampler (recheck_margin)
 };
 VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tensorf& N,
                            const std::vector<Camera>& cameras, const ColourExtractionOptions& opt = {});

@@ -73,12 +73,18 @@ VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tenso
   Index total = 0;
   ColourExtractionOptions inner = opt;
   inner.render.progress = nullptr;
+  inner.recheck_progress = nullptr;
   for_each_group(cs, V, N, opt.render.progress, [&](const Tensorf& Vg, const Tensorf& Ng, const std::vector<Camera>& cams, const std::vector<Index>* map) {
     parts.push_back(visible_pairs(model, Vg, Ng, cams, inner));
     owned.push_back(map ? *map : std::vector<Index>{});
     total += Index(parts.back().vertex.size());
   });
   VisiblePairs vp;
+  for (const VisiblePairs& p : parts) {  // candidates numbered group after group
+    for (std::int64_t c : p.candidate) vp.candidate.push_back(vp.candidates + c);
+    vp.candidates += p.candidates;
+    vp.rechecked += p.rechecked;
+  }
   vp.rays.resize(total, 6);
   vp.rgb.resize(total, 3);
   Index at = 0;
@@ -103,8 +109,11 @@ ColourExtraction colour_extraction(const NeusModel& model, const Tensorf& V, con
   out.views.assign(std::size_t(nv), 0.f);
   ColourExtractionOptions inner = opt;
   inner.render.progress = nullptr;
+  inner.recheck_progress = nullptr;
   for_each_group(cs, V, N, opt.render.progress, [&](const Tensorf& Vg, const Tensorf& Ng, const std::vector<Camera>& cams, const std::vector<Index>* map) {
     const ColourExtraction ce = colour_extraction(model, Vg, Ng, cams, inner);
+    out.pairs += ce.pairs;
+    out.rechecked += ce.rechecked;
     for (Index j = 0; j < Vg.rows(); ++j) {
       const float w = ce.views[std::size_t(j)];
       if (w == 0) continue;

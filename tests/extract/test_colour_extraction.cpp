@@ -1,5 +1,8 @@
 #include <doctest/doctest.h>
 
+#include <algorithm>
+#include <string>
+
 #include <mneu/field/camera.hpp>
 #include <mneu/extract/colour_extraction.hpp>
 #include <mneu/extract/extract.hpp>
@@ -105,6 +108,49 @@ TEST_CASE("with the fast sampler the depth test decides as the exact sampler on 
   }
   REQUIRE(total_unchecked > 0);
   CHECK(2 * total_checked <= total_unchecked);
+}
+
+// The re-check's count and progress: a margin wider than any depth re-renders every candidate (then the
+// kept pairs and their colours are the exact sampler's, bit for bit: the same rays in the same chunks), a
+// narrower one fewer; its progress runs after the fast pass's, in its own count, and ends at it.
+TEST_CASE("colour extraction's exact re-check counts the pairs it re-renders and reports its own progress") {
+  const NeusModel model = neus_fixture::fixture();
+  const Mesh m = grid_surface(model, 24);
+  const Tensorf N = vertex_normals(m);
+  const std::vector<Camera> cams = sphere_cameras(8, 2.5, 32, 32, 0.9);
+  std::vector<std::string> calls;  // "render done total" / "recheck done total", in call order
+  ColourExtractionOptions o;
+  o.render.sampler = Sampler::exact;
+  const VisiblePairs exact = visible_pairs(model, m.V, N, cams, o);
+  CHECK(exact.rechecked == 0);
+  o.render.sampler = Sampler::fast;
+  o.render.progress = [&](std::int64_t d, std::int64_t t) { calls.push_back("render " + std::to_string(d) + " " + std::to_string(t)); };
+  o.recheck_progress = [&](std::int64_t d, std::int64_t t) { calls.push_back("recheck " + std::to_string(d) + " " + std::to_string(t)); };
+  o.recheck_margin = 10.f;
+  const VisiblePairs all = visible_pairs(model, m.V, N, cams, o);
+  REQUIRE(exact.candidates > 100);
+  CHECK(all.rechecked == exact.candidates);
+  CHECK(all.candidate == exact.candidate);
+  CHECK(all.rgb == exact.rgb);
+  REQUIRE(!calls.empty());
+  const std::string last_render = "render " + std::to_string(exact.candidates) + " " + std::to_string(exact.candidates);
+  const std::string last_recheck = "recheck " + std::to_string(all.rechecked) + " " + std::to_string(all.rechecked);
+  const auto first_recheck = std::find_if(calls.begin(), calls.end(), [](const std::string& c) { return c.rfind("recheck", 0) == 0; });
+  REQUIRE(first_recheck != calls.begin());
+  CHECK(*(first_recheck - 1) == last_render);
+  CHECK(calls.back() == last_recheck);
+  for (auto it = first_recheck; it != calls.end(); ++it) CHECK(it->rfind("recheck", 0) == 0);
+  o.recheck_margin = 0.1f;
+  const VisiblePairs some = visible_pairs(model, m.V, N, cams, o);
+  o.recheck_margin = 0.02f;
+  const VisiblePairs fewer = visible_pairs(model, m.V, N, cams, o);
+  MESSAGE(exact.candidates << " candidates; re-rendered at margin 0.1: " << some.rechecked << ", at 0.02: " << fewer.rechecked);
+  CHECK(some.rechecked > 0);
+  CHECK(some.rechecked < exact.candidates);
+  CHECK(fewer.rechecked <= some.rechecked);
+  const ColourExtraction ce = colour_extraction(model, m.V, N, cams, o);
+  CHECK(ce.rechecked == fewer.rechecked);
+  CHECK(ce.pairs == std::int64_t(fewer.vertex.size()));
 }
 
 }  // namespace test_colour_extraction

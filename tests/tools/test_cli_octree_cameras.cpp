@@ -2,6 +2,7 @@
 // (--dataset with a NeuS/IDR folder and its masks) on `mneu extract` and `mneu edit`.
 #include <doctest/doctest.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -91,6 +92,14 @@ TEST_CASE("mneu extract --colors --dataset reads a NeuS/IDR folder's cameras and
   neus_folder(ds, 3, 24, 0);  // empty masks: no pair is left, every vertex is the unseen grey
   const auto [log_empty, empty] = extract("");
   CHECK(coloured(empty) == 0);
+  // The summary counts the visible pairs over the masked cameras as over the plain ones (the masked
+  // path renders camera by camera, so a borderline pair or two may differ), and none in empty masks.
+  const long long pairs_plain = number_after(log_plain, R"((\d+) visible pairs)");
+  const long long pairs_full = number_after(log_full, R"((\d+) visible pairs)");
+  CHECK(pairs_plain > 100);
+  CHECK(std::abs(pairs_full - pairs_plain) <= pairs_plain / 100);
+  CHECK(number_after(log_empty, R"((\d+) visible pairs)") == 0);
+  CHECK(number_after(log_empty, R"((\d+) re-rendered by the exact sampler)") == 0);
   // A folder that is neither layout: exit 1, saying what was expected, nothing written.
   fs::remove_all(d / "none");
   fs::create_directories(d / "none");

@@ -22,6 +22,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "2")
 import torch
 import torch.nn as nn
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from torch_env import blas_libraries  # noqa: E402
+
 
 class SdfNet(nn.Module):
     def __init__(self, hidden=256, layers=8, multires=6, skip=(4,), d_out=257):
@@ -51,16 +54,6 @@ class SdfNet(nn.Module):
             if l < len(self.lins) - 1:
                 h = self.act(h)
         return h
-
-
-def blas_name():
-    """The BLAS torch resolved at load time (Debian's torch links the libblas.so.3 alternative)."""
-    try:
-        with open("/proc/self/maps") as f:
-            libs = {line.split()[-1] for line in f if "blas" in line.lower()}
-        return ", ".join(sorted(libs)) or "unknown"
-    except OSError:
-        return "unknown"
 
 
 def timed(fn, reps, fastest, cpu_threads):
@@ -113,7 +106,7 @@ def main():
                           "--reps", str(a.reps), "--clock", a.clock] + (["--fastest"] if a.fastest else []), check=True, capture_output=True, text=True).stdout
     j = json.loads(out)
     m = j["passes"]
-    print(f"torch {torch.__version__} (BLAS: {blas_name()}, OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}), threads {a.threads}, batch {a.batch}, {'fastest' if a.fastest else 'median'} of {a.reps}, {a.clock} clock")
+    print(f"torch {torch.__version__} (BLAS: {blas_libraries()}, OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}), threads {a.threads}, batch {a.batch}, {'fastest' if a.fastest else 'median'} of {a.reps}, {a.clock} clock")
     print(f"mneu kernel {j['kernel_isa']}, FMA peak {j['fma_peak_gflops']:.1f} GFLOP/s (measured in mneu's run)")
     print(f"{'pass':22s} {'torch pts/s':>12s} {'mneu pts/s':>12s} {'mneu/torch':>10s} {'mneu of peak':>12s} "
           f"{'torch of peak':>13s}")

@@ -27,6 +27,9 @@ import types
 import numpy as np
 import torch
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from torch_env import blas_libraries  # noqa: E402
+
 
 def load_official(neus_dir):
     sys.modules.setdefault("mcubes", types.ModuleType("mcubes"))
@@ -80,8 +83,8 @@ def main():
     rgb = torch.cat(rgb).numpy()
     np.save(out / "torch.npy", rgb)
     n = rays.shape[0]
-    print("PyTorch %s (official renderer), %d threads: %d rays in %.1f s, %.1f rays/s"
-          % (torch.__version__, args.threads, n, seconds, n / seconds))
+    print("PyTorch %s (official renderer; BLAS: %s), %d threads: %d rays in %.1f s, %.1f rays/s"
+          % (torch.__version__, blas_libraries(), args.threads, n, seconds, n / seconds))
     for name in ("exact", "fast"):
         mine = np.load(out / (name + ".npy"))[:, :3]
         mse = float(np.mean((mine - rgb) ** 2))

@@ -224,17 +224,28 @@ nlohmann::json colour(Mesh& m, const Opts& o, const NeusModel& model, const Came
   for (std::size_t i = 0; i < cams.cameras.size(); ++i) masked += cams.has_mask(i);
   // With masks, colour extraction reports progress camera by camera (extract/masked_colours.hpp).
   CountProgress pr("colours", masked > 0 ? "cameras" : "vertex-camera rays", g.quiet || o.json);
+  // The fast sampler's pairs near the depth test's tolerance, rendered again by the exact one: a line of
+  // their own (without masks; with them the camera count covers it).
+  CountProgress recheck("colours: exact re-check", "borderline rays", g.quiet || o.json);
   ColourExtractionOptions co = o.colour;
   co.render.progress = pr.callback();
+  co.recheck_progress = recheck.callback();
   const ColourExtraction ce = colour_extraction(model, m.V, vertex_normals(m), cams, co);
+  if (ce.rechecked > 0 && masked == 0) {
+    char margin[32];
+    std::snprintf(margin, sizeof margin, "%g", double(co.recheck_margin));
+    recheck.finish("(" + std::to_string(ce.rechecked) + " pairs within " + margin + " of the depth test's tolerance)");
+  }
   m.C = ce.C;
   m.scalars.push_back({"views", ce.views});
   long unseen = 0;
   for (float v : ce.views) unseen += v == 0;
   pr.finish("(" + std::to_string(cams.cameras.size()) + " cameras" +
             (masked > 0 ? ", " + std::to_string(masked) + " with masks" : std::string()) + ", " +
+            std::to_string(ce.pairs) + " visible pairs, " + std::to_string(ce.rechecked) + " re-rendered by the exact sampler, " +
             std::to_string(unseen) + " vertices unseen, grey)");
-  return {{"cameras", cams.cameras.size()}, {"masked_cameras", masked}, {"unseen_vertices", unseen}};
+  return {{"cameras", cams.cameras.size()}, {"masked_cameras", masked}, {"unseen_vertices", unseen},
+          {"visible_pairs", ce.pairs}, {"rechecked_pairs", ce.rechecked}};
 }
 
 int run(const Opts& o, const Globals& g) {
