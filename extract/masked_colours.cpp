@@ -80,11 +80,6 @@ VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tenso
     total += Index(parts.back().vertex.size());
   });
   VisiblePairs vp;
-  for (const VisiblePairs& p : parts) {  // candidates numbered group after group
-    for (std::int64_t c : p.candidate) vp.candidate.push_back(vp.candidates + c);
-    vp.candidates += p.candidates;
-    vp.rechecked += p.rechecked;
-  }
   vp.rays.resize(total, 6);
   vp.rgb.resize(total, 3);
   Index at = 0;
@@ -94,6 +89,9 @@ VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tenso
     vp.rays.middleRows(at, k) = p.rays;
     vp.rgb.middleRows(at, k) = p.rgb;
     for (Index v : p.vertex) vp.vertex.push_back(owned[g].empty() ? v : owned[g][std::size_t(v)]);
+    for (std::int64_t c : p.candidate) vp.candidate.push_back(vp.candidates + c);  // numbered group after group
+    vp.candidates += p.candidates;
+    vp.rechecked += p.rechecked;
     at += k;
   }
   return vp;
