@@ -11,9 +11,18 @@
 #endif
 #include <ctime>
 #include <sys/resource.h>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 #include <unistd.h>
 
 namespace mneu {
+
+void release_free_memory() {
+#if defined(__GLIBC__)
+  malloc_trim(0);
+#endif
+}
 
 std::uint64_t peak_rss_bytes() {
   rusage u{};

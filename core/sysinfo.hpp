@@ -8,6 +8,11 @@ namespace mneu {
 std::uint64_t peak_rss_bytes();
 // Current resident set size in bytes (/proc/self/statm), 0 if unknown.
 std::uint64_t current_rss_bytes();
+// Hands the allocator's free memory back to the system (glibc: malloc_trim, which also releases the
+// free pages inside its heaps; elsewhere nothing). For a step that frees a large working set it has
+// replaced: the CLI keeps blocks up to 512 MB in the heap (tools/cli/main.cpp), so without this their
+// pages would stay resident while the replacement is written.
+void release_free_memory();
 // Monotonic clock in seconds.
 double now_seconds();
 // CPU time of the whole process (all threads) in seconds: on a shared machine, the time this process

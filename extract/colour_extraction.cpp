@@ -9,9 +9,9 @@ using Eigen::Index;
 
 namespace {
 
-// The fast render's depth differs from the exact one's by a little (grid placement): pairs within
-// opt.recheck_margin of the depth test's tolerance are rendered again by the exact sampler.
-// Returns how many.
+// The fast render's depth differs from the exact one's by a little (grid placement, interpolated
+// alphas): pairs within opt.recheck_margin of the depth test's tolerance are rendered again at NeuS's
+// own sample distances with every non-empty sample evaluated (or by the exact sampler). Returns how many.
 std::int64_t recheck_borderline(const NeusModel& model, const Tensorf& R, const std::vector<std::pair<Index, float>>& pair,
                                 const ColourExtractionOptions& opt, RenderOptions ro, RenderResult& rr) {
   std::vector<Index> near;
@@ -20,7 +20,13 @@ std::int64_t recheck_borderline(const NeusModel& model, const Tensorf& R, const 
   if (near.empty()) return 0;
   Tensorf Rn(Index(near.size()), 6);
   for (std::size_t j = 0; j < near.size(); ++j) Rn.row(Index(j)) = R.row(near[j]);
-  ro.sampler = Sampler::exact;
+  if (opt.recheck_exact) {
+    ro.sampler = Sampler::exact;
+  } else {
+    ro.grid_placement = false;
+    ro.refine_budget = 0;
+    ro.termination = opt.recheck_termination;
+  }
   ro.progress = opt.recheck_progress;
   const RenderResult ex = render_rays(model, Rn, ro);
   for (std::size_t j = 0; j < near.size(); ++j) {

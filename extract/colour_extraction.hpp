@@ -22,12 +22,21 @@ namespace mneu {
 struct ColourExtractionOptions {
   float eps = 0.2f;                     // depth-test tolerance, NeuS units
   // Fast sampler: a pair whose rendered depth is within this of the depth test's tolerance (either
-  // side) is rendered again by the exact sampler, whose depth and colour it then takes, so that a
-  // decision the fast render's small depth differences could flip is the exact renderer's (0: none).
+  // side) is rendered again, and takes that render's depth and colour, so that a decision the fast
+  // render's small depth differences could flip is (as good as) the exact renderer's (0: none).
   float recheck_margin = 0.1f;
-  // Progress of that exact re-render, in pairs (done, total), reported after render.progress's pass ends:
-  // its own count, as it runs at the exact sampler's rate. Empty: none.
-  std::function<void(std::int64_t done, std::int64_t total)> recheck_progress;
+  // How the re-check renders. false (the default): NeuS's own sample distances (grid_placement off),
+  // every sample the bound does not prove empty evaluated by the networks (refine_budget 0), the ray
+  // stopped at transmittance recheck_termination: the colour then misses only the weight of the
+  // provably empty samples (alpha ~1e-5 each, NeuS's guard; at most 1.3e-3 on a ray) and of what lies
+  // beyond the stop, the depth only the latter's (<= 1e-6 x the ray's far end). About 3x the exact
+  // sampler's rate on a sharp reference-size field (600 against 200 pairs/s at one thread, the torch
+  // checkpoint at inv_s 2000, tools/bench/README.md). true: the exact sampler, bit for bit.
+  bool recheck_exact = false;
+  float recheck_termination = 1e-6f;
+  // Progress of that re-render, in pairs (done, total), reported after render.progress's pass ends:
+  // its own count, as it runs at its own rate. Empty: none.
+  std::function<void(std::int64_t done, std::int64_t total)> recheck_progress{};
   float fallback = 0.5f;                // grey for vertices no camera sees
   RenderOptions render;                 // the renderer's settings (perturb stays off)
 };
@@ -35,7 +44,7 @@ struct ColourExtractionOptions {
 struct ColourExtraction {
   Tensorf C;                 // #V x 4 RGBA in [0,1], alpha 1
   std::vector<float> views;  // #V: number of cameras that saw each vertex
-  std::int64_t pairs = 0, rechecked = 0;  // visible pairs; candidates rendered again by the exact sampler
+  std::int64_t pairs = 0, rechecked = 0;  // visible pairs; candidates rendered again (recheck_margin)
 };
 
 // The (vertex, camera) pairs that pass all three tests: ray o -> p per pair (N x 6) and its vertex.
@@ -47,7 +56,7 @@ struct VisiblePairs {
   // each kept pair's index among them.
   std::int64_t candidates = 0;
   std::vector<std::int64_t> candidate;
-  std::int64_t rechecked = 0;  // candidates rendered again by the exact sampler (recheck_margin)
+  std::int64_t rechecked = 0;  // candidates rendered again (recheck_margin)
 };
 VisiblePairs visible_pairs(const NeusModel& model, const Tensorf& V, const Tensorf& N,
                            const std::vector<Camera>& cameras, const ColourExtractionOptions& opt = {});

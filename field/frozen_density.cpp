@@ -10,6 +10,7 @@
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
+#include <mneu/core/sysinfo.hpp>
 #include <mneu/field/ray_samples.hpp>
 #include <mneu/field/render_core.hpp>
 #include <mneu/field/shading.hpp>
@@ -100,6 +101,25 @@ void keep_samples(const ShadedChunk& c, bool white, float min_weight, float budg
   }
 }
 
+// Copies one chunk's kept samples and frozen values into rows k.. (samples) and r.. (rays) of fr, then
+// releases the chunk.
+void copy_chunk(ChunkOut& co, Index k, Index r, Index F, FrozenRays& fr) {
+  const Index n = Index(co.w.size()), R = co.constant_rgb.rows();
+  for (Index i = 0, o = k; i < R; o += co.count[std::size_t(i)], ++i) fr.offset[std::size_t(r + i)] = o;
+  if (n > 0) {
+    fr.points.middleRows(k, n) = co.pts;
+    fr.normals.middleRows(k, n) = co.nrm;
+    fr.dirs.middleRows(k, n) = co.dirs;
+    if (co.feat.cols() == F) fr.features.middleRows(k, n) = co.feat;
+    for (Index j = 0; j < n; ++j) fr.weights(k + j, 0) = co.w[std::size_t(j)];
+  }
+  fr.constant_rgb.middleRows(r, R) = co.constant_rgb;
+  fr.dropped.middleRows(r, R) = co.dropped;
+  fr.depth.middleRows(r, R) = co.depth;
+  fr.weight_sum.middleRows(r, R) = co.weight_sum;
+  co = ChunkOut{};
+}
+
 // The chunks' kept samples and frozen values, in ray order, as one cache. Each chunk's first kept sample
 // and first ray are known beforehand, so the chunks are copied in parallel (the features are
 // K x d_feature: a serial copy was a large part of the fast sampler's cache at 2 threads).
@@ -127,23 +147,19 @@ FrozenRays merge_chunks(std::vector<ChunkOut>& outs, Index N) {
   fr.depth.resize(N, 1);
   fr.weight_sum.resize(N, 1);
   fr.offset.assign(std::size_t(N) + 1, K);
-  parallel_chunks(outs.size(), 1, [&](std::size_t c, std::size_t, std::size_t) {
-    ChunkOut& co = outs[c];
-    const Index k = k0[c], n = Index(co.w.size()), r = r0[c], R = co.constant_rgb.rows();
-    for (Index i = 0, o = k; i < R; o += co.count[std::size_t(i)], ++i) fr.offset[std::size_t(r + i)] = o;
-    if (n > 0) {
-      fr.points.middleRows(k, n) = co.pts;
-      fr.normals.middleRows(k, n) = co.nrm;
-      fr.dirs.middleRows(k, n) = co.dirs;
-      if (co.feat.cols() == F) fr.features.middleRows(k, n) = co.feat;
-      for (Index j = 0; j < n; ++j) fr.weights(k + j, 0) = co.w[std::size_t(j)];
-    }
-    fr.constant_rgb.middleRows(r, R) = co.constant_rgb;
-    fr.dropped.middleRows(r, R) = co.dropped;
-    fr.depth.middleRows(r, R) = co.depth;
-    fr.weight_sum.middleRows(r, R) = co.weight_sum;
-    co = ChunkOut{};  // release the chunk as it is copied: peak memory stays near one copy of the cache
-  });
+  // In groups of chunks; for a cache of 1 GB or more each group's memory is handed back once copied:
+  // the cache's pages are touched as they are written, so the process holds about one copy of it (two
+  // otherwise: 16.8 GB for 8.2 GB of features in the torch checkpoint's paint, tools/bench/README.md).
+  // Below that the freed pages stay for the heap to reuse: handing them back costs page faults when the
+  // next allocations touch them again (5 % of `bench render`'s back-to-back caches of ~0.5 GB).
+  constexpr std::size_t kGroup = 8;
+  const bool hand_back = 4.0 * double(K) * double(F + 10) >= double(std::size_t(1) << 30);
+  for (std::size_t g0 = 0; g0 < outs.size(); g0 += kGroup) {
+    parallel_chunks(std::min(kGroup, outs.size() - g0), 1, [&](std::size_t i, std::size_t, std::size_t) {
+      copy_chunk(outs[g0 + i], k0[g0 + i], r0[g0 + i], F, fr);
+    });
+    if (hand_back) release_free_memory();
+  }
   return fr;
 }
 

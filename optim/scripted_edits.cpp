@@ -122,6 +122,30 @@ void append(Mesh& a, const Mesh& b, const Eigen::Vector3f& rgb) {
   a.F = std::move(F);
 }
 
+// Of the faces with sel[f], those of the largest set connected through shared vertices (the first
+// found among equals, in face order).
+std::vector<std::uint8_t> largest_component(const Mesh& m, const std::vector<std::uint8_t>& sel) {
+  std::vector<Index> parent(std::size_t(m.V.rows()));
+  for (std::size_t i = 0; i < parent.size(); ++i) parent[i] = Index(i);
+  auto find = [&](Index a) {
+    while (parent[std::size_t(a)] != a) a = parent[std::size_t(a)] = parent[std::size_t(parent[std::size_t(a)])];
+    return a;
+  };
+  for (Index f = 0; f < m.F.rows(); ++f)
+    if (sel[std::size_t(f)])
+      for (int k = 1; k < 3; ++k) parent[std::size_t(find(m.F(f, k)))] = find(m.F(f, 0));
+  std::vector<Index> faces(parent.size(), 0);
+  Index best = -1;
+  for (Index f = 0; f < m.F.rows(); ++f)
+    if (sel[std::size_t(f)]) {
+      const Index r = find(m.F(f, 0));
+      if (++faces[std::size_t(r)] > (best < 0 ? 0 : faces[std::size_t(best)])) best = r;
+    }
+  std::vector<std::uint8_t> out(sel.size(), 0);
+  for (Index f = 0; f < m.F.rows(); ++f) out[std::size_t(f)] = sel[std::size_t(f)] && find(m.F(f, 0)) == best;
+  return out;
+}
+
 // Boundary loops of m: each a cycle of directed boundary edges (a -> b as the faces use them).
 std::vector<std::vector<Index>> boundary_loops(const Mesh& m) {
   std::map<std::pair<Index, Index>, int> directed;
@@ -209,17 +233,21 @@ ScriptedEdit edit_remove(const Mesh& source, const ScriptedEditOptions& o) {
   ScriptedEdit e;
   auto knob_d = [&](const Vector3d& p) { return (p - o.knob_centre).norm() - o.knob_radius; };
   auto body_d = [&](const Vector3d& p) { return (p - o.body_centre).norm() - o.body_radius; };
+  std::vector<std::uint8_t> on(std::size_t(source.F.rows()), 0);
+  for (Index f = 0; f < source.F.rows(); ++f) {
+    const Vector3d c = (vtx(source, source.F(f, 0)) + vtx(source, source.F(f, 1)) + vtx(source, source.F(f, 2))) / 3;
+    on[std::size_t(f)] = knob_d(c) < o.remove_reach && body_d(c) > o.remove_above_body;
+  }
+  const std::vector<std::uint8_t> drop = largest_component(source, on);
   std::vector<std::uint8_t> keep(std::size_t(source.F.rows()), 1);
   std::vector<std::uint8_t> touched(std::size_t(source.V.rows()), 0);
   Index dropped = 0;
-  for (Index f = 0; f < source.F.rows(); ++f) {
-    const Vector3d c = (vtx(source, source.F(f, 0)) + vtx(source, source.F(f, 1)) + vtx(source, source.F(f, 2))) / 3;
-    if (std::abs(knob_d(c)) < std::abs(body_d(c)) && std::abs(knob_d(c)) < o.remove_reach) {
+  for (Index f = 0; f < source.F.rows(); ++f)
+    if (drop[std::size_t(f)]) {
       keep[std::size_t(f)] = 0;
       ++dropped;
       for (int k = 0; k < 3; ++k) touched[std::size_t(source.F(f, k))] = 1;
     }
-  }
   if (dropped == 0) throw Error("scripted remove", "", "no face of the source mesh lies on the knob");
   std::vector<Index> map;
   e.target = keep_faces(source, keep, map);

@@ -9,9 +9,14 @@
 //           source surface (sign of the closest source facet) are dropped, so the target is the surface
 //           of the union (two open pieces meeting along a seam of about one edge length), not two
 //           interpenetrating closed shells whose hidden parts no SDF could match.
-//   Remove  the knob: source faces whose centroid is closer to the knob sphere than to the body sphere
-//           (and within remove_reach of the knob) are deleted, and the hole this leaves in the body is
-//           CLOSED with a fan around the loop's centroid projected onto the body sphere. Closed because
+//   Remove  the knob: the source faces whose centroid is within remove_reach of the knob sphere (or
+//           inside it) and more than remove_above_body outside the body sphere, of them the largest
+//           connected set, are deleted, and the hole this leaves in the body is CLOSED with a fan
+//           around the loop's centroid projected onto the body sphere. So on a model whose knob is
+//           only a bump (a young field) the bump is what goes, in one piece; until 2026-12-22 the rule
+//           was "closer to the knob sphere than to the body sphere", which on such a bump picked
+//           scattered faces where the two distances cross (on the torch script's checkpoint 168 faces
+//           in two pieces, six holes, where this rule takes 449 in one). Closed because
 //           the Chamfer term compares target samples with the extracted surface in both directions:
 //           with the hole left open, the body surface the field must grow there would have no target
 //           samples and would be pulled toward the hole's rim (a weak but wrong pull, as large as the
@@ -52,6 +57,7 @@ struct ScriptedEditOptions {
   Eigen::Vector3f add_rgb{0.85f, 0.3f, 0.2f};
   // Remove.
   double remove_reach = 0.05;
+  double remove_above_body = 0.01;  // the body's own faces (on its sphere, to the fit's error) stay
   // Deform.
   double deform_height = 0.08, deform_radius = 0.2;
   // Paint.

@@ -110,10 +110,11 @@ TEST_CASE("with the fast sampler the depth test decides as the exact sampler on 
   CHECK(2 * total_checked <= total_unchecked);
 }
 
-// The re-check's count and progress: a margin wider than any depth re-renders every candidate (then the
-// kept pairs and their colours are the exact sampler's, bit for bit: the same rays in the same chunks), a
-// narrower one fewer; its progress runs after the fast pass's, in its own count, and ends at it.
-TEST_CASE("colour extraction's exact re-check counts the pairs it re-renders and reports its own progress") {
+// The re-check's count and progress: a margin wider than any depth re-renders every candidate (then,
+// with recheck_exact, the kept pairs and their colours are the exact sampler's, bit for bit: the same
+// rays in the same chunks), a narrower one fewer; its progress runs after the fast pass's, in its own
+// count, and ends at it.
+TEST_CASE("colour extraction's re-check counts the pairs it re-renders and reports its own progress") {
   const NeusModel model = neus_fixture::fixture();
   const Mesh m = grid_surface(model, 24);
   const Tensorf N = vertex_normals(m);
@@ -127,7 +128,9 @@ TEST_CASE("colour extraction's exact re-check counts the pairs it re-renders and
   o.render.progress = [&](std::int64_t d, std::int64_t t) { calls.push_back("render " + std::to_string(d) + " " + std::to_string(t)); };
   o.recheck_progress = [&](std::int64_t d, std::int64_t t) { calls.push_back("recheck " + std::to_string(d) + " " + std::to_string(t)); };
   o.recheck_margin = 10.f;
+  o.recheck_exact = true;
   const VisiblePairs all = visible_pairs(model, m.V, N, cams, o);
+  o.recheck_exact = false;
   REQUIRE(exact.candidates > 100);
   CHECK(all.rechecked == exact.candidates);
   CHECK(all.candidate == exact.candidate);
@@ -151,6 +154,50 @@ TEST_CASE("colour extraction's exact re-check counts the pairs it re-renders and
   const ColourExtraction ce = colour_extraction(model, m.V, N, cams, o);
   CHECK(ce.rechecked == fewer.rechecked);
   CHECK(ce.pairs == std::int64_t(fewer.vertex.size()));
+}
+
+// The default re-check renders at NeuS's own sample distances with every sample the bound does not
+// prove empty evaluated, and stops the ray at transmittance 1e-6: its colour misses only the weight of
+// the provably empty samples (each of alpha ~1e-5, NeuS's guard: at most 128 x 1e-5 on a ray) and of
+// what lies beyond the stop, so with every candidate re-checked the decisions are exact's and the
+// colours within 1.3e-3 (a third of 1/255), on a soft field with a background NeRF and a sharp one.
+TEST_CASE("the default re-check decides and colours as the exact sampler, to the weight beyond its stop") {
+  for (float inv_s : {0.f, 2000.f}) {
+    const NeusModel model = inv_s > 0 ? neus_fixture::fixture(inv_s) : neus_fixture::fixture();
+    CAPTURE(inv_s);
+    const Mesh m = grid_surface(model, 24);
+    const Tensorf N = vertex_normals(m);
+    const std::vector<Camera> cams = sphere_cameras(8, 2.5, 32, 32, 0.9);
+    ColourExtractionOptions o;
+    o.render.sampler = Sampler::exact;
+    const VisiblePairs exact = visible_pairs(model, m.V, N, cams, o);
+    o.render.sampler = Sampler::fast;
+    o.recheck_margin = 10.f;
+    const VisiblePairs all = visible_pairs(model, m.V, N, cams, o);
+    REQUIRE(exact.candidates > 100);
+    CHECK(all.rechecked == exact.candidates);
+    CHECK(all.candidate == exact.candidate);
+    REQUIRE(all.rgb.rows() == exact.rgb.rows());
+    const float worst = (all.rgb - exact.rgb).cwiseAbs().maxCoeff();
+    MESSAGE(exact.candidates << " candidates, " << exact.vertex.size() << " kept; largest colour difference " << worst);
+    CHECK(worst <= 128 * 1e-5f + 1e-6f);
+    o.recheck_termination = 1e-2f;  // a stop far earlier: the check above can see the stop's weight
+    const VisiblePairs early = visible_pairs(model, m.V, N, cams, o);
+    REQUIRE(early.rgb.rows() > 0);
+    float worst_early = 0;
+    for (std::size_t j = 0, k = 0; j < early.candidate.size() && k < exact.candidate.size();) {
+      if (early.candidate[j] == exact.candidate[k]) {
+        worst_early = std::max(worst_early, (early.rgb.row(Eigen::Index(j)) - exact.rgb.row(Eigen::Index(k))).cwiseAbs().maxCoeff());
+        ++j, ++k;
+      } else if (early.candidate[j] < exact.candidate[k]) {
+        ++j;
+      } else {
+        ++k;
+      }
+    }
+    MESSAGE("stopped at transmittance 1e-2: largest colour difference " << worst_early);
+    CHECK(worst_early > worst);
+  }
 }
 
 }  // namespace test_colour_extraction

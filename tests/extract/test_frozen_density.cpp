@@ -206,34 +206,43 @@ TEST_CASE("the frozen path reaches only the colour network; the taped extraction
 
 TEST_CASE("freeze_rays gives the same bytes with 1 and 2 threads, and each ray its own render's colour, depth and evaluation counts") {
   NeusModel model(ModelConfig::small(), 8);
-  const Tensorf rays = view_rays(24);  // 576 rays: three chunks of 256
-  RenderOptions ro = small_render();
-  FrozenRays a, b;
-  {
-    ThreadScope t(1);
-    a = freeze_rays(model, rays, ro, 1e-3f);
-  }
-  {
-    ThreadScope t(2);
-    b = freeze_rays(model, rays, ro, 1e-3f);
-  }
-  CHECK(a.offset == b.offset);
-  CHECK((a.weights.array() == b.weights.array()).all());
-  CHECK((a.features.array() == b.features.array()).all());
-  CHECK((a.constant_rgb.array() == b.constant_rgb.array()).all());
-  CHECK(a.placement_sdf == b.placement_sdf);
-  CHECK(a.shading_sdf == b.shading_sdf);
-  // The chunks are copied into place in parallel: every ray's cached colour, depth and evaluation
-  // counts are its own render's (colour within the ray's dropped mass).
-  const RenderResult full = render_rays(model, rays, ro);
-  CHECK(a.offset.back() == a.kept());
-  CHECK(a.placement_sdf == full.stats.placement_sdf);
-  CHECK(a.shading_sdf == full.stats.shading_sdf);
-  const Tensorf c = frozen_colour_infer(model, b);
-  for (Index r = 0; r < rays.rows(); ++r) {
-    CAPTURE(r);
-    CHECK(std::abs(b.depth(r, 0) - full.depth(r, 0)) < 1e-4f);
-    CHECK((c.row(r) - full.rgb.row(r)).cwiseAbs().maxCoeff() <= b.dropped(r, 0) + 2e-5f);
+  const Tensorf rays = view_rays(24);  // 576 rays
+  // Chunks of 256 (three) and of 16 (36, copied into the cache in five groups of at most 8).
+  for (int chunk : {256, 16}) {
+    CAPTURE(chunk);
+    RenderOptions ro = small_render();
+    ro.chunk_rays = chunk;
+    FrozenRays a, b;
+    {
+      ThreadScope t(1);
+      a = freeze_rays(model, rays, ro, 1e-3f);
+    }
+    {
+      ThreadScope t(2);
+      b = freeze_rays(model, rays, ro, 1e-3f);
+    }
+    CHECK(a.offset == b.offset);
+    CHECK((a.points.array() == b.points.array()).all());
+    CHECK((a.weights.array() == b.weights.array()).all());
+    CHECK((a.features.array() == b.features.array()).all());
+    CHECK((a.constant_rgb.array() == b.constant_rgb.array()).all());
+    CHECK(a.placement_sdf == b.placement_sdf);
+    CHECK(a.shading_sdf == b.shading_sdf);
+    // The chunks are copied into place in parallel: every ray's cached colour, depth and evaluation
+    // counts are its own render's (colour within the ray's dropped mass).
+    const RenderResult full = render_rays(model, rays, ro);
+    REQUIRE(a.offset.size() == std::size_t(rays.rows()) + 1);
+    CHECK(a.offset.front() == 0);
+    CHECK(a.offset.back() == a.kept());
+    CHECK(std::is_sorted(a.offset.begin(), a.offset.end()));
+    CHECK(a.placement_sdf == full.stats.placement_sdf);
+    CHECK(a.shading_sdf == full.stats.shading_sdf);
+    const Tensorf c = frozen_colour_infer(model, b);
+    for (Index r = 0; r < rays.rows(); ++r) {
+      CAPTURE(r);
+      CHECK(std::abs(b.depth(r, 0) - full.depth(r, 0)) < 1e-4f);
+      CHECK((c.row(r) - full.rgb.row(r)).cwiseAbs().maxCoeff() <= b.dropped(r, 0) + 2e-5f);
+    }
   }
 }
 

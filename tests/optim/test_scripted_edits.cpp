@@ -1,5 +1,7 @@
 #include <doctest/doctest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 
 #include <mneu/field/camera.hpp>
@@ -94,6 +96,41 @@ TEST_CASE("scripted remove: the knob's faces are gone and the hole is closed (wa
   CHECK(worst < base + 0.012);
   // And the knob's top is gone: no target vertex near it.
   for (Index i = 0; i < e.target.V.rows(); ++i) CHECK((vtx(e.target, i) - (o.knob_centre + Vector3d(0, 0, o.knob_radius))).norm() > 0.05);
+}
+
+TEST_CASE("scripted remove on a model whose knob is only a bump: the bump goes in one piece, one hole closed") {
+  // A young field's knob: the body sphere with a smooth bump of height 0.05 toward the knob (as on the
+  // torch script's 200-iteration checkpoint, whose surface reaches 0.40 from the body's centre there).
+  const optim::ScriptedEditOptions o;
+  const Vector3d up = (o.knob_centre - o.body_centre).normalized();
+  auto sdf = [&](const Vector3d& p) {
+    const Vector3d q = p - o.body_centre;
+    const double ang = std::acos(std::clamp(q.normalized().dot(up), -1.0, 1.0));
+    return q.norm() - o.body_radius - 0.05 * std::exp(-(ang * ang) / (0.25 * 0.25));
+  };
+  const RegularGrid g = make_grid(96, Eigen::Vector3f::Constant(-0.8f), Eigen::Vector3f::Constant(0.8f));
+  std::vector<float> v(std::size_t(g.num_nodes()));
+  for (std::int64_t i = 0; i < g.num_nodes(); ++i) v[std::size_t(i)] = float(sdf(g.node(i).cast<double>()));
+  const auto mt = marching_tets(g, v.data(), 0.f);
+  Mesh src;
+  src.V = mt.V;
+  src.F = mt.F;
+  const auto e = optim::make_scripted_edit(src, optim::ScriptedEditKind::Remove, o);
+  MESSAGE(e.description);
+  CHECK(e.description.find(" 1 hole(s) closed") != std::string::npos);
+  const auto t = topology_report(e.target.V, e.target.F);
+  CHECK(t.watertight);
+  CHECK(t.euler == 2);
+  // The bump's top is gone: near the knob the target lies on the body sphere (to the fan's cone and the
+  // 0.01 left standing at the rim), where the source stood up to 0.05 above it.
+  double worst = 0, src_top = 0;
+  for (Index i = 0; i < e.target.V.rows(); ++i)
+    if ((vtx(e.target, i) - o.knob_centre).norm() < o.knob_radius + o.remove_reach)
+      worst = std::max(worst, (vtx(e.target, i) - o.body_centre).norm() - o.body_radius);
+  for (Index i = 0; i < src.V.rows(); ++i) src_top = std::max(src_top, (vtx(src, i) - o.body_centre).norm() - o.body_radius);
+  MESSAGE("near the knob: the source up to " << src_top << " above the body sphere, the target " << worst);
+  CHECK(src_top > 0.045);
+  CHECK(worst < 0.015);
 }
 
 TEST_CASE("scripted deform: the top of the body moves up by the height with a smooth falloff; topology kept") {

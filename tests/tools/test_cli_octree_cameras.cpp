@@ -99,7 +99,7 @@ TEST_CASE("mneu extract --colors --dataset reads a NeuS/IDR folder's cameras and
   CHECK(pairs_plain > 100);
   CHECK(std::abs(pairs_full - pairs_plain) <= pairs_plain / 100);
   CHECK(number_after(log_empty, R"((\d+) visible pairs)") == 0);
-  CHECK(number_after(log_empty, R"((\d+) re-rendered by the exact sampler)") == 0);
+  CHECK(number_after(log_empty, R"((\d+) borderline re-rendered)") == 0);
   // A folder that is neither layout: exit 1, saying what was expected, nothing written.
   fs::remove_all(d / "none");
   fs::create_directories(d / "none");

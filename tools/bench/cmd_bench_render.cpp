@@ -90,18 +90,23 @@ json errors_255(std::vector<double> err) {
 // the colour edit's max_pairs, the first ones): the exact sampler at the colour edit's min_weight (the
 // reference: its cost does not depend on the pruning), the fast one at min_weight alone, and the fast one
 // with the colour edit's budget too (its default): seconds, kept samples and the cached colours'
-// difference from the reference.
-json cache_check(const NeusModel& model, const Tensorf& pair_rays) {
+// difference from the reference. The fast ones use the bench's --bound-res, as its views and extraction do.
+json cache_check(const NeusModel& model, const Tensorf& pair_rays, int bound_res) {
   const optim::ColourEditOptions ceo;
   const Tensorf rays = pair_rays.topRows(std::min<Index>(pair_rays.rows(), Index(ceo.max_pairs)));
   RenderOptions ro = ceo.render;
+  ro.bound.resolution = bound_res;
   FrozenRays fr[3];
-  double sec[3];
+  double sec[3], grew[3], bytes[3];
   for (int s = 0; s < 3; ++s) {
     ro.sampler = s == 0 ? Sampler::exact : Sampler::fast;
-    const double t0 = now_seconds();
+    const double rss0 = double(current_rss_bytes()), t0 = now_seconds();
     fr[s] = freeze_rays(model, rays, ro, ceo.min_weight, s == 2 ? ceo.cache_budget : 0.f);
     sec[s] = now_seconds() - t0;
+    grew[s] = double(current_rss_bytes()) - rss0;  // what building it left resident (about its arrays)
+    const FrozenRays& f = fr[s];
+    bytes[s] = 4.0 * double(f.points.size() + f.normals.size() + f.dirs.size() + f.features.size() + f.weights.size() +
+                            f.constant_rgb.size() + f.dropped.size() + f.depth.size() + f.weight_sum.size());
   }
   const Tensorf c0 = frozen_colour_infer(model, fr[0]);
   // SDF evaluations per pair ray: to place samples, and with gradient and feature.
@@ -128,6 +133,8 @@ json cache_check(const NeusModel& model, const Tensorf& pair_rays) {
           {"kept_fast_min_weight", fr[1].kept()},
           {"kept_fast", fr[2].kept()},
           {"sdf_per_ray", per_ray_evaluations()},
+          {"resident_growth_bytes", {grew[0], grew[1], grew[2]}},
+          {"array_bytes", {bytes[0], bytes[1], bytes[2]}},
           {"colour_error_255_min_weight", errors(1)},
           {"colour_error_255", errors(2)}};
 }
@@ -148,6 +155,7 @@ json colour_check(const NeusModel& model, const Opts& o) {
   ColourExtractionOptions co[2];
   co[0].render.sampler = Sampler::exact;
   co[1].render.sampler = Sampler::fast;
+  co[1].render.bound.resolution = o.bound_res;
   VisiblePairs vp[2];
   double sec[2];
   for (int s = 0; s < 2; ++s) {
@@ -189,7 +197,7 @@ json colour_check(const NeusModel& model, const Opts& o) {
   j["seconds_exact"] = sec[0];
   j["seconds_fast"] = sec[1];
   j["speedup"] = sec[0] / sec[1];
-  j["colour_edit_cache"] = cache_check(model, vp[0].rays);
+  j["colour_edit_cache"] = cache_check(model, vp[0].rays, o.bound_res);
   return j;
 }
 
@@ -300,6 +308,11 @@ int run(const Opts& o, const Globals& g) {
                   e1["max"].get<double>(), k["budget"].get<double>(), k["seconds_fast"].get<double>(),
                   k["speedup"].get<double>(), (long long)k["kept_fast"].get<std::int64_t>(), e2["mean"].get<double>(),
                   e2["p99"].get<double>(), e2["max"].get<double>());
+      const json &grew = k["resident_growth_bytes"], &arr = k["array_bytes"];
+      std::printf("  resident memory each cache left (its arrays): exact %.0f MB (%.0f MB), fast %.0f MB (%.0f MB), with the "
+                  "budget %.0f MB (%.0f MB)\n",
+                  grew[0].get<double>() / 1e6, arr[0].get<double>() / 1e6, grew[1].get<double>() / 1e6,
+                  arr[1].get<double>() / 1e6, grew[2].get<double>() / 1e6, arr[2].get<double>() / 1e6);
       const json& ev = k["sdf_per_ray"];
       std::printf("  SDF evaluations per pair ray (placement + with gradient): exact %.1f + %.1f; fast %.1f + %.1f; "
                   "with the budget %.1f + %.1f\n",

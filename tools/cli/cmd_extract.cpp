@@ -224,9 +224,10 @@ nlohmann::json colour(Mesh& m, const Opts& o, const NeusModel& model, const Came
   for (std::size_t i = 0; i < cams.cameras.size(); ++i) masked += cams.has_mask(i);
   // With masks, colour extraction reports progress camera by camera (extract/masked_colours.hpp).
   CountProgress pr("colours", masked > 0 ? "cameras" : "vertex-camera rays", g.quiet || o.json);
-  // The fast sampler's pairs near the depth test's tolerance, rendered again by the exact one: a line of
-  // their own (without masks; with them the camera count covers it).
-  CountProgress recheck("colours: exact re-check", "borderline rays", g.quiet || o.json);
+  // The fast sampler's pairs near the depth test's tolerance, rendered again at NeuS's own sample
+  // distances (ColourExtractionOptions::recheck_exact): a line of their own (without masks; with them
+  // the camera count covers it).
+  CountProgress recheck("colours: re-check", "borderline rays", g.quiet || o.json);
   ColourExtractionOptions co = o.colour;
   co.render.progress = pr.callback();
   co.recheck_progress = recheck.callback();
@@ -242,7 +243,7 @@ nlohmann::json colour(Mesh& m, const Opts& o, const NeusModel& model, const Came
   for (float v : ce.views) unseen += v == 0;
   pr.finish("(" + std::to_string(cams.cameras.size()) + " cameras" +
             (masked > 0 ? ", " + std::to_string(masked) + " with masks" : std::string()) + ", " +
-            std::to_string(ce.pairs) + " visible pairs, " + std::to_string(ce.rechecked) + " re-rendered by the exact sampler, " +
+            std::to_string(ce.pairs) + " visible pairs, " + std::to_string(ce.rechecked) + " borderline re-rendered, " +
             std::to_string(unseen) + " vertices unseen, grey)");
   return {{"cameras", cams.cameras.size()}, {"masked_cameras", masked}, {"unseen_vertices", unseen},
           {"visible_pairs", ce.pairs}, {"rechecked_pairs", ce.rechecked}};
