@@ -147,15 +147,16 @@ FrozenRays merge_chunks(std::vector<ChunkOut>& outs, Index N) {
   fr.depth.resize(N, 1);
   fr.weight_sum.resize(N, 1);
   fr.offset.assign(std::size_t(N) + 1, K);
-  // In groups of chunks; for a cache of 1 GB or more each group's memory is handed back once copied:
-  // the cache's pages are touched as they are written, so the process holds about one copy of it (two
-  // otherwise: 16.8 GB for 8.2 GB of features in the torch checkpoint's paint, tools/bench/README.md).
-  // Below that the freed pages stay for the heap to reuse: handing them back costs page faults when the
-  // next allocations touch them again (5 % of `bench render`'s back-to-back caches of ~0.5 GB).
-  constexpr std::size_t kGroup = 8;
+  // In groups of chunks (8, or two a thread if more); for a cache of 1 GB or more each group's memory
+  // is handed back once copied: the cache's pages are touched as they are written, so the process holds
+  // about one copy of it (two otherwise: 16.8 GB for 8.2 GB of features in the torch checkpoint's
+  // paint, tools/bench/README.md). Below that the freed pages stay for the heap to reuse: handing them
+  // back costs page faults when the next allocations touch them again (5 % of `bench render`'s
+  // back-to-back caches of ~0.5 GB).
+  const std::size_t group = std::max<std::size_t>(8, 2 * std::size_t(std::max(current_threads(), 1)));
   const bool hand_back = 4.0 * double(K) * double(F + 10) >= double(std::size_t(1) << 30);
-  for (std::size_t g0 = 0; g0 < outs.size(); g0 += kGroup) {
-    parallel_chunks(std::min(kGroup, outs.size() - g0), 1, [&](std::size_t i, std::size_t, std::size_t) {
+  for (std::size_t g0 = 0; g0 < outs.size(); g0 += group) {
+    parallel_chunks(std::min(group, outs.size() - g0), 1, [&](std::size_t i, std::size_t, std::size_t) {
       copy_chunk(outs[g0 + i], k0[g0 + i], r0[g0 + i], F, fr);
     });
     if (hand_back) release_free_memory();
