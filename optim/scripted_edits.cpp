@@ -8,6 +8,7 @@
 
 #include <mneu/core/error.hpp>
 #include <mneu/mesh/edit_match.hpp>
+#include <mneu/mesh/topology.hpp>
 
 namespace mneu::optim {
 
@@ -122,27 +123,22 @@ void append(Mesh& a, const Mesh& b, const Eigen::Vector3f& rgb) {
   a.F = std::move(F);
 }
 
-// Of the faces with sel[f], those of the largest set connected through shared vertices (the first
-// found among equals, in face order).
+// Of the faces with sel[f], those of the largest set connected through shared vertices
+// (mesh/topology.hpp face_components; the first in component order among equals).
 std::vector<std::uint8_t> largest_component(const Mesh& m, const std::vector<std::uint8_t>& sel) {
-  std::vector<Index> parent(std::size_t(m.V.rows()));
-  for (std::size_t i = 0; i < parent.size(); ++i) parent[i] = Index(i);
-  auto find = [&](Index a) {
-    while (parent[std::size_t(a)] != a) a = parent[std::size_t(a)] = parent[std::size_t(parent[std::size_t(a)])];
-    return a;
-  };
+  std::vector<Index> faces;
   for (Index f = 0; f < m.F.rows(); ++f)
-    if (sel[std::size_t(f)])
-      for (int k = 1; k < 3; ++k) parent[std::size_t(find(m.F(f, k)))] = find(m.F(f, 0));
-  std::vector<Index> faces(parent.size(), 0);
-  Index best = -1;
-  for (Index f = 0; f < m.F.rows(); ++f)
-    if (sel[std::size_t(f)]) {
-      const Index r = find(m.F(f, 0));
-      if (++faces[std::size_t(r)] > (best < 0 ? 0 : faces[std::size_t(best)])) best = r;
-    }
+    if (sel[std::size_t(f)]) faces.push_back(f);
   std::vector<std::uint8_t> out(sel.size(), 0);
-  for (Index f = 0; f < m.F.rows(); ++f) out[std::size_t(f)] = sel[std::size_t(f)] && find(m.F(f, 0)) == best;
+  if (faces.empty()) return out;
+  FaceMat F(Index(faces.size()), 3);
+  for (std::size_t i = 0; i < faces.size(); ++i) F.row(Index(i)) = m.F.row(faces[i]);
+  std::int32_t count = 0;
+  const std::vector<std::int32_t> label = face_components(F, &count);
+  std::vector<Index> size(std::size_t(count), 0);
+  for (std::int32_t l : label) ++size[std::size_t(l)];
+  const auto best = std::max_element(size.begin(), size.end()) - size.begin();
+  for (std::size_t i = 0; i < faces.size(); ++i) out[std::size_t(faces[i])] = label[i] == best;
   return out;
 }
 
