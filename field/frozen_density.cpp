@@ -30,6 +30,12 @@ struct ChunkOut {
   Tensorf constant_rgb, dropped, depth, weight_sum;
   std::int64_t total = 0;
   std::int64_t placement_sdf = 0, shading_sdf = 0;
+  void size_samples(Index K, Index F) {  // the kept samples' rows
+    pts.resize(K, 3);
+    nrm.resize(K, 3);
+    dirs.resize(K, 3);
+    feat.resize(K, F);
+  }
 };
 
 // Splits one shaded chunk into kept colour-network samples and everything frozen (see the header).
@@ -88,10 +94,7 @@ void keep_samples(const ShadedChunk& c, bool white, float min_weight, float budg
     co.weight_sum(r, 0) = ws;
   }
   const Index K = Index(co.sample.size());
-  co.pts.resize(K, 3);
-  co.nrm.resize(K, 3);
-  co.dirs.resize(K, 3);
-  co.feat.resize(K, c.feature.cols());
+  co.size_samples(K, c.feature.cols());
   for (Index j = 0; j < K; ++j) {
     const Index i = co.sample[std::size_t(j)];
     co.pts.row(j) = c.points.row(i);
@@ -99,6 +102,54 @@ void keep_samples(const ShadedChunk& c, bool white, float min_weight, float budg
     co.dirs.row(j) = c.dirs.row(i);
     co.feat.row(j) = c.feature.row(i);
   }
+}
+
+// One chunk's ChunkOut from those of its placement's parts (sampling::place_parts), in the chunk's ray
+// order: part p's ray i is the chunk's ray parts[p].rows[i].
+ChunkOut merge_parts(std::vector<ChunkOut>& outs, const std::vector<sampling::PlacedPart>& parts, Index R) {
+  if (outs.size() == 1) return std::move(outs[0]);
+  std::vector<std::pair<std::size_t, Index>> at(static_cast<std::size_t>(R));  // (part, its ray) of each chunk ray
+  std::vector<std::vector<Index>> first(outs.size());              // per part, each ray's first kept sample
+  ChunkOut m;
+  Index K = 0, F = 0;
+  for (std::size_t p = 0; p < outs.size(); ++p) {
+    for (std::size_t i = 0; i < parts[p].rows.size(); ++i) at[std::size_t(parts[p].rows[i])] = {p, Index(i)};
+    first[p].assign(outs[p].count.size(), 0);
+    for (std::size_t i = 1; i < outs[p].count.size(); ++i) first[p][i] = first[p][i - 1] + outs[p].count[i - 1];
+    K += Index(outs[p].w.size());
+    F = std::max<Index>(F, outs[p].feat.cols());
+    m.total += outs[p].total;
+    m.placement_sdf += outs[p].placement_sdf;
+    m.shading_sdf += outs[p].shading_sdf;
+  }
+  m.count.assign(std::size_t(R), 0);
+  m.w.reserve(std::size_t(K));
+  m.size_samples(K, F);
+  m.constant_rgb.resize(R, 3);
+  m.dropped.resize(R, 1);
+  m.depth.resize(R, 1);
+  m.weight_sum.resize(R, 1);
+  Index k = 0;
+  for (Index r = 0; r < R; ++r) {
+    const auto [p, i] = at[std::size_t(r)];
+    const ChunkOut& c = outs[p];
+    const Index n = c.count[std::size_t(i)], f0 = first[p][std::size_t(i)];
+    m.count[std::size_t(r)] = n;
+    for (Index j = 0; j < n; ++j) m.w.push_back(c.w[std::size_t(f0 + j)]);
+    if (n > 0) {
+      m.pts.middleRows(k, n) = c.pts.middleRows(f0, n);
+      m.nrm.middleRows(k, n) = c.nrm.middleRows(f0, n);
+      m.dirs.middleRows(k, n) = c.dirs.middleRows(f0, n);
+      if (c.feat.cols() == F) m.feat.middleRows(k, n) = c.feat.middleRows(f0, n);
+    }
+    k += n;
+    m.constant_rgb.row(r) = c.constant_rgb.row(i);
+    m.dropped(r, 0) = c.dropped(i, 0);
+    m.depth(r, 0) = c.depth(i, 0);
+    m.weight_sum(r, 0) = c.weight_sum(i, 0);
+  }
+  outs.clear();
+  return m;
 }
 
 // Copies one chunk's kept samples and frozen values into rows k.. (samples) and r.. (rays) of fr, then
@@ -202,11 +253,15 @@ FrozenRays freeze_rays(const NeusModel& model, const Tensorf& rays, const Render
   std::vector<ChunkOut> outs(num_chunks(std::size_t(N), chunk));
   parallel_chunks(std::size_t(N), chunk, opt.progress, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
     const Tensorf rc = rays.middleRows(Index(b0), Index(e0 - b0));
-    const RaySamples rs = sampling::place(model, rc, opt, n_out, so.bound, 0, ci);
-    const ShadedChunk sc = shade(model, rc, rs, opt, so);
-    keep_samples(sc, opt.white_background, min_weight, budget, outs[ci]);
-    outs[ci].placement_sdf = rs.evaluated + sc.placement_evaluations;
-    outs[ci].shading_sdf = sc.sdf_evaluations;
+    const std::vector<sampling::PlacedPart> parts = sampling::place_parts(model, rc, opt, n_out, so.bound, 0, ci);
+    std::vector<ChunkOut> po(parts.size());
+    for (std::size_t p = 0; p < parts.size(); ++p) {
+      const ShadedChunk sc = shade(model, ray::rows_of(rc, parts[p].rows), parts[p].rs, opt, so);
+      keep_samples(sc, opt.white_background, min_weight, budget, po[p]);
+      po[p].placement_sdf = parts[p].rs.evaluated + sc.placement_evaluations;
+      po[p].shading_sdf = sc.sdf_evaluations;
+    }
+    outs[ci] = merge_parts(po, parts, rc.rows());
   });
   return merge_chunks(outs, N);
 }

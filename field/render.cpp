@@ -22,8 +22,8 @@ namespace {
 // Per ray of a shaded chunk: colour = sum of weight x colour over the columns whose colour is known,
 // depth = sum of weight x mid-sample distance, weight sum, normal = sum of weight x gradient over the
 // inner samples inside the unit sphere; the weight of columns without a colour, and the transmittance
-// left where the walk stopped, are the ray's dropped weight. Written into rows b0.. of out.
-void composite(const ShadedChunk& c, bool white, Index b0, RenderResult& out) {
+// left where the walk stopped, are the ray's dropped weight. Ray r is written into row rows[r] of out.
+void composite(const ShadedChunk& c, bool white, const std::vector<Index>& rows, RenderResult& out) {
   for (Index r = 0; r < c.R; ++r) {
     float ws = 0.f, depth = 0.f, dropped = 0.f;
     Eigen::Vector3f rgb = Eigen::Vector3f::Zero(), nrm = Eigen::Vector3f::Zero();
@@ -40,7 +40,7 @@ void composite(const ShadedChunk& c, bool white, Index b0, RenderResult& out) {
     }
     if (end < c.St) dropped += c.transmittance(r, 0);
     if (white) rgb.array() += 1.f - ws;
-    const Index o = b0 + r;
+    const Index o = rows[std::size_t(r)];
     for (int ch = 0; ch < 3; ++ch) {  // (element-wise: GCC 12 warns on a 16-float packet path for row = Vector3f)
       out.rgb(o, ch) = rgb[ch];
       out.normal(o, ch) = nrm[ch];
@@ -51,15 +51,17 @@ void composite(const ShadedChunk& c, bool white, Index b0, RenderResult& out) {
   }
 }
 
-void add_stats(RenderStats& s, const ShadedChunk& c, const RaySamples& rs, const RenderResult& out, Index b0) {
+void add_stats(RenderStats& s, const ShadedChunk& c, const RaySamples& rs, const RenderOptions& opt, const RenderResult& out,
+               const std::vector<Index>& rows) {
   s.rays += c.R;
+  if (rs.z.cols() < opt.n_samples + opt.n_importance) s.fewer_samples += c.R;
   s.placement_sdf += rs.evaluated + c.placement_evaluations;
   s.shading_sdf += c.sdf_evaluations;
   s.colour += c.colour_evaluations;
   s.background += c.background_evaluations;
   for (Index r = 0; r < c.R; ++r) {
     if (c.end[std::size_t(r)] < c.St) ++s.terminated;
-    const double d = out.dropped(b0 + r, 0);
+    const double d = out.dropped(rows[std::size_t(r)], 0);
     s.max_dropped = std::max(s.max_dropped, d);
     s.sum_dropped += d;
   }
@@ -115,6 +117,17 @@ void dists_and_mids(const Tensorf& z, float sample_dist, Tensorf& dist, Tensorf&
     }
 }
 
+Tensorf rows_of(const Tensorf& rays, const std::vector<Index>& rows) {
+  if (Index(rows.size()) == rays.rows()) {
+    bool identity = true;
+    for (std::size_t i = 0; i < rows.size() && identity; ++i) identity = rows[i] == Index(i);
+    if (identity) return rays;
+  }
+  Tensorf out(Index(rows.size()), rays.cols());
+  for (std::size_t i = 0; i < rows.size(); ++i) out.row(Index(i)) = rays.row(rows[i]);
+  return out;
+}
+
 Tensorf repeat_dirs(const Tensorf& rays, Index S) {
   Tensorf d(rays.rows() * S, 3);
   for (Index r = 0; r < rays.rows(); ++r)
@@ -168,10 +181,12 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
   std::vector<RenderStats> stats(num_chunks(std::size_t(N), chunk));
   parallel_chunks(std::size_t(N), chunk, opt.progress, [&](std::size_t b0, std::size_t e0, std::size_t ci) {
     const Tensorf rc = rays.middleRows(Index(b0), Index(e0 - b0));
-    const RaySamples rs = sampling::place(model, rc, opt, n_out, so.prune ? so.bound : nullptr, seed, ci);
-    const ShadedChunk c = shade(model, rc, rs, opt, so);
-    composite(c, opt.white_background, Index(b0), out);
-    add_stats(stats[ci], c, rs, out, Index(b0));
+    for (sampling::PlacedPart& part : sampling::place_parts(model, rc, opt, n_out, so.prune ? so.bound : nullptr, seed, ci)) {
+      const ShadedChunk c = shade(model, ray::rows_of(rc, part.rows), part.rs, opt, so);
+      for (Index& r : part.rows) r += Index(b0);
+      composite(c, opt.white_background, part.rows, out);
+      add_stats(stats[ci], c, part.rs, opt, out, part.rows);
+    }
   });
   for (const RenderStats& s : stats) {  // in chunk order
     out.stats.rays += s.rays;
@@ -180,6 +195,7 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
     out.stats.colour += s.colour;
     out.stats.background += s.background;
     out.stats.terminated += s.terminated;
+    out.stats.fewer_samples += s.fewer_samples;
     out.stats.max_dropped = std::max(out.stats.max_dropped, s.max_dropped);
     out.stats.sum_dropped += s.sum_dropped;
   }

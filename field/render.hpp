@@ -27,7 +27,14 @@ namespace mneu {
 //  - fast: NeuS's placement procedure (64 uniform samples, four up-sampling steps) run on the surface
 //    bound's grid (field/surface_bound.hpp, built once per model and cached): the SDF values that place
 //    the samples are the grid's trilinear interpolation, so placement costs no network evaluation and
-//    the samples fall where NeuS's would on the interpolated field. With grid_placement = false, the
+//    the samples fall where NeuS's would on the interpolated field. Opt-in, `fast_importance` > 0
+//    (e.g. 32): a ray gets that many up-sampled samples instead of NeuS's 64 where that changes its
+//    render on the grid's values (depth and weight sum at the model's inv_s) by at most `fast_check`,
+//    as where a sharp surface is met head-on; every later evaluation falls with their number (about
+//    1.6x fewer on a sharp field), while grazing rays and soft fields keep 64 (sampling::place_parts).
+//    The grid does not show every feature the network has: on the sharp test fixture one ray of 288 in
+//    the cache's depth is 0.44 from exact's, beyond the 0.2 the tests ask (tools/bench/README.md), so
+//    the default stays NeuS's count. With grid_placement = false, the
 //    same sample distances as exact (bit for bit), with only the SDF evaluations the bound proves
 //    unnecessary skipped. Then in render_core, samples whose alpha is provably
 //    the empty-space constant are not evaluated, a ray stops once its transmittance is below
@@ -49,6 +56,8 @@ struct RenderOptions {
   int chunk_rays = 256;           // rays per task (fixed: results do not depend on threads)
   Sampler sampler = Sampler::fast;
   bool grid_placement = true;   // fast: place samples on the bound's grid values (false: NeuS's distances)
+  int fast_importance = 0;      // fast with grid_placement: up-sampled samples of a ray that needs no more (0: n_importance)
+  float fast_check = 2e-3f;     // ...: the largest change in its grid render's depth and weight sum that allows it
   float termination = 1e-4f;    // fast: transmittance at which a ray stops
   float refine_budget = 1e-3f;  // fast: per ray, weight left without a network evaluation
   SurfaceBoundOptions bound;        // fast: the bound's grid
@@ -72,6 +81,7 @@ struct RenderStats {
   std::int64_t colour = 0;         // colour-network evaluations
   std::int64_t background = 0;     // background-NeRF evaluations
   std::int64_t terminated = 0;     // rays stopped early
+  std::int64_t fewer_samples = 0;  // rays placed with fast_importance up-sampled samples (sampling::place_parts)
   double max_dropped = 0;          // largest dropped weight of a ray
   double sum_dropped = 0;
 };
@@ -92,7 +102,8 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
 
 // Sample distances per ray after up-sampling (R x (n_samples + n_importance)) and the background
 // distances (R x n_outside), computed without the tape (field/sampling.hpp; with opt.sampler fast the
-// model's surface bound skips evaluations, the distances are the same).
+// model's surface bound skips evaluations, with grid_placement off the distances are the same). Every
+// ray gets n_importance here; the renders' per-ray fast_importance is sampling::place_parts.
 RaySamples place_samples(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt,
                          std::uint64_t seed, std::uint64_t chunk_index);
 

@@ -7,6 +7,7 @@
 #include <limits>
 #include <numeric>
 
+#include <mneu/core/error.hpp>
 #include <mneu/core/random.hpp>
 #include <mneu/field/render.hpp>
 #include <mneu/field/render_core.hpp>
@@ -343,18 +344,23 @@ Tensorf background_samples(const Tensorf& far, int n_out, int S, bool perturb, J
 
 }  // namespace
 
-RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_out,
-                 const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index) {
+namespace {
+
+RaySamples place_with(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_out,
+                      const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index, int n_imp) {
   const int S = opt.n_samples;
   JitterStream rng(seed, chunk_index);
   Tensorf far;
   const Tensorf z0 = uniform_samples(rays, S, opt.perturb, rng, far);
   Tensorf z_out = n_out > 0 ? background_samples(far, n_out, S, opt.perturb, rng) : Tensorf();
-  const bool up = opt.n_importance > 0 && opt.up_sample_steps > 0;
-  Placement pl(model, rays, opt.warp ? nullptr : bound, opt.warp, S + (up ? opt.n_importance : 0), opt.grid_placement);
+  if (opt.up_sample_steps > 0 && n_imp % opt.up_sample_steps != 0)
+    throw Error("sampler: " + std::to_string(n_imp) + " up-sampled samples are not a multiple of the " +
+                std::to_string(opt.up_sample_steps) + " up-sampling steps");
+  const bool up = n_imp > 0 && opt.up_sample_steps > 0;
+  Placement pl(model, rays, opt.warp ? nullptr : bound, opt.warp, S + (up ? n_imp : 0), opt.grid_placement);
   pl.start(z0);
   if (up) {
-    const int per = opt.n_importance / opt.up_sample_steps;
+    const int per = n_imp / opt.up_sample_steps;
     const std::vector<float> u = linspace(0.5f / float(per), 1.f - 0.5f / float(per), per);
     for (int i = 0; i < opt.up_sample_steps; ++i) {
       const Tensorf w = pl.weigh(64.f * float(1 << i));
@@ -366,6 +372,85 @@ RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOption
   RaySamples rs = pl.result();
   rs.z_out = std::move(z_out);
   return rs;
+}
+
+// Ray r's depth and weight sum rendered on the grid's interpolated values at the placed samples (the
+// shading's alphas from interval ends, at the model's inv_s), inner samples only.
+Eigen::Vector2f grid_render(const Tensorf& rays, Index r, const Tensorf& z, const SurfaceBound& bound, float inv_s, float a) {
+  const Index S = z.cols();
+  const Eigen::Vector3f o = rays.row(r).head<3>().transpose(), d = rays.row(r).tail<3>().transpose();
+  float T = 1.f, depth = 0.f, ws = 0.f;
+  float prev = bound.interpolate(o + d * z(r, 0));
+  for (Index k = 0; k + 1 < S; ++k) {
+    const float next = bound.interpolate(o + d * z(r, k + 1));
+    const float dz = z(r, k + 1) - z(r, k);
+    // Outside the grid the value is unknown; the surface lies inside it: empty.
+    const float f0 = std::isnan(prev) ? 1.f : prev, f1 = std::isnan(next) ? 1.f : next;
+    const float alpha = neus::sample_alpha((f0 + f1) * 0.5f, dz > 0.f ? (f1 - f0) / dz : 0.f, dz, inv_s, a);
+    const float w = alpha * T;
+    ws += w;
+    depth += w * (z(r, k) + 0.5f * dz);
+    T = neus::transmit(T, alpha);
+    prev = next;
+  }
+  return {depth, ws};
+}
+
+RaySamples rows_of(const RaySamples& rs, const std::vector<Index>& rows) {
+  RaySamples out;
+  out.z.resize(Index(rows.size()), rs.z.cols());
+  out.sdf.resize(Index(rows.size()), rs.sdf.cols());
+  if (rs.z_out.cols() > 0) out.z_out.resize(Index(rows.size()), rs.z_out.cols());
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    out.z.row(Index(i)) = rs.z.row(rows[i]);
+    out.sdf.row(Index(i)) = rs.sdf.row(rows[i]);
+    if (rs.z_out.cols() > 0) out.z_out.row(Index(i)) = rs.z_out.row(rows[i]);
+  }
+  return out;
+}
+
+}  // namespace
+
+RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_out,
+                 const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index) {
+  return place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.n_importance);
+}
+
+std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_out,
+                                    const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index) {
+  const Index R = rays.rows();
+  std::vector<PlacedPart> parts(1);
+  parts[0].rows.resize(std::size_t(R));
+  std::iota(parts[0].rows.begin(), parts[0].rows.end(), Index(0));
+  const bool fewer = bound && !opt.warp && opt.grid_placement && opt.fast_importance > 0 &&
+                     opt.fast_importance < opt.n_importance && opt.up_sample_steps > 0;
+  if (!fewer) {
+    parts[0].rs = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.n_importance);
+    return parts;
+  }
+  RaySamples few = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.fast_importance);
+  RaySamples full = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.n_importance);
+  const float inv_s = std::clamp(model.inv_s(), 1e-6f, 1e6f);
+  std::vector<Index> ok, need;
+  for (Index r = 0; r < R; ++r) {
+    const Eigen::Vector2f a = grid_render(rays, r, few.z, *bound, inv_s, opt.cos_anneal_ratio);
+    const Eigen::Vector2f b = grid_render(rays, r, full.z, *bound, inv_s, opt.cos_anneal_ratio);
+    ((a - b).cwiseAbs().maxCoeff() <= opt.fast_check ? ok : need).push_back(r);
+  }
+  const std::int64_t evaluated = few.evaluated + full.evaluated;
+  if (need.empty()) {
+    parts[0].rs = std::move(few);
+  } else if (ok.empty()) {
+    parts[0].rs = std::move(full);
+  } else {
+    parts.resize(2);
+    parts[0].rows = ok;
+    parts[0].rs = rows_of(few, ok);
+    parts[1].rows = need;
+    parts[1].rs = rows_of(full, need);
+  }
+  parts[0].rs.evaluated = evaluated;  // both placements' network evaluations (outside the grid), counted once
+  return parts;
 }
 
 }  // namespace mneu::sampling

@@ -16,6 +16,7 @@
 // mid-point and its cosine estimate), in rounds batched over the chunk's rays.
 // Without a bound every value is evaluated, in one batch per round, as NeuS does.
 #include <cstdint>
+#include <vector>
 
 #include <mneu/core/tensor.hpp>
 #include <mneu/field/model.hpp>
@@ -59,6 +60,19 @@ Tensorf sdf_at(const NeusModel& model, const Tensorf& points, const PointWarp* w
 // of chunk `chunk_index` is seeded by (seed, chunk_index).
 RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_outside,
                  const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index);
+
+// One chunk's rays placed in parts of equal sample count: `rows` are the part's rays (rows of `rays`).
+// With grid placement and 0 < opt.fast_importance < opt.n_importance, each ray is placed both ways on
+// the grid; a ray whose grid render (depth and weight sum from the grid's values at the model's inv_s)
+// with fast_importance up-sampled samples is within opt.fast_check of the one with n_importance keeps
+// the fewer samples, the others NeuS's count; otherwise one part, as place(). The first part's
+// `evaluated` counts the network evaluations of every placement made.
+struct PlacedPart {
+  std::vector<Eigen::Index> rows;
+  RaySamples rs;
+};
+std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_outside,
+                                    const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index);
 
 }  // namespace sampling
 }  // namespace mneu

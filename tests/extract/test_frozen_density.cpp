@@ -246,4 +246,41 @@ TEST_CASE("freeze_rays gives the same bytes with 1 and 2 threads, and each ray i
   }
 }
 
+// With RenderOptions::fast_importance the fast sampler places a chunk's rays in two parts (fewer
+// up-sampled samples where the grid allows, NeuS's count elsewhere), shades them apart and merges them
+// back in ray order: each ray's cached samples, weights and frozen values are those it gets frozen on
+// its own (the part a ray falls in depends on that ray alone), up to the last bits of the network's
+// batches.
+TEST_CASE("with fast_importance, a chunk's two parts are merged back in ray order: each ray as frozen alone") {
+  NeusModel model(ModelConfig::small(), 8);
+  const Tensorf rays = view_rays(12);  // 144 rays
+  RenderOptions ro = small_render();
+  ro.sampler = Sampler::fast;
+  ro.fast_importance = 16;
+  RenderOptions all_few = ro, all_full = ro;
+  all_few.fast_check = 1e9f;
+  all_full.fast_importance = 0;
+  const FrozenRays f = freeze_rays(model, rays, ro, 1e-3f);
+  const std::int64_t few = freeze_rays(model, rays, all_few, 1e-3f).shading_sdf, full = freeze_rays(model, rays, all_full, 1e-3f).shading_sdf;
+  MESSAGE("SDF evaluations with gradient: " << few << " every ray 16 up-sampled samples, " << f.shading_sdf << " per ray's check, "
+          << full << " every ray NeuS's count");
+  CHECK(f.shading_sdf != few);  // both parts are there
+  CHECK(f.shading_sdf != full);
+  for (Index r = 0; r < rays.rows(); ++r) {
+    CAPTURE(r);
+    const FrozenRays one = freeze_rays(model, rays.middleRows(r, 1), ro, 1e-3f);
+    const Index n = f.offset[std::size_t(r) + 1] - f.offset[std::size_t(r)];
+    REQUIRE(one.kept() == n);
+    CHECK(std::abs(one.depth(0, 0) - f.depth(r, 0)) <= 1e-5f);
+    CHECK(std::abs(one.weight_sum(0, 0) - f.weight_sum(r, 0)) <= 1e-5f);
+    CHECK((one.constant_rgb.row(0) - f.constant_rgb.row(r)).cwiseAbs().maxCoeff() <= 1e-5f);
+    for (Index j = 0; j < n; ++j) {
+      const Index k = f.offset[std::size_t(r)] + j;
+      CHECK(std::abs(one.weights(j, 0) - f.weights(k, 0)) <= 1e-5f);
+      CHECK((one.points.row(j) - f.points.row(k)).cwiseAbs().maxCoeff() == 0.f);
+      CHECK((one.features.row(j) - f.features.row(k)).cwiseAbs().maxCoeff() <= 1e-4f);
+    }
+  }
+}
+
 }  // namespace test_frozen_density

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
 #include <mneu/core/parallel.hpp>
 #include <mneu/field/camera.hpp>
 #include <mneu/field/frozen_density.hpp>
@@ -193,6 +194,95 @@ TEST_CASE("with grid_placement off, the fast sampler places the exact sampler's 
   CHECK(f.evaluated < e.evaluated);
 }
 
+// With RenderOptions::fast_importance set (opt-in, e.g. 32; NeuS: 64), the grid's placement gives a ray
+// that many up-sampled samples where that leaves its render on the grid's values within fast_check,
+// NeuS's count elsewhere: fewer samples where the weight is concentrated, so fewer evaluations in every
+// later step. One part with NeuS's count by default (0), with NeuS's distances (grid placement off) or
+// the exact sampler; a count the up-sampling steps do not divide is an error, not a silently different
+// placement.
+TEST_CASE("fast_importance up-samples fewer samples on the rays whose grid render they keep; NeuS's count elsewhere") {
+  const NeusModel m = fixture(2000);
+  const Tensorf rays = test_rays(8);
+  const RenderOptions d;
+  REQUIRE(d.fast_importance == 0);
+  const int fewer = 32;
+  const auto bound = cached_bound(m, small_opts(Sampler::fast).bound);
+  auto parts_of = [&](const RenderOptions& o, const SurfaceBound* b) { return sampling::place_parts(m, rays, o, 0, b, 0, 0); };
+  // Every ray in exactly one part; returns the rays that got the fewer samples.
+  auto check_partition = [&](const std::vector<sampling::PlacedPart>& parts, int few) {
+    std::vector<int> seen(std::size_t(rays.rows()), 0);
+    Index with_few = 0;
+    for (const auto& p : parts) {
+      REQUIRE(p.rs.z.rows() == Index(p.rows.size()));
+      const Index cols = p.rs.z.cols();
+      CHECK((cols == d.n_samples + few || cols == d.n_samples + d.n_importance));
+      for (Index r : p.rows) ++seen[std::size_t(r)];
+      if (cols == d.n_samples + few) with_few += Index(p.rows.size());
+    }
+    for (int n : seen) CHECK(n == 1);
+    return with_few;
+  };
+  RenderOptions ro = small_opts(Sampler::fast);
+  ro.fast_importance = fewer;
+  const Index few = check_partition(parts_of(ro, bound.get()), fewer);
+  MESSAGE(few << " of " << rays.rows() << " rays up-sampled " << fewer << " samples (sharp fixture)");
+  CHECK(few > rays.rows() / 2);  // a sharp field met mostly head-on
+  ro.fast_check = 0.f;           // only a ray whose grid render is unchanged to the bit
+  CHECK(check_partition(parts_of(ro, bound.get()), fewer) < few);
+  ro.fast_check = 1e9f;          // no check: every ray the fewer samples, one part
+  CHECK(parts_of(ro, bound.get()).size() == 1);
+  CHECK(check_partition(parts_of(ro, bound.get()), fewer) == rays.rows());
+  {  // a soft field: its weight is spread, so fewer rays take the fewer samples
+    const NeusModel soft = fixture();
+    RenderOptions so = small_opts(Sampler::fast);
+    so.fast_importance = fewer;
+    const auto sb = cached_bound(soft, so.bound);
+    const auto parts = sampling::place_parts(soft, rays, so, 0, sb.get(), 0, 0);
+    Index n = 0;
+    for (const auto& p : parts) n += p.rs.z.cols() == d.n_samples + fewer ? Index(p.rows.size()) : 0;
+    MESSAGE(n << " of " << rays.rows() << " rays up-sampled " << fewer << " samples (soft fixture)");
+    CHECK(n < few);
+  }
+  for (int variant = 0; variant < 3; ++variant) {
+    CAPTURE(variant);
+    RenderOptions o = small_opts(Sampler::fast);
+    if (variant > 0) o.fast_importance = fewer;
+    if (variant == 1) o.grid_placement = false;
+    const auto parts = parts_of(o, variant == 2 ? nullptr : bound.get());  // 2: no bound (the exact sampler's)
+    REQUIRE(parts.size() == 1);
+    CHECK(parts[0].rs.z.cols() == d.n_samples + d.n_importance);
+    CHECK(check_partition(parts, fewer) == 0);
+  }
+  ro = small_opts(Sampler::fast);
+  ro.fast_importance = 30;
+  CHECK_THROWS_WITH_AS(parts_of(ro, bound.get()), doctest::Contains("not a multiple of the 4 up-sampling steps"), Error);
+  // Fewer samples, fewer network evaluations, and the render within the accuracy bound on these rays.
+  RenderOptions with_fewer = small_opts(Sampler::fast);
+  with_fewer.fast_importance = fewer;
+  const RenderResult a = render_rays(m, rays, with_fewer), b = render_rays(m, rays, small_opts(Sampler::fast)),
+                     e = render_rays(m, rays, small_opts(Sampler::exact));
+  MESSAGE("SDF evaluations per ray: " << double(a.stats.placement_sdf + a.stats.shading_sdf) / rays.rows() << " with "
+          << fewer << ", " << double(b.stats.placement_sdf + b.stats.shading_sdf) / rays.rows() << " with " << d.n_importance
+          << " on every ray; PSNR against exact " << psnr_db(a.rgb, e.rgb) << " / " << psnr_db(b.rgb, e.rgb) << " dB");
+  CHECK(a.stats.placement_sdf + a.stats.shading_sdf < b.stats.placement_sdf + b.stats.shading_sdf);
+  CHECK(psnr_db(a.rgb, e.rgb) >= 45);
+  // A chunk's parts are composited back in ray order: each ray renders as it does alone (its part
+  // depends on that ray only), up to the last bits of the network's batches.
+  {
+    RenderOptions soft_fewer = small_opts(Sampler::fast);
+    soft_fewer.fast_importance = fewer;
+    const NeusModel soft = fixture();  // both parts present (above)
+    const RenderResult all = render_rays(soft, rays, soft_fewer);
+    for (Index r = 0; r < rays.rows(); ++r) {
+      CAPTURE(r);
+      const RenderResult one = render_rays(soft, rays.middleRows(r, 1), soft_fewer);
+      CHECK((one.rgb.row(0) - all.rgb.row(r)).cwiseAbs().maxCoeff() <= 1e-5f);
+      CHECK(std::abs(one.depth(0, 0) - all.depth(r, 0)) <= 1e-5f);
+      CHECK(std::abs(one.weight_sum(0, 0) - all.weight_sum(r, 0)) <= 1e-5f);
+    }
+  }
+}
+
 TEST_CASE("with NeuS's sample distances, fast renders equal exact ones within each ray's dropped weight: soft, sharp, no background") {
   std::vector<Case> cases = sampler_cases();
   const Tensorf rays = test_rays(16);
@@ -346,3 +436,4 @@ TEST_CASE("the taped render core equals the plain one") {
 }
 
 }  // namespace test_sampler
+

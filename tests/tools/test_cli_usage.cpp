@@ -82,6 +82,12 @@ TEST_CASE("values are checked with readable messages: whole numbers, bounds, fin
                         Case{"extract m.safetensors -o m.ply --space wrld", "--space must be one of world, neus, got 'wrld' "
                                                                             "(did you mean world?)"},
                       Case{"render m.safetensors --orbit 2 --orbit-up w -o v", "--orbit-up must be one of z, y, x, -z, -y, -x"},
+                      Case{"render m.safetensors --orbit 2 -o v --fast-importance 30",
+                           "--fast-importance (30) must be a multiple of the up-sampling steps (--up-steps, 4)"},
+                      Case{"edit m.safetensors --source s.ply --target t.ply -o e.safetensors --fast-importance 2",
+                           "--fast-importance (2) must be a multiple of the up-sampling steps (--up-steps, 4)"},
+                      Case{"extract m.safetensors -o m.ply --colors --fast-importance 6",
+                           "--fast-importance (6) must be a multiple of the up-sampling steps (--up-steps, 4)"},
                       Case{"edit m.safetensors --source s.ply --target t.ply -o e.safetensors --mode paint",
                            "--mode must be one of geometry, color, both"},
                       Case{"edit m.safetensors --source s.ply --target t.ply -o e.safetensors --octree-depths 7,13",

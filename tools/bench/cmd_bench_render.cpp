@@ -47,6 +47,7 @@ struct Opts {
   double fov = 0.9, radius = 2.5, elevation = 30;
   int colour_res = 64, colour_views = 16;  // the coloured-extraction check (res 0: skip)
   int bound_res = SurfaceBoundOptions{}.resolution;
+  int fast_importance = RenderOptions{}.fast_importance;
   std::string save;  // directory for the PyTorch peer (tools/bench/bench_render_torch.py)
   bool json = false;
 };
@@ -73,6 +74,7 @@ json per_ray(const RenderStats& s) {
   const double n = double(std::max<std::int64_t>(s.rays, 1));
   return {{"placement_sdf", s.placement_sdf / n}, {"shading_sdf", s.shading_sdf / n}, {"colour", s.colour / n},
           {"background", s.background / n}, {"terminated_fraction", s.terminated / n},
+          {"fewer_samples_fraction", s.fewer_samples / n},
           {"mean_dropped", s.sum_dropped / n}, {"max_dropped", s.max_dropped}};
 }
 
@@ -91,11 +93,12 @@ json errors_255(std::vector<double> err) {
 // reference: its cost does not depend on the pruning), the fast one at min_weight alone, and the fast one
 // with the colour edit's budget too (its default): seconds, kept samples and the cached colours'
 // difference from the reference. The fast ones use the bench's --bound-res, as its views and extraction do.
-json cache_check(const NeusModel& model, const Tensorf& pair_rays, int bound_res) {
+json cache_check(const NeusModel& model, const Tensorf& pair_rays, int bound_res, int fast_importance) {
   const optim::ColourEditOptions ceo;
   const Tensorf rays = pair_rays.topRows(std::min<Index>(pair_rays.rows(), Index(ceo.max_pairs)));
   RenderOptions ro = ceo.render;
   ro.bound.resolution = bound_res;
+  ro.fast_importance = fast_importance;
   FrozenRays fr[3];
   double sec[3], grew[3], bytes[3];
   for (int s = 0; s < 3; ++s) {
@@ -156,6 +159,7 @@ json colour_check(const NeusModel& model, const Opts& o) {
   co[0].render.sampler = Sampler::exact;
   co[1].render.sampler = Sampler::fast;
   co[1].render.bound.resolution = o.bound_res;
+  co[1].render.fast_importance = o.fast_importance;
   VisiblePairs vp[2];
   double sec[2];
   for (int s = 0; s < 2; ++s) {
@@ -197,7 +201,7 @@ json colour_check(const NeusModel& model, const Opts& o) {
   j["seconds_exact"] = sec[0];
   j["seconds_fast"] = sec[1];
   j["speedup"] = sec[0] / sec[1];
-  j["colour_edit_cache"] = cache_check(model, vp[0].rays, o.bound_res);
+  j["colour_edit_cache"] = cache_check(model, vp[0].rays, o.bound_res, o.fast_importance);
   return j;
 }
 
@@ -231,6 +235,7 @@ int run(const Opts& o, const Globals& g) {
   exact.sampler = Sampler::exact;
   fast.sampler = Sampler::fast;
   fast.bound.resolution = o.bound_res;
+  fast.fast_importance = o.fast_importance;
   const double tb = now_seconds();
   const auto bound = cached_bound(model, fast.bound);
   const double bound_seconds = now_seconds() - tb;
@@ -251,6 +256,7 @@ int run(const Opts& o, const Globals& g) {
             {"views", o.views},
             {"size", std::to_string(o.width) + "x" + std::to_string(o.height)},
             {"bound", {{"resolution", o.bound_res}, {"seconds", bound_seconds}, {"nodes", bound->nodes()}}},
+            {"fast_importance", o.fast_importance},
             {"exact", {{"seconds", te.seconds}, {"rays_per_s", rays_n / te.seconds}, {"per_ray", per_ray(te.r.stats)}}},
             {"fast", {{"seconds", tf.seconds}, {"rays_per_s", rays_n / tf.seconds}, {"per_ray", per_ray(tf.r.stats)}}},
             {"speedup", te.seconds / tf.seconds},
@@ -270,6 +276,9 @@ int run(const Opts& o, const Globals& g) {
               j["model"].get<std::string>().c_str(), double(model.inv_s()), model.has_background() ? "with" : "no",
               current_threads(), o.views, o.width, o.height, o.fov, o.radius, (long long)rays.rows());
   std::printf("surface bound: %d^3 nodes in %.2f s\n", o.bound_res, bound_seconds);
+  if (o.fast_importance > 0)
+    std::printf("fast: %d up-sampled samples (NeuS: %d) on %.1f %% of the views' rays, where the grid's render allows\n",
+                o.fast_importance, RenderOptions{}.n_importance, 100 * j["fast"]["per_ray"]["fewer_samples_fraction"].get<double>());
   std::printf("%-8s %9s %10s %14s %13s %9s %11s %12s\n", "sampler", "seconds", "rays/s", "placement sdf", "shading sdf",
               "colour", "background", "mean dropped");
   for (const char* s : {"exact", "fast"}) {
@@ -339,6 +348,7 @@ RegisterBench reg("render", "the exact and the fast sampler side by side: rays/s
                     opt(sub, "--colour-res", o->colour_res, "grid resolution of the coloured-extraction check (0: skip)").range(0, 512);
                     opt(sub, "--colour-views", o->colour_views, "cameras of the coloured-extraction check").range(1, 1000);
                     opt(sub, "--bound-res", o->bound_res, "the surface bound's grid resolution").range(2, 512);
+                    opt(sub, "--fast-importance", o->fast_importance, "the fast sampler's up-sampled samples on a ray whose grid render they do not change (0: NeuS's 64 on every ray); a multiple of 4").range(0, 1024);
                     opt(sub, "--save", o->save, "write rays.npy, exact.npy, fast.npy and meta.json here for "
                         "tools/bench/bench_render_torch.py (the official renderer)");
                     flag(sub, "--json", o->json, "print JSON");

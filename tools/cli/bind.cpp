@@ -7,8 +7,8 @@ namespace mneu::cli {
 
 void bind_sampler(CLI::App& sub, Sampler& s, const std::string& group) {
   opt_enum(sub, "--sampler", s, {{"fast", Sampler::fast}, {"exact", Sampler::exact}},
-           "fast: NeuS's sample distances bit for bit, the networks evaluated only where a sample can matter; exact: "
-           "NeuS's renderer bit for bit")
+           "fast: samples placed on the surface bound's grid, the networks evaluated only where a sample can matter; "
+           "exact: NeuS's renderer bit for bit")
       .group(group);
 }
 
@@ -19,6 +19,13 @@ void bind_ray_samples(CLI::App& sub, RenderOptions& ro, const std::string& group
   opt(sub, "--up-steps", ro.up_sample_steps, "up-sampling steps (NeuS: 4); --importance must be a multiple of it")
       .min(1).group(group);
   flag(sub, "--white", ro.white_background, "white background (colour += 1 - weight sum)").group(group);
+}
+
+void bind_fast_importance(CLI::App& sub, int& n, const std::string& group) {
+  opt(sub, "--fast-importance", n,
+      "the fast sampler's up-sampled samples on a ray whose render on its grid they do not change (0: NeuS's 64 on "
+      "every ray; 32 is about 1.6x faster on a sharp field, a little less exact); a multiple of the up-sampling steps")
+      .min(0).group(group);
 }
 
 void bind_render(CLI::App& sub, RenderOptions& ro, const std::string& group) {
@@ -32,6 +39,13 @@ void check_render(const RenderOptions& ro) {
   if (ro.n_importance % ro.up_sample_steps != 0)
     throw UsageError("--importance (" + std::to_string(ro.n_importance) + ") must be a multiple of --up-steps (" +
                      std::to_string(ro.up_sample_steps) + ")");
+  check_fast_importance(ro);
+}
+
+void check_fast_importance(const RenderOptions& ro) {
+  if (ro.fast_importance % ro.up_sample_steps != 0)
+    throw UsageError("--fast-importance (" + std::to_string(ro.fast_importance) +
+                     ") must be a multiple of the up-sampling steps (--up-steps, " + std::to_string(ro.up_sample_steps) + ")");
 }
 
 void bind_train(CLI::App& sub, optim::TrainOptions& to, bool checkpoints) {
@@ -114,6 +128,7 @@ void bind_colour_edit(CLI::App& sub, optim::ColourEditOptions& co, const std::st
   opt(sub, "--color-iters", co.iters, "colour: iterations").min(0).group(group);
   opt(sub, "--color-lr", co.lr, "colour: Adam learning rate").above(0).group(group);
   bind_colour_loss(sub, co, group);
+  bind_fast_importance(sub, co.render.fast_importance, group);
 }
 
 void bind_edit_match(CLI::App& sub, EditMatchOptions& mo, const std::string& group) {
@@ -135,6 +150,7 @@ void bind_highres(CLI::App& sub, HighresOptions& ho) {
 
 void bind_colour_extraction(CLI::App& sub, ColourExtractionOptions& co, const std::string& group) {
   bind_sampler(sub, co.render.sampler, group);
+  bind_fast_importance(sub, co.render.fast_importance, group);
   opt(sub, "--depth-tol", co.eps, "depth test: a vertex is seen when within this of the rendered depth (NeuS units)")
       .above(0).group(group);
 }

@@ -32,6 +32,10 @@ void bind_ray_samples(CLI::App& sub, RenderOptions& ro, const std::string& group
 void bind_render(CLI::App& sub, RenderOptions& ro, const std::string& group = "Rendering");
 // The rules that span options (UsageError): --importance a multiple of --up-steps.
 void check_render(const RenderOptions& ro);
+// --fast-importance: RenderOptions::fast_importance (render, extract --colors, the colour edit's renders and cache).
+void bind_fast_importance(CLI::App& sub, int& n, const std::string& group = "Rendering");
+// --fast-importance against the up-sampling steps (part of check_render; extract's colours alone).
+void check_fast_importance(const RenderOptions& ro);
 
 // Training (optim/train.hpp): iterations, rays per batch, learning rate, loss weights, checkpoints (when
 // `checkpoints`), and the training render's sampling (bind_render on to.render).

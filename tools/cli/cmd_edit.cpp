@@ -109,6 +109,7 @@ void print_stage(const std::string& stage, const optim::EditReport& r, bool quie
 }
 
 int run(const Opts& o, const Globals& g) {
+  check_fast_importance(o.edit.colour.render);
   Outputs outs({o.model.path, o.model.scale_mat, o.target, o.source, o.dataset}, o.force);
   outs.file(o.out, OutKind::Model);
   if (!o.metrics.empty()) outs.file(o.metrics, OutKind::Json, "--metrics");

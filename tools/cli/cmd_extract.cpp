@@ -105,6 +105,7 @@ Plan plan(const Opts& o) {
   if (!o.octree_from.empty() && o.octree_depth == 0)
     throw UsageError("--octree-from refines the octree of --octree-depth L; give both");
   if (!o.dataset.empty() && !o.colors) throw UsageError("--dataset gives the cameras of --colors; add --colors");
+  check_fast_importance(o.colour.render);
   Plan p;
   parse_bounds(o.bounds, p.lo, p.hi);
   p.up = parse_up_axis(o.up);

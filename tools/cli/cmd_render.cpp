@@ -182,6 +182,7 @@ Register reg_render(
       bind_views(sub, o->views);
       flag(sub, "--exr", o->exr, "also write view_NNN_depth.exr (1 channel) and view_NNN_normal.exr (3 channels)");
       bind_render(sub, o->render);
+      bind_fast_importance(sub, o->render.fast_importance);
       flag(sub, "--force", o->force, "overwrite existing output files");
       flag(sub, "--json", o->json, "print what was written (files, sizes, times) as one JSON object");
       examples(sub, {"mneu render model.safetensors --orbit 8 --size 320x240 -o views/",
