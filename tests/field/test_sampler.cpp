@@ -334,18 +334,23 @@ TEST_CASE("grid placement renders like the exact sampler: PSNR >= 45 dB, every r
 TEST_CASE("the fast sampler is bit-identical with 1 and 2 threads") {
   const NeusModel m = fixture(2000);
   const Tensorf rays = test_rays(12);
-  RenderResult r[2];
-  for (int t = 0; t < 2; ++t) {
-    ThreadScope s(t + 1);
-    r[t] = render_rays(m, rays, small_opts(Sampler::fast));
+  for (const int fewer : {0, 32}) {  // NeuS's count, and fewer where the grid allows (two parts a chunk)
+    CAPTURE(fewer);
+    RenderOptions ro = small_opts(Sampler::fast);
+    ro.fast_importance = fewer;
+    RenderResult r[2];
+    for (int t = 0; t < 2; ++t) {
+      ThreadScope s(t + 1);
+      r[t] = render_rays(m, rays, ro);
+    }
+    auto same = [](const Tensorf& a, const Tensorf& b) {
+      return std::memcmp(a.data(), b.data(), sizeof(float) * std::size_t(a.size())) == 0;
+    };
+    CHECK(same(r[0].rgb, r[1].rgb));
+    CHECK(same(r[0].depth, r[1].depth));
+    CHECK(same(r[0].normal, r[1].normal));
+    CHECK(same(r[0].dropped, r[1].dropped));
   }
-  auto same = [](const Tensorf& a, const Tensorf& b) {
-    return std::memcmp(a.data(), b.data(), sizeof(float) * std::size_t(a.size())) == 0;
-  };
-  CHECK(same(r[0].rgb, r[1].rgb));
-  CHECK(same(r[0].depth, r[1].depth));
-  CHECK(same(r[0].normal, r[1].normal));
-  CHECK(same(r[0].dropped, r[1].dropped));
 }
 
 TEST_CASE("with NeuS's sample distances, the frozen-density cache keeps the same samples with the fast sampler as with the exact one") {
