@@ -29,12 +29,13 @@ namespace mneu {
 //    the samples are the grid's trilinear interpolation, so placement costs no network evaluation and
 //    the samples fall where NeuS's would on the interpolated field. Opt-in, `fast_importance` > 0
 //    (e.g. 32): a ray gets that many up-sampled samples instead of NeuS's 64 where that changes its
-//    render on the grid's values (depth and weight sum at the model's inv_s) by at most `fast_check`,
-//    as where a sharp surface is met head-on; every later evaluation falls with their number (about
-//    1.6x fewer on a sharp field), while grazing rays and soft fields keep 64 (sampling::place_parts).
-//    The grid does not show every feature the network has: on the sharp test fixture one ray of 288 in
-//    the cache's depth is 0.44 from exact's, beyond the 0.2 the tests ask (tools/bench/README.md), so
-//    the default stays NeuS's count. With grid_placement = false, the
+//    render on the grid's values (depth and weight sum at the model's inv_s) by at most `fast_check`
+//    and the ray passes no surface the grid leaves open (a positive minimum of the grid's SDF where the
+//    bound allows the surface: a graze, or a thin part the grid rounds off), as where a sharp surface
+//    is met head-on; every later evaluation falls with their number (about 1.5x fewer on a sharp
+//    field), while grazing rays and soft fields keep 64 (sampling::place_parts). The per-ray accuracy
+//    tests pass with it (tests/field/test_sampler.cpp, tests/extract/); the default stays NeuS's count
+//    until the README's figures are measured with it (tools/bench/README.md). With grid_placement = false, the
 //    same sample distances as exact (bit for bit), with only the SDF evaluations the bound proves
 //    unnecessary skipped. Then in render_core, samples whose alpha is provably
 //    the empty-space constant are not evaluated, a ray stops once its transmittance is below

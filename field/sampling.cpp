@@ -396,6 +396,32 @@ Eigen::Vector2f grid_render(const Tensorf& rays, Index r, const Tensorf& z, cons
   return {depth, ws};
 }
 
+// Whether ray r passes near a surface the grid does not settle: while the grid render's transmittance
+// is above t_min, the grid's SDF along the ray has a positive local minimum where the bound allows the
+// surface (lower bound <= 0), as where a ray grazes past a part or the grid rounds a thin one off. There
+// the network may absorb weight the grid shows none of, and the sample count changes the render.
+bool near_miss(const Tensorf& rays, Index r, const Tensorf& z, const SurfaceBound& bound, float inv_s, float a, float t_min) {
+  const Index S = z.cols();
+  const Eigen::Vector3f o = rays.row(r).head<3>().transpose(), d = rays.row(r).tail<3>().transpose();
+  std::vector<float> g(static_cast<std::size_t>(S));
+  for (Index k = 0; k < S; ++k) {
+    const float v = bound.interpolate(o + d * z(r, k));
+    g[std::size_t(k)] = std::isnan(v) ? 1.f : v;
+  }
+  float T = 1.f;
+  for (Index k = 1; k + 1 < S && T > t_min; ++k) {
+    const float gk = g[std::size_t(k)];
+    if (gk > 0.f && gk < g[std::size_t(k - 1)] && gk <= g[std::size_t(k + 1)]) {
+      float lo, hi;
+      if (bound.bounds(o + d * z(r, k), &lo, &hi, nullptr) && lo <= 0.f) return true;
+    }
+    const float dz = z(r, k) - z(r, k - 1);
+    const float f0 = g[std::size_t(k - 1)];
+    T = neus::transmit(T, neus::sample_alpha((f0 + gk) * 0.5f, dz > 0.f ? (gk - f0) / dz : 0.f, dz, inv_s, a));
+  }
+  return false;
+}
+
 RaySamples rows_of(const RaySamples& rs, const std::vector<Index>& rows) {
   RaySamples out;
   out.z.resize(Index(rows.size()), rs.z.cols());
@@ -435,7 +461,8 @@ std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays,
   for (Index r = 0; r < R; ++r) {
     const Eigen::Vector2f a = grid_render(rays, r, few.z, *bound, inv_s, opt.cos_anneal_ratio);
     const Eigen::Vector2f b = grid_render(rays, r, full.z, *bound, inv_s, opt.cos_anneal_ratio);
-    ((a - b).cwiseAbs().maxCoeff() <= opt.fast_check ? ok : need).push_back(r);
+    const bool same = (a - b).cwiseAbs().maxCoeff() <= opt.fast_check;
+    (same && !near_miss(rays, r, full.z, *bound, inv_s, opt.cos_anneal_ratio, opt.fast_check) ? ok : need).push_back(r);
   }
   const std::int64_t evaluated = few.evaluated + full.evaluated;
   if (need.empty()) {

@@ -64,8 +64,10 @@ RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOption
 // One chunk's rays placed in parts of equal sample count: `rows` are the part's rays (rows of `rays`).
 // With grid placement and 0 < opt.fast_importance < opt.n_importance, each ray is placed both ways on
 // the grid; a ray whose grid render (depth and weight sum from the grid's values at the model's inv_s)
-// with fast_importance up-sampled samples is within opt.fast_check of the one with n_importance keeps
-// the fewer samples, the others NeuS's count; otherwise one part, as place(). The first part's
+// with fast_importance up-sampled samples is within opt.fast_check of the one with n_importance, and
+// that passes no positive minimum of the grid's SDF where the bound allows the surface (before the grid
+// render's transmittance falls to fast_check), keeps the fewer samples, the others NeuS's count;
+// otherwise one part, as place(). The first part's
 // `evaluated` counts the network evaluations of every placement made.
 struct PlacedPart {
   std::vector<Eigen::Index> rows;

@@ -65,7 +65,8 @@ TEST_CASE("the depth test rejects vertices hidden behind another surface") {
 // tolerance could pass with one and fail with the other; such pairs are rendered again by the exact
 // sampler (ColourExtractionOptions::recheck_margin, 0.1). On a soft field with a background NeRF, a
 // sharp one and the trained small model: at most 0.2 % of the decisions differ from exact's, never more
-// than without the re-check, and over the three at most half as many.
+// than without the re-check, and over the three at most half as many; with NeuS's sample count and with
+// fewer up-sampled samples where the grid allows.
 TEST_CASE("with the fast sampler the depth test decides as the exact sampler on all but a few borderline pairs") {
   struct C {
     std::string name;
@@ -76,38 +77,43 @@ TEST_CASE("with the fast sampler the depth test decides as the exact sampler on 
   cases.push_back({"fixture sharp (inv_s 2000)", neus_fixture::fixture(2000)});
   cases.push_back({"scene_small", neus_fixture::scene_small()});
   const std::vector<Camera> cams = sphere_cameras(8, 2.5, 32, 32, 0.9);
-  int total_checked = 0, total_unchecked = 0;
-  for (C& c : cases) {
-    CAPTURE(c.name);
-    const Mesh m = grid_surface(c.model, 24);
-    const Tensorf N = vertex_normals(m);
-    ColourExtractionOptions o;
-    o.render.sampler = Sampler::exact;
-    const VisiblePairs exact = visible_pairs(c.model, m.V, N, cams, o);
-    o.render.sampler = Sampler::fast;
-    const VisiblePairs fast = visible_pairs(c.model, m.V, N, cams, o);
-    o.recheck_margin = 0.f;
-    const VisiblePairs unchecked = visible_pairs(c.model, m.V, N, cams, o);
-    auto differ = [&](const VisiblePairs& a) {
-      std::vector<char> in(std::size_t(exact.candidates), 0), ia(std::size_t(exact.candidates), 0);
-      for (std::int64_t k : exact.candidate) in[std::size_t(k)] = 1;
-      for (std::int64_t k : a.candidate) ia[std::size_t(k)] = 1;
-      int n = 0;
-      for (std::size_t k = 0; k < in.size(); ++k) n += in[k] != ia[k];
-      return n;
-    };
-    MESSAGE(c.name << ": " << exact.candidates << " candidate pairs, " << exact.vertex.size() << " kept by exact; decisions "
-                   << "that differ: " << differ(fast) << " with the re-check, " << differ(unchecked) << " without");
-    REQUIRE(fast.candidates == exact.candidates);
-    CHECK(exact.vertex.size() > 100);
-    const int df = differ(fast), du = differ(unchecked);
-    CHECK(df <= du);
-    CHECK(df <= exact.candidates / 500);
-    total_checked += df;
-    total_unchecked += du;
+  // NeuS's sample count, and fewer where the grid allows (RenderOptions::fast_importance).
+  for (const int fewer : {0, 32}) {
+    CAPTURE(fewer);
+    int total_checked = 0, total_unchecked = 0;
+    for (C& c : cases) {
+      CAPTURE(c.name);
+      const Mesh m = grid_surface(c.model, 24);
+      const Tensorf N = vertex_normals(m);
+      ColourExtractionOptions o;
+      o.render.sampler = Sampler::exact;
+      const VisiblePairs exact = visible_pairs(c.model, m.V, N, cams, o);
+      o.render.sampler = Sampler::fast;
+      o.render.fast_importance = fewer;
+      const VisiblePairs fast = visible_pairs(c.model, m.V, N, cams, o);
+      o.recheck_margin = 0.f;
+      const VisiblePairs unchecked = visible_pairs(c.model, m.V, N, cams, o);
+      auto differ = [&](const VisiblePairs& a) {
+        std::vector<char> in(std::size_t(exact.candidates), 0), ia(std::size_t(exact.candidates), 0);
+        for (std::int64_t k : exact.candidate) in[std::size_t(k)] = 1;
+        for (std::int64_t k : a.candidate) ia[std::size_t(k)] = 1;
+        int n = 0;
+        for (std::size_t k = 0; k < in.size(); ++k) n += in[k] != ia[k];
+        return n;
+      };
+      MESSAGE(c.name << ": " << exact.candidates << " candidate pairs, " << exact.vertex.size() << " kept by exact; decisions "
+                     << "that differ: " << differ(fast) << " with the re-check, " << differ(unchecked) << " without");
+      REQUIRE(fast.candidates == exact.candidates);
+      CHECK(exact.vertex.size() > 100);
+      const int df = differ(fast), du = differ(unchecked);
+      CHECK(df <= du);
+      CHECK(df <= exact.candidates / 500);
+      total_checked += df;
+      total_unchecked += du;
+    }
+    REQUIRE(total_unchecked > 0);
+    CHECK(2 * total_checked <= total_unchecked);
   }
-  REQUIRE(total_unchecked > 0);
-  CHECK(2 * total_checked <= total_unchecked);
 }
 
 // The re-check's count and progress: a margin wider than any depth re-renders every candidate (then,

@@ -311,23 +311,27 @@ TEST_CASE("with NeuS's sample distances, fast renders equal exact ones within ea
 TEST_CASE("grid placement renders like the exact sampler: PSNR >= 45 dB, every ray's depth within the depth test's tolerance") {
   std::vector<Case> cases = sampler_cases();
   const Tensorf rays = test_rays(16);
-  for (Case& c : cases) {
-    const std::string name = c.name;
-    CAPTURE(name);
-    RenderOptions ro;  // the default grid (64^3): the interpolation the samples are placed on
-    const Pair p = render_both(c.model, rays, ro);
-    const double psnr = psnr_db(p.fast.rgb, p.exact.rgb);
-    const float worst_rgb = (p.fast.rgb - p.exact.rgb).cwiseAbs().maxCoeff();
-    const float worst_ws = (p.fast.weight_sum - p.exact.weight_sum).cwiseAbs().maxCoeff();
-    const float worst_depth = (p.fast.depth - p.exact.depth).cwiseAbs().maxCoeff();
-    MESSAGE(name << ": PSNR " << psnr << " dB; largest per-ray difference: colour " << worst_rgb << ", weight sum "
-                 << worst_ws << ", depth " << worst_depth << "; placement SDF per ray " << double(p.fast.stats.placement_sdf) / rays.rows()
-                 << " vs " << double(p.exact.stats.placement_sdf) / rays.rows());
-    CHECK(psnr >= 45);
-    CHECK(worst_rgb <= 0.05f);
-    CHECK(worst_ws <= 0.05f);
-    CHECK(worst_depth <= 0.2f);
-    CHECK(p.fast.stats.placement_sdf < p.exact.stats.placement_sdf);
+  for (const int fewer : {0, 32}) {  // NeuS's count, and fewer where the grid allows (RenderOptions::fast_importance)
+    for (Case& c : cases) {
+      const std::string name = c.name;
+      CAPTURE(name);
+      RenderOptions ro;  // the default grid (64^3): the interpolation the samples are placed on
+      ro.fast_importance = fewer;
+      CAPTURE(fewer);
+      const Pair p = render_both(c.model, rays, ro);
+      const double psnr = psnr_db(p.fast.rgb, p.exact.rgb);
+      const float worst_rgb = (p.fast.rgb - p.exact.rgb).cwiseAbs().maxCoeff();
+      const float worst_ws = (p.fast.weight_sum - p.exact.weight_sum).cwiseAbs().maxCoeff();
+      const float worst_depth = (p.fast.depth - p.exact.depth).cwiseAbs().maxCoeff();
+      MESSAGE(name << ": PSNR " << psnr << " dB; largest per-ray difference: colour " << worst_rgb << ", weight sum "
+                   << worst_ws << ", depth " << worst_depth << "; placement SDF per ray " << double(p.fast.stats.placement_sdf) / rays.rows()
+                   << " vs " << double(p.exact.stats.placement_sdf) / rays.rows());
+      CHECK(psnr >= 45);
+      CHECK(worst_rgb <= 0.05f);
+      CHECK(worst_ws <= 0.05f);
+      CHECK(worst_depth <= 0.2f);
+      CHECK(p.fast.stats.placement_sdf < p.exact.stats.placement_sdf);
+    }
   }
 }
 
@@ -378,32 +382,36 @@ TEST_CASE("with NeuS's sample distances, the frozen-density cache keeps the same
 TEST_CASE("with grid placement, the frozen-density cache's colours are the exact cache's: PSNR >= 45 dB, every ray within 0.05") {
   std::vector<Case> cases = sampler_cases();
   const Tensorf rays = test_rays(12);
-  for (Case& c : cases) {
-    const std::string name = c.name;
-    CAPTURE(name);
-    RenderOptions ro;  // the default grid (64^3), as the colour edit uses it
-    ro.sampler = Sampler::exact;
-    const FrozenRays e = freeze_rays(c.model, rays, ro, 1e-4f);
-    ro.sampler = Sampler::fast;
-    Index kept_min_weight = 0;
-    // min_weight alone, then with a budget of 1e-3 (optim::ColourEditOptions::cache_budget's default),
-    // which keeps fewer samples.
-    for (float budget : {0.f, 1e-3f}) {
-      CAPTURE(budget);
-      const FrozenRays f = freeze_rays(c.model, rays, ro, 1e-4f, budget);
-      REQUIRE(f.n_rays == e.n_rays);
-      const Tensorf ce = frozen_colour_infer(c.model, e), cf = frozen_colour_infer(c.model, f);
-      const double psnr = psnr_db(cf, ce);
-      const float worst = (ce - cf).cwiseAbs().maxCoeff();
-      MESSAGE(name << ", budget " << budget << ": cached colours fast vs exact PSNR " << psnr << " dB, worst ray "
-                   << worst << "; kept samples " << f.kept() << " vs " << e.kept()
-                   << ", weight sums differ by at most " << (f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff());
-      CHECK(psnr >= 45);
-      CHECK(worst <= 0.05f);
-      CHECK((f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff() <= 0.05f);
-      CHECK((f.depth - e.depth).cwiseAbs().maxCoeff() <= 0.2f);
-      if (budget == 0.f) kept_min_weight = f.kept();
-      else CHECK(f.kept() < kept_min_weight);
+  for (const int fewer : {0, 32}) {  // NeuS's count, and fewer where the grid allows (RenderOptions::fast_importance)
+    for (Case& c : cases) {
+      const std::string name = c.name;
+      CAPTURE(name);
+      RenderOptions ro;  // the default grid (64^3), as the colour edit uses it
+      ro.fast_importance = fewer;
+      CAPTURE(fewer);
+      ro.sampler = Sampler::exact;
+      const FrozenRays e = freeze_rays(c.model, rays, ro, 1e-4f);
+      ro.sampler = Sampler::fast;
+      Index kept_min_weight = 0;
+      // min_weight alone, then with a budget of 1e-3 (optim::ColourEditOptions::cache_budget's default),
+      // which keeps fewer samples.
+      for (float budget : {0.f, 1e-3f}) {
+        CAPTURE(budget);
+        const FrozenRays f = freeze_rays(c.model, rays, ro, 1e-4f, budget);
+        REQUIRE(f.n_rays == e.n_rays);
+        const Tensorf ce = frozen_colour_infer(c.model, e), cf = frozen_colour_infer(c.model, f);
+        const double psnr = psnr_db(cf, ce);
+        const float worst = (ce - cf).cwiseAbs().maxCoeff();
+        MESSAGE(name << ", budget " << budget << ": cached colours fast vs exact PSNR " << psnr << " dB, worst ray "
+                     << worst << "; kept samples " << f.kept() << " vs " << e.kept()
+                     << ", weight sums differ by at most " << (f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff());
+        CHECK(psnr >= 45);
+        CHECK(worst <= 0.05f);
+        CHECK((f.weight_sum - e.weight_sum).cwiseAbs().maxCoeff() <= 0.05f);
+        CHECK((f.depth - e.depth).cwiseAbs().maxCoeff() <= 0.2f);
+        if (budget == 0.f) kept_min_weight = f.kept();
+        else CHECK(f.kept() < kept_min_weight);
+      }
     }
   }
 }

@@ -24,7 +24,7 @@ void bind_ray_samples(CLI::App& sub, RenderOptions& ro, const std::string& group
 void bind_fast_importance(CLI::App& sub, int& n, const std::string& group) {
   opt(sub, "--fast-importance", n,
       "the fast sampler's up-sampled samples on a ray whose render on its grid they do not change (0: NeuS's 64 on "
-      "every ray; 32 is about 1.6x faster on a sharp field, a little less exact); a multiple of the up-sampling steps")
+      "every ray; 32 is about 1.4x faster on a sharp field, a little less exact); a multiple of the up-sampling steps")
       .min(0).group(group);
 }
 
