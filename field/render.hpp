@@ -27,15 +27,15 @@ namespace mneu {
 //  - fast: NeuS's placement procedure (64 uniform samples, four up-sampling steps) run on the surface
 //    bound's grid (field/surface_bound.hpp, built once per model and cached): the SDF values that place
 //    the samples are the grid's trilinear interpolation, so placement costs no network evaluation and
-//    the samples fall where NeuS's would on the interpolated field. Opt-in, `fast_importance` > 0
-//    (e.g. 32): a ray gets that many up-sampled samples instead of NeuS's 64 where that changes its
+//    the samples fall where NeuS's would on the interpolated field. With `fast_importance` (32; 0:
+//    off) a ray gets that many up-sampled samples instead of NeuS's 64 where that changes its
 //    render on the grid's values (depth and weight sum at the model's inv_s) by at most `fast_check`
 //    and the ray passes no surface the grid leaves open (a positive minimum of the grid's SDF where the
 //    bound allows the surface: a graze, or a thin part the grid rounds off), as where a sharp surface
 //    is met head-on; every later evaluation falls with their number (about 1.5x fewer on a sharp
-//    field), while grazing rays and soft fields keep 64 (sampling::place_parts). The per-ray accuracy
-//    tests pass with it (tests/field/test_sampler.cpp, tests/extract/); the default stays NeuS's count
-//    until the README's figures are measured with it (tools/bench/README.md). With grid_placement = false, the
+//    field), while grazing rays and soft fields keep 64 (sampling::place_parts); the per-ray accuracy
+//    tests run with it and with 0 (tests/field/test_sampler.cpp, tests/extract/; tools/bench/README.md
+//    has the figures). With grid_placement = false, the
 //    same sample distances as exact (bit for bit), with only the SDF evaluations the bound proves
 //    unnecessary skipped. Then in render_core, samples whose alpha is provably
 //    the empty-space constant are not evaluated, a ray stops once its transmittance is below
@@ -57,7 +57,7 @@ struct RenderOptions {
   int chunk_rays = 256;           // rays per task (fixed: results do not depend on threads)
   Sampler sampler = Sampler::fast;
   bool grid_placement = true;   // fast: place samples on the bound's grid values (false: NeuS's distances)
-  int fast_importance = 0;      // fast with grid_placement: up-sampled samples of a ray that needs no more (0: n_importance)
+  int fast_importance = 32;     // fast with grid_placement: up-sampled samples of a ray that needs no more (0: n_importance)
   float fast_check = 2e-3f;     // ...: the largest change in its grid render's depth and weight sum that allows it
   float termination = 1e-4f;    // fast: transmittance at which a ray stops
   float refine_budget = 1e-3f;  // fast: per ray, weight left without a network evaluation

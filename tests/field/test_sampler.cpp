@@ -194,18 +194,19 @@ TEST_CASE("with grid_placement off, the fast sampler places the exact sampler's 
   CHECK(f.evaluated < e.evaluated);
 }
 
-// With RenderOptions::fast_importance set (opt-in, e.g. 32; NeuS: 64), the grid's placement gives a ray
-// that many up-sampled samples where that leaves its render on the grid's values within fast_check,
-// NeuS's count elsewhere: fewer samples where the weight is concentrated, so fewer evaluations in every
-// later step. One part with NeuS's count by default (0), with NeuS's distances (grid placement off) or
-// the exact sampler; a count the up-sampling steps do not divide is an error, not a silently different
-// placement.
+// RenderOptions::fast_importance (32; NeuS: 64): the grid's placement gives a ray that many up-sampled
+// samples where that leaves its render on the grid's values within fast_check and it grazes no surface
+// the grid leaves open, NeuS's count elsewhere: fewer samples where the weight is concentrated, so
+// fewer evaluations in every later step. One part with NeuS's count when it is 0, with NeuS's distances
+// (grid placement off) or the exact sampler; a count the up-sampling steps do not divide is an error,
+// not a silently different placement.
 TEST_CASE("fast_importance up-samples fewer samples on the rays whose grid render they keep; NeuS's count elsewhere") {
   const NeusModel m = fixture(2000);
   const Tensorf rays = test_rays(8);
   const RenderOptions d;
-  REQUIRE(d.fast_importance == 0);
-  const int fewer = 32;
+  REQUIRE(d.fast_importance > 0);
+  REQUIRE(d.fast_importance < d.n_importance);
+  const int fewer = d.fast_importance;
   const auto bound = cached_bound(m, small_opts(Sampler::fast).bound);
   auto parts_of = [&](const RenderOptions& o, const SurfaceBound* b) { return sampling::place_parts(m, rays, o, 0, b, 0, 0); };
   // Every ray in exactly one part; returns the rays that got the fewer samples.
@@ -246,7 +247,7 @@ TEST_CASE("fast_importance up-samples fewer samples on the rays whose grid rende
   for (int variant = 0; variant < 3; ++variant) {
     CAPTURE(variant);
     RenderOptions o = small_opts(Sampler::fast);
-    if (variant > 0) o.fast_importance = fewer;
+    if (variant == 0) o.fast_importance = 0;
     if (variant == 1) o.grid_placement = false;
     const auto parts = parts_of(o, variant == 2 ? nullptr : bound.get());  // 2: no bound (the exact sampler's)
     REQUIRE(parts.size() == 1);
@@ -257,9 +258,9 @@ TEST_CASE("fast_importance up-samples fewer samples on the rays whose grid rende
   ro.fast_importance = 30;
   CHECK_THROWS_WITH_AS(parts_of(ro, bound.get()), doctest::Contains("not a multiple of the 4 up-sampling steps"), Error);
   // Fewer samples, fewer network evaluations, and the render within the accuracy bound on these rays.
-  RenderOptions with_fewer = small_opts(Sampler::fast);
-  with_fewer.fast_importance = fewer;
-  const RenderResult a = render_rays(m, rays, with_fewer), b = render_rays(m, rays, small_opts(Sampler::fast)),
+  RenderOptions neus_count = small_opts(Sampler::fast);
+  neus_count.fast_importance = 0;
+  const RenderResult a = render_rays(m, rays, small_opts(Sampler::fast)), b = render_rays(m, rays, neus_count),
                      e = render_rays(m, rays, small_opts(Sampler::exact));
   MESSAGE("SDF evaluations per ray: " << double(a.stats.placement_sdf + a.stats.shading_sdf) / rays.rows() << " with "
           << fewer << ", " << double(b.stats.placement_sdf + b.stats.shading_sdf) / rays.rows() << " with " << d.n_importance

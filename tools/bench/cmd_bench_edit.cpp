@@ -53,7 +53,7 @@ struct Opts {
   std::string timing_model;
   int refresh_every = optim::GeometryEditOptions{}.refresh_every;
   bool per_node = optim::GeometryEditOptions{}.node_schedule_per_node;
-  int fast_importance = 0;  // the colour edit's renders and cache (RenderOptions::fast_importance)
+  int fast_importance = RenderOptions{}.fast_importance;  // the colour edit's renders and cache
   std::vector<std::string> only;  // scripted edits to run (empty: all four)
   int res = 96, views = 32;
   int metrics_views = 6, metrics_size = 64;
@@ -274,7 +274,7 @@ void declare(CLI::App& sub, Opts& o) {
   opt_enum(sub, "--node-schedule", o.per_node, {{"band", false}, {"per-node", true}},
            "incremental evaluation between full passes (mneu edit --node-schedule), timing and scripted edits");
   opt(sub, "--fast-importance", o.fast_importance, "the colour edit's up-sampled samples on rays whose grid render they "
-      "do not change (mneu edit --fast-importance; 0: NeuS's 64)").min(0);
+      "do not change (mneu edit --fast-importance; 0: NeuS's 64 on every ray)").min(0);
   opt(sub, "--only", o.only, "scripted edits to run (default all)").list()
       .choices({{"add"}, {"remove"}, {"deform"}, {"paint"}});
   opt(sub, "--res", o.res, "source mesh grid resolution").range(2, 4096);
