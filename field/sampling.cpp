@@ -374,52 +374,47 @@ RaySamples place_with(const NeusModel& model, const Tensorf& rays, const RenderO
   return rs;
 }
 
-// Ray r's depth and weight sum rendered on the grid's interpolated values at the placed samples (the
-// shading's alphas from interval ends, at the model's inv_s), inner samples only.
-Eigen::Vector2f grid_render(const Tensorf& rays, Index r, const Tensorf& z, const SurfaceBound& bound, float inv_s, float a) {
-  const Index S = z.cols();
-  const Eigen::Vector3f o = rays.row(r).head<3>().transpose(), d = rays.row(r).tail<3>().transpose();
-  float T = 1.f, depth = 0.f, ws = 0.f;
-  float prev = bound.interpolate(o + d * z(r, 0));
-  for (Index k = 0; k + 1 < S; ++k) {
-    const float next = bound.interpolate(o + d * z(r, k + 1));
-    const float dz = z(r, k + 1) - z(r, k);
-    // Outside the grid the value is unknown; the surface lies inside it: empty.
-    const float f0 = std::isnan(prev) ? 1.f : prev, f1 = std::isnan(next) ? 1.f : next;
-    const float alpha = neus::sample_alpha((f0 + f1) * 0.5f, dz > 0.f ? (f1 - f0) / dz : 0.f, dz, inv_s, a);
-    const float w = alpha * T;
-    ws += w;
-    depth += w * (z(r, k) + 0.5f * dz);
-    T = neus::transmit(T, alpha);
-    prev = next;
-  }
-  return {depth, ws};
-}
-
-// Whether ray r passes near a surface the grid does not settle: while the grid render's transmittance
-// is above t_min, the grid's SDF along the ray has a positive local minimum where the bound allows the
-// surface (lower bound <= 0), as where a ray grazes past a part or the grid rounds a thin one off. There
-// the network may absorb weight the grid shows none of, and the sample count changes the render.
-bool near_miss(const Tensorf& rays, Index r, const Tensorf& z, const SurfaceBound& bound, float inv_s, float a, float t_min) {
+// Ray r rendered on the grid's interpolated values at its placed samples z (the shading's alphas from
+// interval ends, at the model's inv_s; inner samples only): its depth and weight sum, and, with
+// `check`, whether it passes near a surface the grid does not settle: while the transmittance is above
+// t_min, a positive local minimum of the grid's SDF along the ray where the bound allows the surface
+// (lower bound <= 0), as where a ray grazes past a part or the grid rounds a thin one off. There the
+// network may absorb weight the grid shows none of, and the sample count changes the render.
+struct GridRay {
+  Eigen::Vector2f depth_ws;
+  bool near_miss = false;
+};
+GridRay grid_render(const Tensorf& rays, Index r, const Tensorf& z, const SurfaceBound& bound, float inv_s, float a,
+                    bool check, float t_min) {
   const Index S = z.cols();
   const Eigen::Vector3f o = rays.row(r).head<3>().transpose(), d = rays.row(r).tail<3>().transpose();
   std::vector<float> g(static_cast<std::size_t>(S));
   for (Index k = 0; k < S; ++k) {
     const float v = bound.interpolate(o + d * z(r, k));
-    g[std::size_t(k)] = std::isnan(v) ? 1.f : v;
+    g[std::size_t(k)] = std::isnan(v) ? 1.f : v;  // outside the grid the value is unknown; the surface lies inside it: empty
   }
-  float T = 1.f;
-  for (Index k = 1; k + 1 < S && T > t_min; ++k) {
-    const float gk = g[std::size_t(k)];
-    if (gk > 0.f && gk < g[std::size_t(k - 1)] && gk <= g[std::size_t(k + 1)]) {
+  GridRay out;
+  float T = 1.f, depth = 0.f, ws = 0.f;
+  for (Index k = 0; k + 1 < S; ++k) {
+    // Sample k + 1, a local minimum, is checked with the transmittance in front of interval k.
+    if (check && T <= t_min) check = false;
+    const float f0 = g[std::size_t(k)], f1 = g[std::size_t(k + 1)];
+    if (check && k + 2 < S && f1 > 0.f && f1 < f0 && f1 <= g[std::size_t(k + 2)]) {
       float lo, hi;
-      if (bound.bounds(o + d * z(r, k), &lo, &hi, nullptr) && lo <= 0.f) return true;
+      if (bound.bounds(o + d * z(r, k + 1), &lo, &hi, nullptr) && lo <= 0.f) {
+        out.near_miss = true;
+        check = false;
+      }
     }
-    const float dz = z(r, k) - z(r, k - 1);
-    const float f0 = g[std::size_t(k - 1)];
-    T = neus::transmit(T, neus::sample_alpha((f0 + gk) * 0.5f, dz > 0.f ? (gk - f0) / dz : 0.f, dz, inv_s, a));
+    const float dz = z(r, k + 1) - z(r, k);
+    const float alpha = neus::sample_alpha((f0 + f1) * 0.5f, dz > 0.f ? (f1 - f0) / dz : 0.f, dz, inv_s, a);
+    const float w = alpha * T;
+    ws += w;
+    depth += w * (z(r, k) + 0.5f * dz);
+    T = neus::transmit(T, alpha);
   }
-  return false;
+  out.depth_ws = {depth, ws};
+  return out;
 }
 
 RaySamples rows_of(const RaySamples& rs, const std::vector<Index>& rows) {
@@ -459,10 +454,10 @@ std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays,
   const float inv_s = std::clamp(model.inv_s(), 1e-6f, 1e6f);
   std::vector<Index> ok, need;
   for (Index r = 0; r < R; ++r) {
-    const Eigen::Vector2f a = grid_render(rays, r, few.z, *bound, inv_s, opt.cos_anneal_ratio);
-    const Eigen::Vector2f b = grid_render(rays, r, full.z, *bound, inv_s, opt.cos_anneal_ratio);
-    const bool same = (a - b).cwiseAbs().maxCoeff() <= opt.fast_check;
-    (same && !near_miss(rays, r, full.z, *bound, inv_s, opt.cos_anneal_ratio, opt.fast_check) ? ok : need).push_back(r);
+    const GridRay a = grid_render(rays, r, few.z, *bound, inv_s, opt.cos_anneal_ratio, false, 0.f);
+    const GridRay b = grid_render(rays, r, full.z, *bound, inv_s, opt.cos_anneal_ratio, true, opt.fast_check);
+    const bool same = (a.depth_ws - b.depth_ws).cwiseAbs().maxCoeff() <= opt.fast_check;
+    (same && !b.near_miss ? ok : need).push_back(r);
   }
   const std::int64_t evaluated = few.evaluated + full.evaluated;
   if (need.empty()) {
