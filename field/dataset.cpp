@@ -124,6 +124,8 @@ Dataset read_nerf_synthetic(const std::string& dir, const std::string& split) {
     j = json::parse(read_file(jpath));
   } catch (const json::parse_error& e) {
     throw Error(jpath, "byte " + std::to_string(e.byte), std::string("malformed JSON: ") + e.what());
+  } catch (const json::exception& e) {  // a number too large for a double (out_of_range 406)
+    throw Error(jpath, "", std::string("malformed JSON: ") + e.what());
   }
   if (!j.is_object()) throw Error(jpath, "", "expected a JSON object at the top level");
   if (!j.contains("camera_angle_x") || !j["camera_angle_x"].is_number())

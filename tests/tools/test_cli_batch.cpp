@@ -124,6 +124,11 @@ TEST_CASE("mneu batch: a malformed manifest line is an error naming the line, an
   CHECK(run_cli(cmd).status == 1);
   write({"{\"id\": \"x\", \"argv\": [\"extract\"], \"cmd\": \"extract\"}"});
   CHECK(run_cli(cmd).status == 1);
+  write({ok_job("a", npy), "{\"id\": \"y\", \"n\": 1e400}"});  // too large for a double: not a crash
+  r = run_cli(cmd);
+  CHECK(r.status == 1);
+  CHECK(r.out.find("line 2") != std::string::npos);
+  CHECK(r.out.find("not valid JSON") != std::string::npos);
   CHECK(!fs::exists(d / "out" / "a"));
 }
 

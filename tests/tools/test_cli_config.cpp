@@ -56,6 +56,11 @@ TEST_CASE("--config: unknown keys, wrong kinds and bad JSON are errors naming th
   r = run_cli("--config " + (d / "j.json").string() + " extract");
   CHECK(r.status == 1);
   CHECK(r.out.find("not valid JSON") != std::string::npos);
+  write(d / "n.json", "{\"grid\": \"" + npy + "\", \"res\": 1e400}");  // too large for a double
+  r = run_cli("--config " + (d / "n.json").string() + " extract");
+  CHECK(r.status == 1);
+  CHECK(r.out.find("n.json") != std::string::npos);
+  CHECK(r.out.find("not valid JSON") != std::string::npos);
   CHECK(run_cli("--config " + (d / "none.json").string() + " extract").status != 0);
 }
 

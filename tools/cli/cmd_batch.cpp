@@ -81,7 +81,7 @@ std::vector<Job> read_manifest(const std::string& path) {
     json j;
     try {
       j = json::parse(text);
-    } catch (const json::parse_error& e) {
+    } catch (const json::exception& e) {  // parse errors, and numbers too large for a double
       throw Error(path, where, std::string("is not valid JSON: ") + e.what());
     }
     if (!j.is_object()) throw Error(path, where, "expected a JSON object {\"id\": ..., \"argv\": [...]} or {\"cmd\": ..., \"args\": {...}}");

@@ -182,6 +182,8 @@ std::vector<CLI::ConfigItem> JsonConfig::from_config(std::istream& input) const 
       j = nlohmann::json::parse(ss.str());
     } catch (const nlohmann::json::parse_error& e) {
       throw Error(file, "byte " + std::to_string(e.byte), std::string("is not valid JSON: ") + e.what());
+    } catch (const nlohmann::json::exception& e) {  // a number too large for a double (out_of_range 406)
+      throw Error(file, "", std::string("is not valid JSON: ") + e.what());
     }
   }
   return config_items(j, *root_, file);
