@@ -107,7 +107,9 @@ void keep_samples(const ShadedChunk& c, bool white, float min_weight, float budg
 // One chunk's ChunkOut from those of its placement's parts (sampling::place_parts), in the chunk's ray
 // order: part p's ray i is the chunk's ray parts[p].rows[i].
 ChunkOut merge_parts(std::vector<ChunkOut>& outs, const std::vector<sampling::PlacedPart>& parts, Index R) {
-  if (outs.size() == 1) return std::move(outs[0]);
+  bool in_order = outs.size() == 1;  // one part may still hold the chunk's rays in another order
+  for (std::size_t i = 0; in_order && i < parts[0].rows.size(); ++i) in_order = parts[0].rows[i] == Index(i);
+  if (in_order) return std::move(outs[0]);
   std::vector<std::pair<std::size_t, Index>> at(static_cast<std::size_t>(R));  // (part, its ray) of each chunk ray
   std::vector<std::vector<Index>> first(outs.size());              // per part, each ray's first kept sample
   ChunkOut m;

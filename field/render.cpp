@@ -51,10 +51,11 @@ void composite(const ShadedChunk& c, bool white, const std::vector<Index>& rows,
   }
 }
 
-void add_stats(RenderStats& s, const ShadedChunk& c, const RaySamples& rs, const RenderOptions& opt, const RenderResult& out,
-               const std::vector<Index>& rows) {
+void add_stats(RenderStats& s, const ShadedChunk& c, const RaySamples& rs, Index network_rows, const RenderOptions& opt,
+               const RenderResult& out, const std::vector<Index>& rows) {
   s.rays += c.R;
   if (rs.z.cols() < opt.n_samples + opt.n_importance) s.fewer_samples += c.R;
+  s.network_placed += network_rows;
   s.placement_sdf += rs.evaluated + c.placement_evaluations;
   s.shading_sdf += c.sdf_evaluations;
   s.colour += c.colour_evaluations;
@@ -185,7 +186,7 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
       const ShadedChunk c = shade(model, ray::rows_of(rc, part.rows), part.rs, opt, so);
       for (Index& r : part.rows) r += Index(b0);
       composite(c, opt.white_background, part.rows, out);
-      add_stats(stats[ci], c, part.rs, opt, out, part.rows);
+      add_stats(stats[ci], c, part.rs, part.network_rows, opt, out, part.rows);
     }
   });
   for (const RenderStats& s : stats) {  // in chunk order
@@ -196,6 +197,7 @@ RenderResult render_rays(const NeusModel& model, const Tensorf& rays, const Rend
     out.stats.background += s.background;
     out.stats.terminated += s.terminated;
     out.stats.fewer_samples += s.fewer_samples;
+    out.stats.network_placed += s.network_placed;
     out.stats.max_dropped = std::max(out.stats.max_dropped, s.max_dropped);
     out.stats.sum_dropped += s.sum_dropped;
   }

@@ -27,14 +27,16 @@ namespace mneu {
 //  - fast: NeuS's placement procedure (64 uniform samples, four up-sampling steps) run on the surface
 //    bound's grid (field/surface_bound.hpp, built once per model and cached): the SDF values that place
 //    the samples are the grid's trilinear interpolation, so placement costs no network evaluation and
-//    the samples fall where NeuS's would on the interpolated field. With `fast_importance` (32; 0:
-//    off) a ray gets that many up-sampled samples instead of NeuS's 64 where that changes its
-//    render on the grid's values (depth and weight sum at the model's inv_s) by at most `fast_check`
-//    and the ray passes no surface the grid leaves open (a positive minimum of the grid's SDF where the
-//    bound allows the surface: a graze, or a thin part the grid rounds off), as where a sharp surface
-//    is met head-on; every later evaluation falls with their number (about 1.5x fewer on a sharp
-//    field), while grazing rays and soft fields keep 64 (sampling::place_parts); the per-ray accuracy
-//    tests run with it and with 0 (tests/field/test_sampler.cpp, tests/extract/; tools/bench/README.md
+//    the samples fall where NeuS's would on the interpolated field. A ray that passes a surface the
+//    grid leaves open (a positive minimum of the grid's SDF where the bound allows the surface: a
+//    graze, or a thin part the grid rounds off, where the network may hold weight the grid shows none
+//    of) is placed on the network's values instead, as with grid_placement = false
+//    (RenderStats::network_placed). With `fast_importance` (32; 0: off) each other ray gets that many
+//    up-sampled samples instead of NeuS's 64 where that changes its render on the grid's values (depth
+//    and weight sum at the model's inv_s) by at most `fast_check`, as where a sharp surface is met
+//    head-on; every later evaluation falls with their number (about 1.5x fewer on a sharp field), while
+//    many rays of a soft field keep 64 (sampling::place_parts); the per-ray accuracy tests run with it
+//    and with 0 (tests/field/test_sampler.cpp, tests/extract/; tools/bench/README.md
 //    has the figures). With grid_placement = false, the
 //    same sample distances as exact (bit for bit), with only the SDF evaluations the bound proves
 //    unnecessary skipped. Then in render_core, samples whose alpha is provably
@@ -83,6 +85,7 @@ struct RenderStats {
   std::int64_t background = 0;     // background-NeRF evaluations
   std::int64_t terminated = 0;     // rays stopped early
   std::int64_t fewer_samples = 0;  // rays placed with fast_importance up-sampled samples (sampling::place_parts)
+  std::int64_t network_placed = 0; // grid placement: rays the grid does not settle, placed on the network's values
   double max_dropped = 0;          // largest dropped weight of a ray
   double sum_dropped = 0;
 };

@@ -10,6 +10,7 @@
 #include <mneu/core/error.hpp>
 #include <mneu/core/random.hpp>
 #include <mneu/field/render.hpp>
+#include <mneu/field/ray_samples.hpp>
 #include <mneu/field/render_core.hpp>
 #include <mneu/field/surface_bound.hpp>
 
@@ -417,6 +418,21 @@ GridRay grid_render(const Tensorf& rays, Index r, const Tensorf& z, const Surfac
   return out;
 }
 
+// a's rays, then b's (the same columns).
+RaySamples append_rows(const RaySamples& a, const RaySamples& b) {
+  auto stack = [](const Tensorf& x, const Tensorf& y) {
+    Tensorf out(x.rows() + y.rows(), x.cols());
+    out.topRows(x.rows()) = x;
+    out.bottomRows(y.rows()) = y;
+    return out;
+  };
+  RaySamples out;
+  out.z = stack(a.z, b.z);
+  out.sdf = stack(a.sdf, b.sdf);
+  if (a.z_out.cols() > 0) out.z_out = stack(a.z_out, b.z_out);
+  return out;
+}
+
 RaySamples rows_of(const RaySamples& rs, const std::vector<Index>& rows) {
   RaySamples out;
   out.z.resize(Index(rows.size()), rs.z.cols());
@@ -443,35 +459,48 @@ std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays,
   std::vector<PlacedPart> parts(1);
   parts[0].rows.resize(std::size_t(R));
   std::iota(parts[0].rows.begin(), parts[0].rows.end(), Index(0));
-  const bool fewer = bound && !opt.warp && opt.grid_placement && opt.fast_importance > 0 &&
-                     opt.fast_importance < opt.n_importance && opt.up_sample_steps > 0;
-  if (!fewer) {
+  const bool grid = bound && !opt.warp && opt.grid_placement && opt.up_sample_steps > 0 && opt.n_importance > 0;
+  if (!grid) {
     parts[0].rs = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.n_importance);
     return parts;
   }
-  RaySamples few = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.fast_importance);
+  const bool fewer = opt.fast_importance > 0 && opt.fast_importance < opt.n_importance;
   RaySamples full = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.n_importance);
+  RaySamples few = fewer ? place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.fast_importance) : RaySamples{};
   const float inv_s = std::clamp(model.inv_s(), 1e-6f, 1e6f);
-  std::vector<Index> ok, need;
+  std::vector<Index> ok, need, unsettled;
   for (Index r = 0; r < R; ++r) {
-    const GridRay a = grid_render(rays, r, few.z, *bound, inv_s, opt.cos_anneal_ratio, false, 0.f);
     const GridRay b = grid_render(rays, r, full.z, *bound, inv_s, opt.cos_anneal_ratio, true, opt.fast_check);
-    const bool same = (a.depth_ws - b.depth_ws).cwiseAbs().maxCoeff() <= opt.fast_check;
-    (same && !b.near_miss ? ok : need).push_back(r);
+    if (b.near_miss) {
+      unsettled.push_back(r);
+      continue;
+    }
+    bool same = false;
+    if (fewer) {
+      const GridRay a = grid_render(rays, r, few.z, *bound, inv_s, opt.cos_anneal_ratio, false, 0.f);
+      same = (a.depth_ws - b.depth_ws).cwiseAbs().maxCoeff() <= opt.fast_check;
+    }
+    (same ? ok : need).push_back(r);
   }
-  const std::int64_t evaluated = few.evaluated + full.evaluated;
-  if (need.empty()) {
-    parts[0].rs = std::move(few);
-  } else if (ok.empty()) {
-    parts[0].rs = std::move(full);
-  } else {
-    parts.resize(2);
-    parts[0].rows = ok;
-    parts[0].rs = rows_of(few, ok);
-    parts[1].rows = need;
-    parts[1].rs = rows_of(full, need);
+  std::int64_t evaluated = few.evaluated + full.evaluated;
+  parts.clear();
+  if (!ok.empty()) parts.push_back({ok, ok.size() == std::size_t(R) ? std::move(few) : rows_of(few, ok), 0});
+  if (!need.empty() || !unsettled.empty()) {
+    // NeuS's count: the grid's placement of `need`, then NeuS's own distances from the network's values
+    // for the rays the grid does not settle; one part, so that they are shaded in the same batches.
+    PlacedPart p{need, need.size() == std::size_t(R) ? std::move(full) : rows_of(full, need), Index(unsettled.size())};
+    if (!unsettled.empty()) {
+      RenderOptions net = opt;
+      net.grid_placement = false;
+      const RaySamples rs = place_with(model, ray::rows_of(rays, unsettled), net, n_out, bound, seed, chunk_index, opt.n_importance);
+      evaluated += rs.evaluated;
+      p.rs = need.empty() ? rs : append_rows(p.rs, rs);
+      p.rows.insert(p.rows.end(), unsettled.begin(), unsettled.end());
+    }
+    parts.push_back(std::move(p));
   }
-  parts[0].rs.evaluated = evaluated;  // both placements' network evaluations (outside the grid), counted once
+  for (PlacedPart& p : parts) p.rs.evaluated = 0;
+  parts[0].rs.evaluated = evaluated;  // every placement's network evaluations, counted once
   return parts;
 }
 

@@ -62,16 +62,19 @@ RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOption
                  const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index);
 
 // One chunk's rays placed in parts of equal sample count: `rows` are the part's rays (rows of `rays`).
-// With grid placement and 0 < opt.fast_importance < opt.n_importance, each ray is placed both ways on
-// the grid; a ray whose grid render (depth and weight sum from the grid's values at the model's inv_s)
-// with fast_importance up-sampled samples is within opt.fast_check of the one with n_importance, and
-// that passes no positive minimum of the grid's SDF where the bound allows the surface (before the grid
-// render's transmittance falls to fast_check), keeps the fewer samples, the others NeuS's count;
-// otherwise one part, as place(). The first part's
-// `evaluated` counts the network evaluations of every placement made.
+// With grid placement (a bound, opt.grid_placement, up-sampling, no warp), each ray is placed on the
+// grid with n_importance up-sampled samples and its render on the grid's values (depth and weight sum
+// at the model's inv_s) checked: a ray that passes a positive minimum of the grid's SDF where the bound
+// allows the surface (before that render's transmittance falls to opt.fast_check: a graze, or a thin
+// part the grid rounds off) is not settled by the grid and is placed again on the network's values
+// (NeuS's own distances, as grid_placement = false), as the last network_rows rays of the part with
+// NeuS's count. With 0 < opt.fast_importance < opt.n_importance the others are placed on the grid with
+// fast_importance samples too, and keep them (a part of their own) where their grid render changes by
+// at most opt.fast_check; the rest keep n_importance. Otherwise one part, as place(). The first part's `evaluated` counts the network evaluations of every placement made.
 struct PlacedPart {
   std::vector<Eigen::Index> rows;
   RaySamples rs;
+  Eigen::Index network_rows = 0;  // its last rays, placed on the network's values (rays the grid does not settle)
 };
 std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_outside,
                                     const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index);

@@ -247,12 +247,33 @@ TEST_CASE("fast_importance up-samples fewer samples on the rays whose grid rende
   for (int variant = 0; variant < 3; ++variant) {
     CAPTURE(variant);
     RenderOptions o = small_opts(Sampler::fast);
-    if (variant == 0) o.fast_importance = 0;
+    if (variant == 0) o.fast_importance = 0;  // NeuS's count on the grid, and the unsettled rays on the network
     if (variant == 1) o.grid_placement = false;
     const auto parts = parts_of(o, variant == 2 ? nullptr : bound.get());  // 2: no bound (the exact sampler's)
     REQUIRE(parts.size() == 1);
     CHECK(parts[0].rs.z.cols() == d.n_samples + d.n_importance);
     CHECK(check_partition(parts, fewer) == 0);
+    if (variant == 0) CHECK(parts[0].network_rows > 0);
+    else CHECK(parts[0].network_rows == 0);
+  }
+  // The rays the grid does not settle (a graze, a thin part) are placed as with grid_placement off: the
+  // exact sampler's distances, up to the last bits of the network's batches.
+  {
+    RenderOptions net = small_opts(Sampler::fast);
+    net.grid_placement = false;
+    const RaySamples ref = sampling::place(m, rays, net, 0, bound.get(), 0, 0);
+    Index unsettled = 0;
+    float worst = 0;
+    for (const auto& p : parts_of(small_opts(Sampler::fast), bound.get())) {
+      const Index n = Index(p.rows.size());
+      for (Index i = n - p.network_rows; i < n; ++i)
+        worst = std::max(worst, (p.rs.z.row(i) - ref.z.row(p.rows[std::size_t(i)])).cwiseAbs().maxCoeff());
+      unsettled += p.network_rows;
+    }
+    MESSAGE(unsettled << " of " << rays.rows() << " rays placed on the network's values (sharp fixture)");
+    CHECK(unsettled > 0);
+    CHECK(unsettled < rays.rows() / 2);
+    CHECK(worst <= 1e-4f);
   }
   ro = small_opts(Sampler::fast);
   ro.fast_importance = 30;
@@ -268,7 +289,8 @@ TEST_CASE("fast_importance up-samples fewer samples on the rays whose grid rende
   CHECK(a.stats.placement_sdf + a.stats.shading_sdf < b.stats.placement_sdf + b.stats.shading_sdf);
   CHECK(psnr_db(a.rgb, e.rgb) >= 45);
   // A chunk's parts are composited back in ray order: each ray renders as it does alone (its part
-  // depends on that ray only), up to the last bits of the network's batches.
+  // depends on that ray only), up to the last bits of the network's batches (which move the distances of
+  // a ray placed on the network's values, and so its depth, by up to about 1e-4 on this soft field).
   {
     RenderOptions soft_fewer = small_opts(Sampler::fast);
     soft_fewer.fast_importance = fewer;
@@ -278,7 +300,7 @@ TEST_CASE("fast_importance up-samples fewer samples on the rays whose grid rende
       CAPTURE(r);
       const RenderResult one = render_rays(soft, rays.middleRows(r, 1), soft_fewer);
       CHECK((one.rgb.row(0) - all.rgb.row(r)).cwiseAbs().maxCoeff() <= 1e-5f);
-      CHECK(std::abs(one.depth(0, 0) - all.depth(r, 0)) <= 1e-5f);
+      CHECK(std::abs(one.depth(0, 0) - all.depth(r, 0)) <= 5e-4f);
       CHECK(std::abs(one.weight_sum(0, 0) - all.weight_sum(r, 0)) <= 1e-5f);
     }
   }
@@ -333,6 +355,37 @@ TEST_CASE("grid placement renders like the exact sampler: PSNR >= 45 dB, every r
       CHECK(worst_depth <= 0.2f);
       CHECK(p.fast.stats.placement_sdf < p.exact.stats.placement_sdf);
     }
+  }
+}
+
+// Orbit views of the demo's trained model with the object filling the frame: rays that graze a part or
+// pass a thin one the 64^3 grid rounds off (its SDF's minimum along the ray positive on the grid, below
+// zero in the network) are placed on the network's values (RenderStats::network_placed); placed on the
+// grid they lost the part (the worst view was 40.9 dB, one ray 0.27 in colour and 0.85 in depth).
+TEST_CASE("every orbit view of the trained model with the object filling the frame renders within 45 dB of exact") {
+  const NeusModel m = scene_small();
+  const std::vector<Camera> cams = orbit_cameras(8, 2.5, 30, 32, 32, 0.45);
+  const Index per = 32 * 32;
+  Tensorf rays(per * Index(cams.size()), 6);
+  for (std::size_t v = 0; v < cams.size(); ++v) rays.middleRows(Index(v) * per, per) = camera_rays(cams[v]);
+  RenderOptions ex;
+  ex.sampler = Sampler::exact;
+  const RenderResult e = render_rays(m, rays, ex);
+  for (const int fewer : {0, 32}) {
+    CAPTURE(fewer);
+    RenderOptions ro;  // the default bound
+    ro.fast_importance = fewer;
+    const RenderResult f = render_rays(m, rays, ro);
+    double worst = 1e9;
+    for (std::size_t v = 0; v < cams.size(); ++v)
+      worst = std::min(worst, psnr_db(f.rgb.middleRows(Index(v) * per, per), e.rgb.middleRows(Index(v) * per, per)));
+    const float worst_rgb = (f.rgb - e.rgb).cwiseAbs().maxCoeff();
+    MESSAGE("worst view " << worst << " dB, largest per-ray colour difference " << worst_rgb << "; "
+                          << f.stats.network_placed << " of " << rays.rows() << " rays placed on the network's values");
+    CHECK(worst >= 45);
+    CHECK(worst_rgb <= 0.1f);
+    CHECK(f.stats.network_placed > 0);
+    CHECK(f.stats.network_placed < rays.rows() / 5);
   }
 }
 

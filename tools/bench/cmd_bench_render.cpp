@@ -74,7 +74,7 @@ json per_ray(const RenderStats& s) {
   const double n = double(std::max<std::int64_t>(s.rays, 1));
   return {{"placement_sdf", s.placement_sdf / n}, {"shading_sdf", s.shading_sdf / n}, {"colour", s.colour / n},
           {"background", s.background / n}, {"terminated_fraction", s.terminated / n},
-          {"fewer_samples_fraction", s.fewer_samples / n},
+          {"fewer_samples_fraction", s.fewer_samples / n}, {"network_placed_fraction", s.network_placed / n},
           {"mean_dropped", s.sum_dropped / n}, {"max_dropped", s.max_dropped}};
 }
 
@@ -279,6 +279,8 @@ int run(const Opts& o, const Globals& g) {
   if (o.fast_importance > 0)
     std::printf("fast: %d up-sampled samples (NeuS: %d) on %.1f %% of the views' rays, where the grid's render allows\n",
                 o.fast_importance, RenderOptions{}.n_importance, 100 * j["fast"]["per_ray"]["fewer_samples_fraction"].get<double>());
+  std::printf("fast: %.1f %% of the views' rays placed on the network's values (the grid does not settle them: a graze, a thin part)\n",
+              100 * j["fast"]["per_ray"]["network_placed_fraction"].get<double>());
   std::printf("%-8s %9s %10s %14s %13s %9s %11s %12s\n", "sampler", "seconds", "rays/s", "placement sdf", "shading sdf",
               "colour", "background", "mean dropped");
   for (const char* s : {"exact", "fast"}) {
