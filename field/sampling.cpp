@@ -459,7 +459,7 @@ std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays,
   std::vector<PlacedPart> parts(1);
   parts[0].rows.resize(std::size_t(R));
   std::iota(parts[0].rows.begin(), parts[0].rows.end(), Index(0));
-  const bool grid = bound && !opt.warp && opt.grid_placement && opt.up_sample_steps > 0 && opt.n_importance > 0;
+  const bool grid = bound && !opt.warp && opt.grid_placement && opt.up_sample_steps > 0 && opt.n_importance > 0 && R > 0;
   if (!grid) {
     parts[0].rs = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.n_importance);
     return parts;

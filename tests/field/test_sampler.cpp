@@ -278,6 +278,12 @@ TEST_CASE("fast_importance up-samples fewer samples on the rays whose grid rende
   ro = small_opts(Sampler::fast);
   ro.fast_importance = 30;
   CHECK_THROWS_WITH_AS(parts_of(ro, bound.get()), doctest::Contains("not a multiple of the 4 up-sampling steps"), Error);
+  {  // no rays: one empty part
+    const auto empty = sampling::place_parts(m, Tensorf(0, 6), small_opts(Sampler::fast), 0, bound.get(), 0, 0);
+    REQUIRE(empty.size() == 1);
+    CHECK(empty[0].rows.empty());
+    CHECK(empty[0].rs.z.rows() == 0);
+  }
   // Fewer samples, fewer network evaluations, and the render within the accuracy bound on these rays.
   RenderOptions neus_count = small_opts(Sampler::fast);
   neus_count.fast_importance = 0;
