@@ -456,12 +456,13 @@ RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOption
 std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays, const RenderOptions& opt, int n_out,
                                     const SurfaceBound* bound, std::uint64_t seed, std::uint64_t chunk_index) {
   const Index R = rays.rows();
-  std::vector<PlacedPart> parts(1);
-  parts[0].rows.resize(std::size_t(R));
-  std::iota(parts[0].rows.begin(), parts[0].rows.end(), Index(0));
+  std::vector<PlacedPart> parts;
   const bool grid = bound && !opt.warp && opt.grid_placement && opt.up_sample_steps > 0 && opt.n_importance > 0 && R > 0;
-  if (!grid) {
-    parts[0].rs = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.n_importance);
+  if (!grid) {  // one part, every ray in order
+    PlacedPart& p = parts.emplace_back();
+    p.rows.resize(std::size_t(R));
+    std::iota(p.rows.begin(), p.rows.end(), Index(0));
+    p.rs = place_with(model, rays, opt, n_out, bound, seed, chunk_index, opt.n_importance);
     return parts;
   }
   const bool fewer = opt.fast_importance > 0 && opt.fast_importance < opt.n_importance;
@@ -483,7 +484,6 @@ std::vector<PlacedPart> place_parts(const NeusModel& model, const Tensorf& rays,
     (same ? ok : need).push_back(r);
   }
   std::int64_t evaluated = few.evaluated + full.evaluated;
-  parts.clear();
   if (!ok.empty()) parts.push_back({ok, ok.size() == std::size_t(R) ? std::move(few) : rows_of(few, ok), 0});
   if (!need.empty() || !unsettled.empty()) {
     // NeuS's count: the grid's placement of `need`, then NeuS's own distances from the network's values

@@ -70,7 +70,8 @@ RaySamples place(const NeusModel& model, const Tensorf& rays, const RenderOption
 // (NeuS's own distances, as grid_placement = false), as the last network_rows rays of the part with
 // NeuS's count. With 0 < opt.fast_importance < opt.n_importance the others are placed on the grid with
 // fast_importance samples too, and keep them (a part of their own) where their grid render changes by
-// at most opt.fast_check; the rest keep n_importance. Otherwise one part, as place(). The first part's `evaluated` counts the network evaluations of every placement made.
+// at most opt.fast_check; the rest keep n_importance. Otherwise one part, as place(). The first
+// part's `evaluated` counts the network evaluations of every placement made.
 struct PlacedPart {
   std::vector<Eigen::Index> rows;
   RaySamples rs;
