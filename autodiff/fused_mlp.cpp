@@ -90,14 +90,25 @@ struct Chunk {
 // The weights packed for the micro-kernel (kernel.hpp), once per pass and shared by all chunks: wt[l] is
 // B = W_l^T (the layer's product p W^T and ubar = qbar W^T), w[l] is B = W_l (q = u W and pbar = zbar W).
 template <class S>
-struct PackedWeights {
-  std::vector<PackedMatrix<S>> wt, w;
-  PackedWeights(const std::vector<const Tensor<S>*>& W, bool need_wt, bool need_w) : wt(W.size()), w(W.size()) {
+class PackedWeights {
+ public:
+  PackedWeights(const std::vector<const Tensor<S>*>& W, bool need_wt, bool need_w) : own_wt_(W.size()), own_w_(W.size()) {
     parallel_chunks(W.size(), 1, [&](std::size_t l, std::size_t, std::size_t) {
-      if (need_wt) wt[l] = PackedMatrix<S>(*W[l], true);
-      if (need_w) w[l] = PackedMatrix<S>(*W[l], false);
+      if (need_wt) own_wt_[l] = PackedMatrix<S>(*W[l], true);
+      if (need_w) own_w_[l] = PackedMatrix<S>(*W[l], false);
     });
   }
+  // Views of packs made before (PreparedMlp).
+  PackedWeights(const std::vector<PackedMatrix<S>>& wt, const std::vector<PackedMatrix<S>>& w) : wt_(&wt), w_(&w) {}
+  PackedWeights(const PackedWeights&) = delete;
+  PackedWeights& operator=(const PackedWeights&) = delete;
+  const PackedMatrix<S>& wt(int l) const { return (*wt_)[std::size_t(l)]; }
+  const PackedMatrix<S>& w(int l) const { return (*w_)[std::size_t(l)]; }
+
+ private:
+  std::vector<PackedMatrix<S>> own_wt_, own_w_;
+  const std::vector<PackedMatrix<S>>* wt_ = &own_wt_;
+  const std::vector<PackedMatrix<S>>* w_ = &own_w_;
 };
 
 // Encoding of x_in (rows x d_in): block 0 = x, then for each frequency f: sin(f x), cos(f x).
@@ -228,7 +239,7 @@ void forward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const std::vect
   const bool need_s1 = with_grad || keep;
   Tensor<S>& z = c.z;
   for (int l = 0; l < L; ++l) {
-    matmul_packed<S>(z, layer_input(sp, l, c, c.buf), P.wt[l], B[l]->data());  // z = p W^T + b
+    matmul_packed<S>(z, layer_input(sp, l, c, c.buf), P.wt(l), B[l]->data());  // z = p W^T + b
     if (l < L - 1) {
       softplus_inplace(sp, z, need_s1 ? &c.s1[l] : nullptr);
       if (need_s1) {
@@ -253,7 +264,7 @@ void forward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const std::vect
   c.ve = Tensor<S>::Zero(R, sp.enc_dim());
   Tensor<S> q = W[L - 1]->row(0).replicate(R, 1) * S(1.0 / sp.scale);  // u_last W_last with u_last = e_0/scale
   for (int l = L - 1; l >= 0; --l) {
-    if (l < L - 1) matmul_packed<S>(q, (c.r[l].array() * c.s1[l].array()).matrix(), P.w[l]);  // q_l = u_l W_l
+    if (l < L - 1) matmul_packed<S>(q, (c.r[l].array() * c.s1[l].array()).matrix(), P.w(l));  // q_l = u_l W_l
     if (l == 0) {
       c.ve += q;
     } else if (sp.is_skip(l)) {
@@ -323,7 +334,7 @@ void backward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const Chunk<S>
         } else {
           const Tensor<S> u = (c.r[l].array() * c.s1[l].array()).matrix();
           matmul_tn<S>(G.W[l], u, qbar, true);  // Wbar_l += u_l^T qbar_l
-          matmul_packed<S>(ubar, qbar, P.wt[l]);    // ubar_l = qbar_l W_l^T
+          matmul_packed<S>(ubar, qbar, P.wt(l));    // ubar_l = qbar_l W_l^T
         }
       }
     }
@@ -337,7 +348,7 @@ void backward_chunk(const MlpSpec& sp, const PackedWeights<S>& P, const Chunk<S>
     if (!(l == L - 1 && ybar_zero)) {
       matmul_tn<S>(G.W[l], zbar, layer_input(sp, l, c, buf), true);  // Wbar_l += zbar_l^T p_l
       G.b[l] += zbar.colwise().sum();
-      if (l > 0 || want_x) matmul_packed<S>(pbar, zbar, P.w[l]);  // pbar_l = zbar_l W_l
+      if (l > 0 || want_x) matmul_packed<S>(pbar, zbar, P.w(l));  // pbar_l = zbar_l W_l
     } else if (l > 0 || want_x) {
       pbar = Tensor<S>::Zero(R, sp.in_dim(l));
     }
@@ -489,21 +500,42 @@ Var<S> composite_mlp(const MlpSpec& sp, const Var<S>& x, const std::vector<Var<S
 }
 
 template <class S>
-void mlp_infer(const MlpSpec& sp, const std::vector<Tensor<S>>& W, const std::vector<Tensor<S>>& b, const Tensor<S>& x,
-               bool with_grad, Tensor<S>& out) {
+PreparedMlp<S>::PreparedMlp(MlpSpec sp, std::vector<Tensor<S>> Wl, std::vector<Tensor<S>> bl, bool input_grad)
+    : spec(std::move(sp)), W(std::move(Wl)), b(std::move(bl)), wt(W.size()), w(input_grad ? W.size() : 0) {
   std::vector<const Tensor<S>*> Wv, Bv;
-  for (const auto& w : W) Wv.push_back(&w);
+  for (const auto& m : W) Wv.push_back(&m);
   for (const auto& v : b) Bv.push_back(&v);
-  check_shapes(sp, x.cols(), Wv, Bv);
+  check_shapes(spec, spec.d_in, Wv, Bv);
+  parallel_chunks(W.size(), 1, [&](std::size_t l, std::size_t, std::size_t) {
+    wt[l] = PackedMatrix<S>(W[l], true);
+    if (!w.empty()) w[l] = PackedMatrix<S>(W[l], false);
+  });
+}
+
+template <class S>
+void mlp_infer(const PreparedMlp<S>& pm, const Tensor<S>& x, bool with_grad, Tensor<S>& out) {
+  const MlpSpec& sp = pm.spec;
+  if (x.cols() != sp.d_in)
+    throw Error("mlp_infer: x has " + std::to_string(x.cols()) + " columns, the network takes " + std::to_string(sp.d_in));
+  if (with_grad && pm.w.size() != pm.W.size()) throw Error("mlp_infer: the input gradient of a network prepared without it");
+  std::vector<const Tensor<S>*> Wv, Bv;
+  for (const auto& w : pm.W) Wv.push_back(&w);
+  for (const auto& v : pm.b) Bv.push_back(&v);
+  const PackedWeights<S> P(pm.wt, pm.w);
   const Index N = x.rows();
   out.resize(N, sp.d_out() + (with_grad ? sp.d_in : 0));
-  const PackedWeights<S> P(Wv, true, with_grad);
   parallel_chunks(std::size_t(N), std::size_t(kChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {
     // One workspace per thread, reused by its chunks and calls: no page faults for the chunk's buffers.
     thread_local Chunk<S> c;
     const Tensor<S> xc = x.middleRows(Index(b0), Index(e0 - b0));
     forward_chunk<S>(sp, P, Wv, Bv, xc, with_grad, false, c, out.middleRows(Index(b0), Index(e0 - b0)));
   });
+}
+
+template <class S>
+void mlp_infer(const MlpSpec& sp, const std::vector<Tensor<S>>& W, const std::vector<Tensor<S>>& b, const Tensor<S>& x,
+               bool with_grad, Tensor<S>& out) {
+  mlp_infer(PreparedMlp<S>(sp, W, b, with_grad), x, with_grad, out);
 }
 
 #define MNEU_FUSED_INSTANTIATE(S)                                                                              \
@@ -513,7 +545,9 @@ void mlp_infer(const MlpSpec& sp, const std::vector<Tensor<S>>& W, const std::ve
                                 const std::vector<Var<S>>&, bool);                                             \
   template Var<S> positional_encoding(const Var<S>&, int);                                                     \
   template void mlp_infer(const MlpSpec&, const std::vector<Tensor<S>>&, const std::vector<Tensor<S>>&,         \
-                          const Tensor<S>&, bool, Tensor<S>&);
+                          const Tensor<S>&, bool, Tensor<S>&);                                                  \
+  template struct PreparedMlp<S>;                                                                              \
+  template void mlp_infer(const PreparedMlp<S>&, const Tensor<S>&, bool, Tensor<S>&);
 
 MNEU_FUSED_INSTANTIATE(float)
 MNEU_FUSED_INSTANTIATE(double)

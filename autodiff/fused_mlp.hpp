@@ -18,6 +18,7 @@
 // divided by scale. Output of the op: [y, grad_x y_0] (N x (d_out + d_in)) or just y.
 #include <vector>
 
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/autodiff/var.hpp>
 
 namespace mneu::ad {
@@ -62,5 +63,21 @@ Var<S> positional_encoding(const Var<S>& x, int multires);
 template <class S>
 void mlp_infer(const MlpSpec& spec, const std::vector<Tensor<S>>& W, const std::vector<Tensor<S>>& b,
                const Tensor<S>& x, bool with_input_grad, Tensor<S>& out);
+
+// The same with the weights prepared once (packed for the kernel: W^T for the layers' products and, with
+// input_grad, W for the input gradient) and reused by every call. A render makes thousands of calls with
+// the same weights, many of a few hundred rows, where packing each time cost about 7 % of a coloured
+// extraction of the reference-size network (field/networks.hpp keeps one per parameter state). Results
+// are bit-identical to the form above.
+template <class S>
+struct PreparedMlp {
+  MlpSpec spec;
+  std::vector<Tensor<S>> W, b;
+  std::vector<PackedMatrix<S>> wt, w;  // w empty without input_grad
+  PreparedMlp(MlpSpec spec, std::vector<Tensor<S>> W, std::vector<Tensor<S>> b, bool input_grad = true);
+};
+// with_input_grad needs a network prepared with input_grad (Error otherwise).
+template <class S>
+void mlp_infer(const PreparedMlp<S>& prepared, const Tensor<S>& x, bool with_input_grad, Tensor<S>& out);
 
 }  // namespace mneu::ad

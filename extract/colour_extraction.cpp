@@ -11,7 +11,8 @@ namespace {
 
 // The fast render's depth differs from the exact one's by a little (grid placement, interpolated
 // alphas): pairs within opt.recheck_margin of the depth test's tolerance are rendered again at NeuS's
-// own sample distances with every non-empty sample evaluated (or by the exact sampler). Returns how many.
+// own sample distances with the networks at every sample but the lightest (opt.recheck_budget), or by
+// the exact sampler. Returns how many.
 std::int64_t recheck_borderline(const NeusModel& model, const Tensorf& R, const std::vector<std::pair<Index, float>>& pair,
                                 const ColourExtractionOptions& opt, RenderOptions ro, RenderResult& rr) {
   std::vector<Index> near;
@@ -24,7 +25,7 @@ std::int64_t recheck_borderline(const NeusModel& model, const Tensorf& R, const 
     ro.sampler = Sampler::exact;
   } else {
     ro.grid_placement = false;
-    ro.refine_budget = 0;
+    ro.refine_budget = opt.recheck_budget;
     ro.termination = opt.recheck_termination;
   }
   ro.progress = opt.recheck_progress;

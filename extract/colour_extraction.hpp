@@ -26,19 +26,31 @@ struct ColourExtractionOptions {
   // render's small depth differences could flip is (as good as) the exact renderer's (0: none).
   float recheck_margin = 0.1f;
   // How the re-check renders. false (the default): NeuS's own sample distances (grid_placement off),
-  // every sample the bound does not prove empty evaluated by the networks (refine_budget 0), the ray
-  // stopped at transmittance recheck_termination: the colour then misses only the weight of the
-  // provably empty samples (alpha ~1e-5 each, NeuS's guard; at most 1.3e-3 on a ray) and of what lies
-  // beyond the stop, the depth only the latter's (<= 1e-6 x the ray's far end). About 3x the exact
-  // sampler's rate on a sharp reference-size field (600 against 200 pairs/s at one thread, the torch
-  // checkpoint at inv_s 2000, tools/bench/README.md). true: the exact sampler, bit for bit.
+  // the ray stopped at transmittance recheck_termination, and the networks at every sample the bound
+  // does not prove empty but the lightest, whose weight together stays within recheck_budget per ray
+  // (their alphas from the SDF at their interval's ends, their colour their neighbour's: render.hpp);
+  // 0: at every one. The depth then misses only the weight beyond the stop (<= 1e-6 x the ray's far
+  // end) and the lightest samples' alpha error. On the demo's model and the sharp reference-size field
+  // the depth test agrees with exact's as often as with 0 (tools/bench/README.md), and the re-check of
+  // the sharp field's res-128 extraction takes 14 s instead of 20. true: the exact sampler, bit for bit.
   bool recheck_exact = false;
   float recheck_termination = 1e-6f;
+  float recheck_budget = 1e-3f;
   // Progress of that re-render, in pairs (done, total), reported after render.progress's pass ends:
   // its own count, as it runs at its own rate. Empty: none.
   std::function<void(std::int64_t done, std::int64_t total)> recheck_progress{};
   float fallback = 0.5f;                // grey for vertices no camera sees
-  RenderOptions render;                 // the renderer's settings (perturb stays off)
+  // The renderer's settings (perturb stays off). The fast sampler's refine_budget is 1e-2 here, not the
+  // renders' 1e-3: the pass colours the pairs and finds the depth test's borderline ones, whose depth the
+  // re-check renders again; the samples it leaves without evaluation take their neighbours' colours.
+  // On the sharp reference-size field that pass of the res-128 extraction took 105 s instead of 113 s,
+  // its colours as close to exact's and its depth test agreeing as often (100 %); on the demo's model the
+  // depth test agrees with exact's on 99.966 % of the pairs instead of 99.989 % (tools/bench/README.md).
+  RenderOptions render = [] {
+    RenderOptions r;
+    r.refine_budget = 1e-2f;
+    return r;
+  }();
 };
 
 struct ColourExtraction {

@@ -68,11 +68,15 @@ Tensorf ColorNetwork::infer(const Tensorf& points, const Tensorf& normals, const
   check_matrix(normals, N, 3, "colour network normals");
   check_matrix(view_dirs, N, 3, "colour network view directions");
   if (cfg_.d_feature > 0) check_matrix(features, N, cfg_.d_feature, "colour network features");
-  const std::vector<Tensorf> W = weight_norm_values(g_, v_);
-  const int L = int(W.size());
+  // W normalised and packed for the network kernel (autodiff/kernel.hpp) once per parameter state.
+  const auto packed = packed_.get(values_of({&g_, &v_}), [&] {
+    std::vector<ad::PackedMatrix<float>> Wp;
+    for (const auto& w : weight_norm_values(g_, v_)) Wp.emplace_back(w, true);
+    return Wp;
+  });
+  const std::vector<ad::PackedMatrix<float>>& Wp = *packed;
+  const int L = int(Wp.size());
   const Index ev = encoded_dim(3, cfg_.multires_view);
-  std::vector<ad::PackedMatrix<float>> Wp;  // packed once for the network kernel (autodiff/kernel.hpp)
-  for (const auto& w : W) Wp.emplace_back(w, true);
   Tensorf out(N, cfg_.d_out);
   parallel_chunks(std::size_t(N), std::size_t(kInferChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {
     const Index r0 = Index(b0), n = Index(e0 - b0);

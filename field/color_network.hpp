@@ -11,7 +11,9 @@
 #include <string>
 #include <vector>
 
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/autodiff/params.hpp>
+#include <mneu/field/networks.hpp>
 
 namespace mneu {
 
@@ -50,6 +52,7 @@ class ColorNetwork {
  private:
   ColorConfig cfg_;
   std::vector<ad::Var<float>> g_, v_, b_;
+  PreparedCache<std::vector<ad::PackedMatrix<float>>> packed_;  // inference: W normalised and packed
 };
 
 }  // namespace mneu

@@ -90,12 +90,22 @@ void NerfBackground::infer(const Tensorf& points, const Tensorf& dirs, Tensorf* 
   const Index N = points.rows(), ic = cfg_.input_ch(), icv = cfg_.input_ch_view(), Wd = cfg_.W;
   if (alpha) alpha->resize(N, 1);
   if (rgb) rgb->resize(N, 3);
-  // Each layer's weights packed once for the network kernel (autodiff/kernel.hpp), shared by all chunks.
-  std::map<const Layer*, ad::PackedMatrix<float>> packed;
-  for (const auto& l : pts_) packed.emplace(&l, ad::PackedMatrix<float>(l.W.value(), true));
-  for (const Layer* l : {&alpha_, &feature_, &views_, &rgb_}) packed.emplace(l, ad::PackedMatrix<float>(l->W.value(), true));
-  auto dense = [&packed](const Tensorf& in, const Layer& l, bool relu, Tensorf& out) {
-    ad::matmul_packed<float>(out, in, packed.at(&l), l.b.value().data());  // in W^T + b
+  // Each layer's weights packed for the network kernel (autodiff/kernel.hpp) once per parameter state,
+  // shared by all chunks: pts_ in order, then alpha, feature, views, rgb.
+  std::vector<const Layer*> layers;
+  for (const auto& l : pts_) layers.push_back(&l);
+  for (const Layer* l : {&alpha_, &feature_, &views_, &rgb_}) layers.push_back(l);
+  std::vector<const Tensorf*> weights;
+  for (const Layer* l : layers) weights.push_back(&l->W.value());
+  const auto packed = packed_.get(weights, [&] {
+    std::vector<ad::PackedMatrix<float>> p;
+    for (const Tensorf* w : weights) p.emplace_back(*w, true);
+    return p;
+  });
+  std::map<const Layer*, const ad::PackedMatrix<float>*> pack_of;
+  for (std::size_t i = 0; i < layers.size(); ++i) pack_of.emplace(layers[i], &(*packed)[i]);
+  auto dense = [&pack_of](const Tensorf& in, const Layer& l, bool relu, Tensorf& out) {
+    ad::matmul_packed<float>(out, in, *pack_of.at(&l), l.b.value().data());  // in W^T + b
     if (relu) out = out.cwiseMax(0.f);
   };
   parallel_chunks(std::size_t(N), std::size_t(kInferChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {

@@ -14,7 +14,9 @@
 #include <string>
 #include <vector>
 
+#include <mneu/autodiff/kernel.hpp>
 #include <mneu/autodiff/params.hpp>
+#include <mneu/field/networks.hpp>
 
 namespace mneu {
 
@@ -61,6 +63,7 @@ class NerfBackground {
   NerfConfig cfg_;
   std::vector<Layer> pts_;
   Layer views_, feature_, alpha_, rgb_;
+  PreparedCache<std::vector<ad::PackedMatrix<float>>> packed_;  // inference: each layer's W packed (pts_, alpha, feature, views, rgb)
   bool is_skip(int i) const;
 };
 

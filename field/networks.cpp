@@ -71,6 +71,13 @@ std::vector<Tensorf> weight_norm_values(const std::vector<ad::Var<float>>& g, co
   return W;
 }
 
+std::vector<const Tensorf*> values_of(std::initializer_list<const std::vector<ad::Var<float>>*> groups) {
+  std::vector<const Tensorf*> out;
+  for (const auto* g : groups)
+    for (const auto& v : *g) out.push_back(&v.value());
+  return out;
+}
+
 void check_matrix(const Tensorf& t, Eigen::Index rows, Eigen::Index cols, const char* what) {
   if ((rows >= 0 && t.rows() != rows) || t.cols() != cols)
     throw Error(what, "", "is " + std::to_string(t.rows()) + " x " + std::to_string(t.cols()) + ", expected " +

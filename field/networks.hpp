@@ -3,6 +3,9 @@
 // nerf_background.hpp) share: deterministic parameter init, the positional encoding without a tape,
 // weight-normalised weights as plain tensors, and the inference row chunk.
 #include <cstdint>
+#include <cstring>
+#include <memory>
+#include <mutex>
 #include <random>
 #include <string>
 #include <vector>
@@ -48,6 +51,62 @@ void positional_encoding_into(const Eigen::Ref<const Tensorf>& x, int multires, 
 // The effective weights of weight-normalised layers, W = g v / ||v_row||, evaluated with the same
 // op as the tape (ad::weight_norm) but without recording.
 std::vector<Tensorf> weight_norm_values(const std::vector<ad::Var<float>>& g, const std::vector<ad::Var<float>>& v);
+
+// What a network prepares from its parameters for inference (weights normalised and packed for the
+// kernel), kept while the parameters' values stay what it was built from. Every get() compares them in
+// full with a copy taken at build time: a few MB of reads, a small part of preparing again, and an
+// optimiser step, a load or any other change of a value is seen whatever made it. Thread-safe (calls
+// from parallel chunks share one build). A copied or moved-to owner starts empty.
+template <class T>
+class PreparedCache {
+ public:
+  PreparedCache() = default;
+  PreparedCache(const PreparedCache&) {}
+  PreparedCache(PreparedCache&&) noexcept {}
+  PreparedCache& operator=(const PreparedCache&) { clear(); return *this; }
+  PreparedCache& operator=(PreparedCache&&) noexcept { clear(); return *this; }
+
+  template <class Build>
+  std::shared_ptr<const T> get(const std::vector<const Tensorf*>& params, Build&& build) const {
+    std::shared_ptr<const Entry> e;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      e = entry_;
+    }
+    if (!e || !same(e->params, params)) {
+      std::vector<Tensorf> copy;
+      copy.reserve(params.size());
+      for (const Tensorf* p : params) copy.push_back(*p);
+      e = std::make_shared<const Entry>(Entry{std::move(copy), build()});
+      std::lock_guard<std::mutex> lock(mutex_);
+      entry_ = e;
+    }
+    return std::shared_ptr<const T>(e, &e->value);
+  }
+
+ private:
+  struct Entry {
+    std::vector<Tensorf> params;
+    T value;
+  };
+  static bool same(const std::vector<Tensorf>& a, const std::vector<const Tensorf*>& b) {
+    if (a.size() != b.size()) return false;
+    for (std::size_t i = 0; i < a.size(); ++i)
+      if (a[i].rows() != b[i]->rows() || a[i].cols() != b[i]->cols() ||
+          std::memcmp(a[i].data(), b[i]->data(), sizeof(float) * std::size_t(a[i].size())) != 0)
+        return false;
+    return true;
+  }
+  void clear() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    entry_.reset();
+  }
+  mutable std::mutex mutex_;
+  mutable std::shared_ptr<const Entry> entry_;
+};
+
+// The values of parameters, for PreparedCache::get.
+std::vector<const Tensorf*> values_of(std::initializer_list<const std::vector<ad::Var<float>>*> groups);
 
 // Throws Error(what, "", ...) unless t is rows x cols (rows < 0: any number of rows).
 void check_matrix(const Tensorf& t, Eigen::Index rows, Eigen::Index cols, const char* what);

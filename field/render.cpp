@@ -19,21 +19,36 @@ using Eigen::Index;
 
 namespace {
 
-// Per ray of a shaded chunk: colour = sum of weight x colour over the columns whose colour is known,
-// depth = sum of weight x mid-sample distance, weight sum, normal = sum of weight x gradient over the
-// inner samples inside the unit sphere; the weight of columns without a colour, and the transmittance
-// left where the walk stopped, are the ray's dropped weight. Ray r is written into row rows[r] of out.
+// Per ray of a shaded chunk: colour = sum of weight x colour over the resolved columns, depth = sum of
+// weight x mid-sample distance, weight sum, normal = sum of weight x gradient over the inner samples
+// inside the unit sphere. A column whose colour was not computed (a provably empty or a light sample
+// the fast sampler did not evaluate) takes the colour of the nearest column along the ray (in distance)
+// that has one: the colour along a ray varies little between neighbouring samples, so this is a far
+// better estimate than none (tools/bench/README.md), and the colour error stays within the weight of
+// those columns (every colour lies in [0, 1]). That weight, and the transmittance left where the walk
+// stopped, are the ray's dropped weight. Ray r is written into row rows[r] of out.
 void composite(const ShadedChunk& c, bool white, const std::vector<Index>& rows, RenderResult& out) {
+  std::vector<Index> after(std::size_t(c.St));  // per column: the nearest coloured column at or after it (-1: none)
   for (Index r = 0; r < c.R; ++r) {
     float ws = 0.f, depth = 0.f, dropped = 0.f;
     Eigen::Vector3f rgb = Eigen::Vector3f::Zero(), nrm = Eigen::Vector3f::Zero();
     const Index end = c.end[std::size_t(r)];
+    const auto coloured = [&](Index k) { return c.coloured[std::size_t(r * c.St + k)] != 0; };
+    for (Index k = end - 1, next = -1; k >= 0; --k) after[std::size_t(k)] = next = coloured(k) ? k : next;
+    Index before = -1;  // the nearest coloured column before k
     for (Index k = 0; k < end; ++k) {
       const std::size_t q = std::size_t(r * c.St + k);
       const float w = c.weight(r, k);
       ws += w;
-      if (c.coloured[q]) rgb += w * c.colour.row(Index(q)).transpose();
-      else dropped += w;
+      Index from = k;
+      if (coloured(k)) {
+        before = k;
+      } else {
+        dropped += w;
+        const Index a = after[std::size_t(k)];
+        from = a < 0 ? before : before < 0 ? a : (c.zmid(r, k) - c.zmid(r, before) <= c.zmid(r, a) - c.zmid(r, k) ? before : a);
+      }
+      if (from >= 0) rgb += w * c.colour.row(r * c.St + from).transpose();
       depth += w * c.zmid(r, k);
       if (k < c.S && c.state[q] == 1 && c.inside[std::size_t(r * c.S + k)])
         nrm += w * 1.f * c.gradient.row(r * c.S + k).transpose();

@@ -43,8 +43,11 @@ namespace mneu {
 //    the empty-space constant are not evaluated, a ray stops once its transmittance is below
 //    `termination`, the other samples get their alpha from the placement's SDF values along the ray,
 //    and per ray only the heaviest are evaluated by the SDF and colour networks, until the weight left
-//    without is at most `refine_budget`. RenderResult::dropped is that weight per ray (plus the empty
-//    samples' and the terminated remainder). With a warp the bound is not used (it is of the unwarped
+//    without is at most `refine_budget`; a sample without a colour of its own takes that of the nearest
+//    sample along the ray that has one (colour varies little between neighbouring samples: on the sharp
+//    reference-size field the views went from 67 to 96 dB against exact, tools/bench/README.md).
+//    RenderResult::dropped is the weight of those samples per ray (plus the empty samples' and the
+//    terminated remainder): every colour lies in [0, 1], so it still bounds the colour's error. With a warp the bound is not used (it is of the unwarped
 //    field); the rest is.
 enum class Sampler { exact, fast };
 
@@ -62,7 +65,7 @@ struct RenderOptions {
   int fast_importance = 32;     // fast with grid_placement: up-sampled samples of a ray that needs no more (0: n_importance)
   float fast_check = 2e-3f;     // ...: the largest change in its grid render's depth and weight sum that allows it
   float termination = 1e-4f;    // fast: transmittance at which a ray stops
-  float refine_budget = 1e-3f;  // fast: per ray, weight left without a network evaluation
+  float refine_budget = 1e-3f;  // fast: per ray, weight left without a network evaluation (its colour a neighbour's)
   SurfaceBoundOptions bound;        // fast: the bound's grid
   // Called after each chunk of rays with (rays done, total), from whichever thread finished it (one
   // call at a time); for progress lines. Empty: none.
@@ -95,7 +98,7 @@ struct RenderResult {
   Tensorf depth;       // N x 1
   Tensorf weight_sum;  // N x 1
   Tensorf normal;      // N x 3
-  Tensorf dropped;     // N x 1: weight whose colour was not computed (fast sampler; 0 for exact)
+  Tensorf dropped;     // N x 1: weight whose colour was not computed but taken from a neighbour or left out (fast sampler; 0 for exact)
   RenderStats stats;
 };
 

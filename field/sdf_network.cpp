@@ -102,18 +102,21 @@ SdfOutput SdfNetwork::forward(const ad::Var<float>& x, bool with_gradient) const
 
 void SdfNetwork::infer(const Tensorf& x, Tensorf* sdf, Tensorf* gradient, Tensorf* feature) const {
   check_matrix(x, -1, 3, "sdf network input");
-  std::vector<Tensorf> W = weight_norm_values(g_, v_);
-  std::vector<Tensorf> b;
-  for (const auto& v : b_) b.push_back(v.value());
-  ad::MlpSpec sp = spec_;
-  const bool want_feature = feature && sp.d_out() > 1;
-  if (!want_feature) {  // only the sdf row of the last layer is needed
-    sp.dims.back() = 1;
-    W.back() = Tensorf(W.back().topRows(1));
-    b.back() = Tensorf(b.back().leftCols(1));
-  }
+  const bool want_feature = feature && spec_.d_out() > 1;
+  const auto prepared = (want_feature ? full_ : sdf_only_).get(values_of({&g_, &v_, &b_}), [&] {
+    std::vector<Tensorf> W = weight_norm_values(g_, v_);
+    std::vector<Tensorf> b;
+    for (const auto& v : b_) b.push_back(v.value());
+    ad::MlpSpec sp = spec_;
+    if (!want_feature) {  // only the sdf row of the last layer is needed
+      sp.dims.back() = 1;
+      W.back() = Tensorf(W.back().topRows(1));
+      b.back() = Tensorf(b.back().leftCols(1));
+    }
+    return ad::PreparedMlp<float>(sp, std::move(W), std::move(b));
+  });
   const bool with_grad = gradient != nullptr;
-  const Index N = x.rows(), d_out = sp.d_out();
+  const Index N = x.rows(), d_out = prepared->spec.d_out();
   if (sdf) sdf->resize(N, 1);
   if (gradient) gradient->resize(N, 3);
   if (feature) feature->resize(N, spec_.d_out() - 1);
@@ -123,7 +126,7 @@ void SdfNetwork::infer(const Tensorf& x, Tensorf* sdf, Tensorf* gradient, Tensor
   for (Index r0 = 0; r0 < N; r0 += kBlock) {
     const Index n = std::min(kBlock, N - r0);
     const Tensorf xb = x.middleRows(r0, n);
-    ad::mlp_infer(sp, W, b, xb, with_grad, out);
+    ad::mlp_infer(*prepared, xb, with_grad, out);
     if (sdf) sdf->middleRows(r0, n) = out.leftCols(1);
     if (want_feature) feature->middleRows(r0, n) = out.middleCols(1, d_out - 1);
     if (gradient) gradient->middleRows(r0, n) = out.rightCols(3);

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include <mneu/autodiff/fused_mlp.hpp>
+#include <mneu/field/networks.hpp>
 #include <mneu/autodiff/params.hpp>
 
 namespace mneu {
@@ -53,7 +54,7 @@ class SdfNetwork {
   // feature and gradient (second order) reach g, v and b exactly. x: N x 3 (NeuS space).
   SdfOutput forward(const ad::Var<float>& x, bool with_gradient) const;
 
-  // Inference: no tape; W computed once per call; rows in blocks of 65536 (memory O(block x width)),
+  // Inference: no tape; W normalised and packed once per parameter state (PreparedCache); rows in blocks of 65536 (memory O(block x width)),
   // each block chunked and parallel inside mlp_infer. Outputs that are null are not computed; without
   // `feature` the last layer is cut to its sdf row (values may then differ from the full path in the
   // last bit). sdf: N x 1, gradient: N x 3, feature: N x d_feature.
@@ -67,6 +68,7 @@ class SdfNetwork {
   SdfConfig cfg_;
   ad::MlpSpec spec_;
   std::vector<ad::Var<float>> g_, v_, b_;
+  PreparedCache<ad::PreparedMlp<float>> full_, sdf_only_;  // with the feature rows; the sdf row alone
 };
 
 }  // namespace mneu

@@ -5,6 +5,7 @@
 // and again against PyTorch's own float32 evaluation.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <map>
@@ -306,6 +307,50 @@ TEST_CASE("parameter names and groups follow the reference's modules") {
   CHECK(m.params().count() < 1420000);
   MESSAGE("reference model: " << m.params().count() << " floats; small preset: "
                               << NeusModel(ModelConfig::small(), 0).params().count());
+}
+
+
+// The networks keep their inference weights (normalised and packed) between calls while the parameters'
+// values stay the same (field/networks.hpp, PreparedCache): a change of any value, made in place as an
+// optimiser makes it, must show in the next call exactly as in a model that never prepared anything.
+TEST_CASE("inference sees every in-place change of a parameter: results equal a fresh copy's, bit for bit") {
+  NeusModel m(ModelConfig::neus(), 21);
+  const int n = 300;  // a full chunk and a partial one
+  Tensorf pts(n, 3), dirs(n, 3);
+  for (int i = 0; i < n; ++i) {
+    const double t = 0.41 * i;
+    pts.row(i) << float(0.8 * std::sin(t)), float(0.7 * std::cos(1.1 * t)), float(0.6 * std::sin(0.5 * t + 2));
+    dirs.row(i) = Eigen::RowVector3f(float(std::cos(t)), float(std::sin(t)), 0.4f).normalized();
+  }
+  auto outputs = [&](const NeusModel& model) {
+    const SdfValues v = model.sdf_infer(pts);
+    const BackgroundValues bg = model.background_infer(pts * 3.f, dirs);
+    return std::vector<Tensorf>{v.sdf, v.gradient, v.feature, model.sdf_infer(pts, false, false).sdf,
+                                model.color_infer(pts, v.gradient, dirs, v.feature), bg.alpha, bg.rgb};
+  };
+  auto same = [](const Tensorf& a, const Tensorf& b) {
+    return a.rows() == b.rows() && a.cols() == b.cols() &&
+           std::memcmp(a.data(), b.data(), sizeof(float) * std::size_t(a.size())) == 0;
+  };
+  std::vector<Tensorf> before = outputs(m);
+  // Each parameter feeds these outputs (indices into outputs()).
+  const std::vector<std::pair<std::string, std::vector<int>>> changes = {
+      {"sdf.lin2.weight_v", {0, 1, 2, 3, 4}}, {"sdf.lin8.bias", {0, 2, 3, 4}}, {"sdf.lin0.weight_g", {0, 1, 2, 3, 4}},
+      {"color.lin1.weight_g", {4}},           {"color.lin3.weight_v", {4}},    {"nerf.pts_linears.3.weight", {5, 6}},
+      {"nerf.rgb_linear.weight", {6}}};
+  for (const auto& [name, affected] : changes) {
+    CAPTURE(name);
+    ad::Var<float> p = m.params().at(name);
+    p.mutable_value().row(0).array() += 0.01f;  // in place, as Adam's step writes (not a scale: weight norm undoes it)
+    const std::vector<Tensorf> now = outputs(m), fresh = outputs(m.clone());
+    for (std::size_t i = 0; i < now.size(); ++i) {
+      CAPTURE(i);
+      CHECK(same(now[i], fresh[i]));
+      const bool feeds = std::find(affected.begin(), affected.end(), int(i)) != affected.end();
+      CHECK(same(now[i], before[i]) == !feeds);
+    }
+    before = now;
+  }
 }
 
 }  // namespace test_networks

@@ -333,10 +333,30 @@ TEST_CASE("with NeuS's sample distances, fast renders equal exact ones within ea
   }
 }
 
-// The default fast sampler places its samples on the bound's interpolated grid: not NeuS's samples, so
-// the dropped weight no longer bounds the difference; what the user sees must hold: PSNR >= 45 dB
-// against the exact render (the rendering's accuracy target), per ray a small colour and weight-sum
-// difference, and depth within the colour extraction's depth-test tolerance (0.2) on every ray.
+// The samples the fast sampler leaves without a colour of its own (provably empty ones, the lightest
+// ones past the budget) take the colour of their nearest coloured neighbour along the ray. Left black,
+// the colour error of a ray would be about its dropped weight times the colour those samples have (about
+// 0.5 for the fixtures' networks); with the neighbour's colour it is a small part of it. With NeuS's
+// sample distances the dropped weight is the fixtures' only colour error that large (the trained model's
+// interpolated alphas add their own, which the other tests bound).
+TEST_CASE("a fast render's samples without a colour of their own take their neighbour's: the colour error is a small part of the dropped weight") {
+  const Tensorf rays = test_rays(16);
+  RenderOptions ro = small_opts(Sampler::exact);
+  ro.grid_placement = false;
+  for (const float inv_s : {0.f, 2000.f}) {
+    CAPTURE(inv_s);
+    const Pair p = render_both(fixture(inv_s), rays, ro);  // 0: the fixture's own (22)
+    double error = 0, dropped = 0;
+    for (Index r = 0; r < rays.rows(); ++r) {
+      error += (p.fast.rgb.row(r) - p.exact.rgb.row(r)).cwiseAbs().sum() / 3.0;
+      dropped += p.fast.dropped(r, 0);
+    }
+    MESSAGE("mean colour error " << error / double(rays.rows()) << ", mean dropped weight " << dropped / double(rays.rows()));
+    CHECK(dropped > 0);  // something was left without a colour of its own
+    CHECK(error <= 0.1 * dropped);
+  }
+}
+
 TEST_CASE("grid placement renders like the exact sampler: PSNR >= 45 dB, every ray's depth within the depth test's tolerance") {
   std::vector<Case> cases = sampler_cases();
   const Tensorf rays = test_rays(16);
