@@ -45,7 +45,8 @@ struct ColourExtractionOptions {
   // re-check renders again; the samples it leaves without evaluation take their neighbours' colours.
   // On the sharp reference-size field that pass of the res-128 extraction took 105 s instead of 113 s,
   // its colours as close to exact's and its depth test agreeing as often (100 %); on the demo's model the
-  // depth test agrees with exact's on 99.966 % of the pairs instead of 99.989 % (tools/bench/README.md).
+  // depth test agrees with exact's on 99.977 % of the pairs instead of 99.989 % (3 more of 26,445
+  // pairs decided otherwise; tools/bench/README.md).
   RenderOptions render = [] {
     RenderOptions r;
     r.refine_budget = 1e-2f;

@@ -338,7 +338,9 @@ TEST_CASE("inference sees every in-place change of a parameter: results equal a 
       {"sdf.lin2.weight_v", {0, 1, 2, 3, 4}}, {"sdf.lin8.bias", {0, 2, 3, 4}}, {"sdf.lin0.weight_g", {0, 1, 2, 3, 4}},
       {"color.lin1.weight_g", {4}},           {"color.lin3.weight_v", {4}},    {"nerf.pts_linears.3.weight", {5, 6}},
       {"nerf.rgb_linear.weight", {6}}};
-  for (const auto& [name, affected] : changes) {
+  for (const auto& change : changes) {
+    const std::string& name = change.first;  // (not a structured binding: CAPTURE's lambda takes it)
+    const std::vector<int>& affected = change.second;
     CAPTURE(name);
     ad::Var<float> p = m.params().at(name);
     p.mutable_value().row(0).array() += 0.01f;  // in place, as Adam's step writes (not a scale: weight norm undoes it)
