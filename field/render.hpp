@@ -44,11 +44,11 @@ namespace mneu {
 //    `termination`, the other samples get their alpha from the placement's SDF values along the ray,
 //    and per ray only the heaviest are evaluated by the SDF and colour networks, until the weight left
 //    without is at most `refine_budget`; a sample without a colour of its own takes that of the nearest
-//    sample along the ray that has one (colour varies little between neighbouring samples: on the sharp
-//    reference-size field the views went from 67 to 96 dB against exact, tools/bench/README.md).
-//    RenderResult::dropped is the weight of those samples per ray (plus the empty samples' and the
-//    terminated remainder): every colour lies in [0, 1], so it still bounds the colour's error. With a warp the bound is not used (it is of the unwarped
-//    field); the rest is.
+//    sample along the ray that has one (colour varies little between neighbouring samples: on the
+//    sharp reference-size field the worst of 8 views went from 67 to 95 dB against exact,
+//    tools/bench/README.md). RenderResult::dropped is the weight of those samples per ray (plus the
+//    empty samples' and the terminated remainder): every colour lies in [0, 1], so it still bounds the
+//    colour's error. With a warp the bound is not used (it is of the unwarped field); the rest is.
 enum class Sampler { exact, fast };
 
 struct RenderOptions {
