@@ -512,16 +512,12 @@ PreparedMlp<S>::PreparedMlp(MlpSpec sp, std::vector<Tensor<S>> Wl, std::vector<T
   });
 }
 
+namespace {
+
+// Both inference forms: x's rows in chunks, in parallel, on packed weights P (of W).
 template <class S>
-void mlp_infer(const PreparedMlp<S>& pm, const Tensor<S>& x, bool with_grad, Tensor<S>& out) {
-  const MlpSpec& sp = pm.spec;
-  if (x.cols() != sp.d_in)
-    throw Error("mlp_infer: x has " + std::to_string(x.cols()) + " columns, the network takes " + std::to_string(sp.d_in));
-  if (with_grad && pm.w.size() != pm.W.size()) throw Error("mlp_infer: the input gradient of a network prepared without it");
-  std::vector<const Tensor<S>*> Wv, Bv;
-  for (const auto& w : pm.W) Wv.push_back(&w);
-  for (const auto& v : pm.b) Bv.push_back(&v);
-  const PackedWeights<S> P(pm.wt, pm.w);
+void infer_chunks(const MlpSpec& sp, const PackedWeights<S>& P, const std::vector<const Tensor<S>*>& Wv,
+                  const std::vector<const Tensor<S>*>& Bv, const Tensor<S>& x, bool with_grad, Tensor<S>& out) {
   const Index N = x.rows();
   out.resize(N, sp.d_out() + (with_grad ? sp.d_in : 0));
   parallel_chunks(std::size_t(N), std::size_t(kChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {
@@ -532,10 +528,27 @@ void mlp_infer(const PreparedMlp<S>& pm, const Tensor<S>& x, bool with_grad, Ten
   });
 }
 
+}  // namespace
+
+template <class S>
+void mlp_infer(const PreparedMlp<S>& pm, const Tensor<S>& x, bool with_grad, Tensor<S>& out) {
+  if (x.cols() != pm.spec.d_in)
+    throw Error("mlp_infer: x has " + std::to_string(x.cols()) + " columns, the network takes " + std::to_string(pm.spec.d_in));
+  if (with_grad && pm.w.size() != pm.W.size()) throw Error("mlp_infer: the input gradient of a network prepared without it");
+  std::vector<const Tensor<S>*> Wv, Bv;
+  for (const auto& w : pm.W) Wv.push_back(&w);
+  for (const auto& v : pm.b) Bv.push_back(&v);
+  infer_chunks(pm.spec, PackedWeights<S>(pm.wt, pm.w), Wv, Bv, x, with_grad, out);
+}
+
 template <class S>
 void mlp_infer(const MlpSpec& sp, const std::vector<Tensor<S>>& W, const std::vector<Tensor<S>>& b, const Tensor<S>& x,
                bool with_grad, Tensor<S>& out) {
-  mlp_infer(PreparedMlp<S>(sp, W, b, with_grad), x, with_grad, out);
+  std::vector<const Tensor<S>*> Wv, Bv;
+  for (const auto& w : W) Wv.push_back(&w);
+  for (const auto& v : b) Bv.push_back(&v);
+  check_shapes(sp, x.cols(), Wv, Bv);
+  infer_chunks(sp, PackedWeights<S>(Wv, true, with_grad), Wv, Bv, x, with_grad, out);
 }
 
 #define MNEU_FUSED_INSTANTIATE(S)                                                                              \

@@ -3,7 +3,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <map>
 
 #include <mneu/autodiff/fused_mlp.hpp>
 #include <mneu/autodiff/kernel.hpp>
@@ -102,10 +101,9 @@ void NerfBackground::infer(const Tensorf& points, const Tensorf& dirs, Tensorf* 
     for (const Tensorf* w : weights) p.emplace_back(*w, true);
     return p;
   });
-  std::map<const Layer*, const ad::PackedMatrix<float>*> pack_of;
-  for (std::size_t i = 0; i < layers.size(); ++i) pack_of.emplace(layers[i], &(*packed)[i]);
-  auto dense = [&pack_of](const Tensorf& in, const Layer& l, bool relu, Tensorf& out) {
-    ad::matmul_packed<float>(out, in, *pack_of.at(&l), l.b.value().data());  // in W^T + b
+  auto dense = [&](const Tensorf& in, const Layer& l, bool relu, Tensorf& out) {
+    const auto at = std::size_t(std::find(layers.begin(), layers.end(), &l) - layers.begin());
+    ad::matmul_packed<float>(out, in, (*packed)[at], l.b.value().data());  // in W^T + b
     if (relu) out = out.cwiseMax(0.f);
   };
   parallel_chunks(std::size_t(N), std::size_t(kInferChunk), [&](std::size_t b0, std::size_t e0, std::size_t) {
