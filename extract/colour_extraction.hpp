@@ -31,8 +31,9 @@ struct ColourExtractionOptions {
   // (their alphas from the SDF at their interval's ends, their colour their neighbour's: render.hpp);
   // 0: at every one. The depth then misses only the weight beyond the stop (<= 1e-6 x the ray's far
   // end) and the lightest samples' alpha error. On the demo's model and the sharp reference-size field
-  // the depth test agrees with exact's as often as with 0 (tools/bench/README.md), and the re-check of
-  // the sharp field's res-128 extraction takes 14 s instead of 20. true: the exact sampler, bit for bit.
+  // the depth test agrees with exact's as often as with 0 (tools/bench/README.md); the re-check of the
+  // sharp field's res-128 extraction took 15 s instead of 19 (the build before, which also packed the
+  // networks' weights at every call). true: the exact sampler, bit for bit.
   bool recheck_exact = false;
   float recheck_termination = 1e-6f;
   float recheck_budget = 1e-3f;
