@@ -1,5 +1,9 @@
 #include <mneu/extract/extract.hpp>
 
+#include <algorithm>
+#include <cmath>
+#include <functional>
+
 #include <mneu/autodiff/backward.hpp>
 #include <mneu/autodiff/ops.hpp>
 #include <mneu/core/error.hpp>
@@ -156,9 +160,42 @@ void backprop_nodes(const NeusModel& model, const SparseNodeGrad& g,
       G(i, 0) = g.grad[std::size_t(b + i)];
     }
     // sum_i grad_i * sdf(p_i): its gradient with respect to the parameters is the chain rule's last step.
-    const SdfOutput so = model.sdf_forward(constant(P), false);
+    const SdfOutput so = model.sdf_forward(constant(P), false, false);
     backward(sum(mul(so.sdf, constant(G))));
   }
+}
+
+SparseNodeGrad sample_node_grad(const SparseNodeGrad& g, std::int64_t budget, Random& rng) {
+  if (budget < 1) throw Error("sample_node_grad: the budget must be >= 1, got " + std::to_string(budget));
+  std::vector<double> a;  // |g_n| of the nonzero entries, descending
+  for (float v : g.grad)
+    if (v != 0.f) a.push_back(std::abs(double(v)));
+  const std::size_t nz = a.size(), K = std::size_t(budget);
+  if (nz <= K) return g;
+  std::sort(a.begin(), a.end(), std::greater<>());
+  // The first m entries are capped at p = 1 and the rest get c |g| with c = (K - m) / (their sum): the
+  // smallest m with c a[m] <= 1 (m = K - 1 at the latest, where c a[m] <= 1 holds as a[m] is the largest
+  // of the rest).
+  std::vector<double> tail(nz + 1, 0.0);
+  for (std::size_t i = nz; i-- > 0;) tail[i] = tail[i + 1] + a[i];
+  std::size_t m = 0;
+  while (m + 1 < K && double(K - m) * a[m] > tail[m]) ++m;
+  const double c = double(K - m) / tail[m];
+  SparseNodeGrad out;
+  out.node.reserve(K);
+  out.grad.reserve(K);
+  double cum = rng.uniform();
+  for (std::size_t i = 0; i < g.node.size(); ++i) {
+    if (g.grad[i] == 0.f) continue;
+    const double p = std::min(1.0, c * std::abs(double(g.grad[i])));
+    const double before = cum;
+    cum += p;
+    if (std::floor(cum) > std::floor(before)) {
+      out.node.push_back(g.node[i]);
+      out.grad.push_back(float(double(g.grad[i]) / p));
+    }
+  }
+  return out;
 }
 
 }  // namespace mneu

@@ -10,6 +10,7 @@
 #include <functional>
 #include <vector>
 
+#include <mneu/core/random.hpp>
 #include <mneu/field/model.hpp>
 #include <mneu/mesh/grid.hpp>
 #include <mneu/mesh/marching_tets.hpp>
@@ -43,5 +44,13 @@ std::vector<float> evaluate_nodes(const NeusModel& model, const Tensorf& nodes);
 // `chunk` rows of activations are alive at a time.
 void backprop_nodes(const NeusModel& model, const SparseNodeGrad& g,
                     const std::function<Eigen::Vector3f(std::int64_t)>& position, std::int64_t chunk = 8192);
+
+// An unbiased estimate of g on `budget` of its nodes, for a cheaper backprop_nodes: node n is kept with
+// probability p_n = min(1, c |g_n|), c such that the p_n sum to budget (the largest gradients are kept
+// for certain, nodes with a zero gradient never), and carries g_n / p_n; so the expected parameter
+// gradient is the exact one. Systematic sampling in node order from one uniform draw of rng: `budget`
+// nodes (one more or fewer by rounding), each with its own p_n. g itself when it has no more than
+// `budget` nonzero entries.
+SparseNodeGrad sample_node_grad(const SparseNodeGrad& g, std::int64_t budget, Random& rng);
 
 }  // namespace mneu

@@ -296,8 +296,8 @@ BackgroundValues NeusModel::background_infer(const Tensorf& points, const Tensor
 
 float NeusModel::inv_s() const { return std::exp(10.f * variance_.value()(0, 0)); }
 
-SdfOutput NeusModel::sdf_forward(const ad::Var<float>& points, bool with_gradient) const {
-  return sdf_.forward(points, with_gradient);
+SdfOutput NeusModel::sdf_forward(const ad::Var<float>& points, bool with_gradient, bool with_feature) const {
+  return sdf_.forward(points, with_gradient, with_feature);
 }
 
 ad::Var<float> NeusModel::color_forward(const ad::Var<float>& points, const ad::Var<float>& normals,

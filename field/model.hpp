@@ -113,7 +113,8 @@ class NeusModel {
   float inv_s() const;
 
   // ---- training (tape) ----
-  SdfOutput sdf_forward(const ad::Var<float>& points, bool with_gradient) const;
+  // with_feature = false: sdf (and gradient) only, the last layer cut to its sdf row (SdfNetwork::forward).
+  SdfOutput sdf_forward(const ad::Var<float>& points, bool with_gradient, bool with_feature = true) const;
   // R, G, B; gradients reach the colour network, and the SDF network through normals and features.
   ad::Var<float> color_forward(const ad::Var<float>& points, const ad::Var<float>& normals,
                                const ad::Var<float>& view_dirs, const ad::Var<float>& features) const;

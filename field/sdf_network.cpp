@@ -87,12 +87,22 @@ void SdfNetwork::init(std::uint64_t seed) {
   }
 }
 
-SdfOutput SdfNetwork::forward(const ad::Var<float>& x, bool with_gradient) const {
+SdfOutput SdfNetwork::forward(const ad::Var<float>& x, bool with_gradient, bool with_feature) const {
   check_matrix(x.value(), -1, 3, "sdf network input");
-  std::vector<ad::Var<float>> W;
-  for (std::size_t l = 0; l < v_.size(); ++l) W.push_back(ad::weight_norm(g_[l], v_[l]));
-  const ad::Var<float> y = ad::fused_mlp(spec_, x, W, b_, with_gradient);
-  const Index d_out = spec_.d_out();
+  std::vector<ad::Var<float>> W, b = b_;
+  ad::MlpSpec sp = spec_;
+  const std::size_t last = v_.size() - 1;
+  for (std::size_t l = 0; l < last; ++l) W.push_back(ad::weight_norm(g_[l], v_[l]));
+  if (with_feature || sp.d_out() == 1) {
+    W.push_back(ad::weight_norm(g_[last], v_[last]));
+  } else {  // the sdf row alone: weight norm is per row, so row 0 of weight_norm(g, v) is weight_norm(g_0, v_0)
+    const std::vector<Index> row0{0};
+    W.push_back(ad::weight_norm(ad::gather_rows(g_[last], row0), ad::gather_rows(v_[last], row0)));
+    b.back() = ad::slice_cols(b_[last], 0, 1);
+    sp.dims.back() = 1;
+  }
+  const ad::Var<float> y = ad::fused_mlp(sp, x, W, b, with_gradient);
+  const Index d_out = sp.d_out();
   SdfOutput o;
   o.sdf = ad::slice_cols(y, 0, 1);
   if (d_out > 1) o.feature = ad::slice_cols(y, 1, d_out - 1);

@@ -51,8 +51,11 @@ class SdfNetwork {
   void init(std::uint64_t seed);
 
   // Training: W_l = weight_norm(g_l, v_l) on the tape, then one fused_mlp op, so losses on sdf,
-  // feature and gradient (second order) reach g, v and b exactly. x: N x 3 (NeuS space).
-  SdfOutput forward(const ad::Var<float>& x, bool with_gradient) const;
+  // feature and gradient (second order) reach g, v and b exactly. x: N x 3 (NeuS space). Without
+  // with_feature the last layer is cut to its sdf row on the tape (feature undefined): a 257-wide layer
+  // becomes 1-wide in the forward and in both backward products, and the sdf and gradient are those of
+  // the full path up to the last bit.
+  SdfOutput forward(const ad::Var<float>& x, bool with_gradient, bool with_feature = true) const;
 
   // Inference: no tape; W normalised and packed once per parameter state (PreparedCache); rows in blocks of 65536 (memory O(block x width)),
   // each block chunked and parallel inside mlp_infer. Outputs that are null are not computed; without

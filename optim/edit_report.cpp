@@ -26,6 +26,8 @@ void geometry_json(json& j, const GeometryEditReport& g, const GeometryEditOptio
   j["node_evaluations"] = g.nodes_evaluated;
   j["node_evaluations_fraction"] = double(g.nodes_evaluated) / double(std::max<std::int64_t>(g.nodes_stepped, 1));
   j["missed_sign_changes"] = g.missed_sign_changes;
+  j["backprop_nodes"] = o.backprop_nodes;
+  j["backprop_nodes_fraction"] = double(g.backprop_nodes) / double(std::max<std::int64_t>(g.crossing_nodes, 1));
   j["preserve_anchors"] = g.preserve_anchors;
   j["full_passes"] = g.full_passes;
   j["steps"] = g.steps;

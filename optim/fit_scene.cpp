@@ -99,7 +99,7 @@ FitSceneReport fit_scene(NeusModel& model, const ProceduralScene& scene, const F
       Stream r(opt.seed, 1, std::uint64_t(it));
       sdf_batch(scene, opt, r, P, y);
       adam.zero_grad();
-      const SdfOutput so = model.sdf_forward(constant(P), false);
+      const SdfOutput so = model.sdf_forward(constant(P), false, false);
       const Var<float> L = mean(abs(sub(so.sdf, constant(y))));
       if (!std::isfinite(L.item())) throw Error("fit_scene: the SDF loss became NaN or Inf at iteration " + std::to_string(it));
       backward(L);
@@ -123,7 +123,7 @@ FitSceneReport fit_scene(NeusModel& model, const ProceduralScene& scene, const F
       const SdfOutput so = model.sdf_forward(constant(P), false);
       const Var<float> c = model.color_forward(constant(P), constant(normals), constant(D), so.feature);
       const Var<float> Lc = mean(abs(sub(c, constant(C))));
-      const Var<float> Ls = mean(abs(sub(model.sdf_forward(constant(Ps), false).sdf, constant(ys))));
+      const Var<float> Ls = mean(abs(sub(model.sdf_forward(constant(Ps), false, false).sdf, constant(ys))));
       const Var<float> L = add(Lc, Ls);
       if (!std::isfinite(L.item())) throw Error("fit_scene: the colour loss became NaN or Inf at iteration " + std::to_string(it));
       backward(L);

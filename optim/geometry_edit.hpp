@@ -51,7 +51,8 @@ struct GeometryEditOptions {
   float preserve_band = 0.02f;
   float preserve_clearance = 0.05f;
   // Incremental evaluation (DESIGN.md: most nodes keep their sign from step to step; optim/node_cache.hpp).
-  // Between full passes a step re-evaluates only the active nodes: those within active_band finest cells
+  // With the band (node_schedule_per_node below picks the other schedule, the default), between full
+  // passes a step re-evaluates only the active nodes: those within active_band finest cells
   // of the target samples, those whose last value is within active_band cells of 0, and the nodes of the
   // last step's crossing edges; the rest keep their last value. A step becomes a full pass when the
   // field's measured motion (the largest change of the re-evaluated nodes, summed since the last full
@@ -61,13 +62,25 @@ struct GeometryEditOptions {
   // step before had not re-evaluated them. refresh_every = 1 evaluates every node at every step (the
   // paper's).
   int refresh_every = 10;
-  // node_schedule_per_node: instead of the band, each kept node is re-evaluated once its own rate of
-  // change times the steps since its evaluation reaches node_rate_fraction of its value
-  // (optim/node_cache.hpp, per_node); the crossing edges' nodes and those within one finest cell of 0 at
-  // every step. 0.1: on tests/optim/test_geometry_edit.cpp's young network, 0.5 missed 53 sign changes,
-  // 0.25 missed 11, 0.125 one, 0.1 and 0.0625 none (40 % and 43 % of node evaluations).
-  bool node_schedule_per_node = false;
+  // node_schedule_per_node (the default since 2026-12-25): instead of the band, each kept node is
+  // re-evaluated once its own rate of change times the steps since its evaluation reaches
+  // node_rate_fraction of its value (optim/node_cache.hpp, per_node); the crossing edges' nodes and those
+  // within one finest cell of 0 at every step; right after a full pass the guard called for, the band's
+  // nodes. 0.1: on tests/optim/test_geometry_edit.cpp's young network, 0.5 missed 53 sign changes,
+  // 0.25 missed 11, 0.125 one, 0.1 and 0.0625 none (40 % and 43 % of node evaluations). On the geometry
+  // edit of the reference network in tools/bench/README.md it evaluated 58 % of the nodes where the band
+  // evaluated 78 %, with no sign change missed and the same Chamfer; false: the band.
+  bool node_schedule_per_node = true;
   float node_rate_fraction = 0.1f;
+  // The backward through the SDF network runs on at most backprop_nodes of the crossing edges' nodes,
+  // drawn with probability proportional to |dL/d(node value)| and reweighted (extract/extract.hpp,
+  // sample_node_grad): where a step has more, its gradient is an unbiased estimate, not the exact one
+  // (like the paper's Chamfer over points sampled from the meshes). The exact backward was about half of
+  // a step of the reference architecture at depth 8 (123k crossing nodes); a geometry edit of it
+  // (tools/bench/README.md) ended at the same Chamfer with 16384 in 1.47x less geometry time. Grids
+  // with fewer crossing nodes (the tests', depths 5 and 6) are exact. 0: every node, always exact
+  // (`mneu grad` shows the exact gradient).
+  std::int64_t backprop_nodes = 16384;
   float active_band = 3.f;
   float drift_fraction = 0.5f;
   int probes = 256;
@@ -115,6 +128,8 @@ struct GeometryEditReport {
   // found at nodes the step before had not re-evaluated.
   std::int64_t nodes_evaluated = 0, nodes_stepped = 0, missed_sign_changes = 0;
   std::int64_t full_passes = 0, steps = 0;  // steps: all steps taken, those done again included
+  // Crossing edges' nodes over all steps, and those the backward ran on (backprop_nodes).
+  std::int64_t crossing_nodes = 0, backprop_nodes = 0;
   std::vector<StepBack> step_backs;
   double lr_final = 0;  // the learning rate at the end (lr, times lr_factor per step back)
 };

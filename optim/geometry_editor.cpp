@@ -45,6 +45,8 @@ void check_inputs(const Mesh& source, const Mesh& target, const GeometryEditOpti
 
 // The step's random draws (Eikonal points, then the preservation term's): one stream per iteration.
 constexpr std::uint64_t kStepStage = random_stage("geometry edit step");
+// The nodes a step's backward runs on, with backprop_nodes (its own stream: the other draws unchanged).
+constexpr std::uint64_t kNodeStage = random_stage("geometry edit backprop nodes");
 
 }  // namespace
 
@@ -104,7 +106,7 @@ struct GeometryEditor::Impl {
     Random rng(opt.seed, kStepStage, std::uint64_t(it));
     Tensorf P(opt.eikonal_points, 3);
     for (int i = 0; i < opt.eikonal_points; ++i) P.row(i) = samples.row(Index(rng.below(std::uint64_t(samples.rows()))));
-    const SdfOutput so = model.sdf_forward(constant(P), true);
+    const SdfOutput so = model.sdf_forward(constant(P), true, false);
     const Var<float> eik = eikonal_loss(so.gradient);
     st.eikonal = eik.item();
     Var<float> total = scale(eik, opt.eikonal_weight);
@@ -191,7 +193,11 @@ GeometryStep GeometryEditor::step(bool update) {
   const SparseNodeGrad ng = marching_tets_backward(s.current.tm, s.cache->values().data(), 0.f, st.mesh, st.dV);
   s.cache->mark_crossing(ng);
   const Tensorf& nodes = s.current.tm.nodes;
-  backprop_nodes(s.model, ng, [&](std::int64_t i) { return Eigen::Vector3f(nodes.row(i).transpose()); });
+  Random node_rng(s.opt.seed, kNodeStage, std::uint64_t(s.it));
+  const SparseNodeGrad used = s.opt.backprop_nodes > 0 ? sample_node_grad(ng, s.opt.backprop_nodes, node_rng) : ng;
+  st.backprop_nodes = std::int64_t(used.node.size());
+  if (update) s.rep.crossing_nodes += std::int64_t(ng.node.size()), s.rep.backprop_nodes += st.backprop_nodes;
+  backprop_nodes(s.model, used, [&](std::int64_t i) { return Eigen::Vector3f(nodes.row(i).transpose()); });
   ad::backward(s.regularisers(st));
   st.loss = st.chamfer + s.opt.eikonal_weight * st.eikonal + s.opt.preserve_weight * st.preserve;
   if (!std::isfinite(st.loss)) return s.fail(st, update, "the Eikonal or preservation loss is not finite");

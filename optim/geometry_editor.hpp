@@ -44,6 +44,7 @@ struct GeometryStep {
   bool full_pass = false;                         // every node was evaluated
   std::string event;                              // the step control went back (what it did), no update
   std::int64_t nodes = 0, evaluated = 0;
+  std::int64_t backprop_nodes = 0;                // nodes the backward ran on (GeometryEditOptions::backprop_nodes)
   MarchingTetsResult mesh;                        // the extracted mesh (NeuS space)
   Tensorf dV;                                     // dChamfer/dV, #V x 3
   std::vector<Tensorf> grads;                     // dL/dtheta, one per GeometryEditor::params()

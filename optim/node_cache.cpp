@@ -25,7 +25,7 @@ NodeCache::NodeCache(const Tensorf& nodes, const NodeCacheOptions& opt, const Kd
     : nodes_(nodes), opt_(opt), near_target_(std::size_t(nodes.rows()), 0), crossing_(std::size_t(nodes.rows()), 0),
       evaluated_(std::size_t(nodes.rows()), 1), last_(std::size_t(nodes.rows()), 1) {
   if (opt.per_node) rate_.assign(std::size_t(nodes.rows()), -1.f), at_pass_.assign(std::size_t(nodes.rows()), 0);
-  if (!target || opt.per_node) return;
+  if (!target) return;
   std::vector<Index> idx;
   std::vector<float> d2;
   target->nearest(nodes, idx, d2);
@@ -81,6 +81,12 @@ float NodeCache::evaluate(const NeusModel& model, const std::vector<std::int64_t
 }
 
 NodePass NodeCache::update(const NeusModel& model) {
+  NodePass pass = next_pass(model);
+  last_kind_ = pass.kind;
+  return pass;
+}
+
+NodePass NodeCache::next_pass(const NeusModel& model) {
   NodePass pass;
   ++passes_;
   if (values_.empty() || opt_.refresh_every <= 1 || since_full_ + 1 >= opt_.refresh_every) {
@@ -89,7 +95,12 @@ NodePass NodeCache::update(const NeusModel& model) {
     pass.evaluated = full_pass(model, false);
     return pass;
   }
-  if (opt_.per_node) return per_node_pass(model);
+  // Right after a full pass the guard called for, the field is racing: the band's nodes, whose choice
+  // needs no rate (rates from a racing field's last two evaluations are what made the per-node schedule
+  // miss sign changes: 46 on 3 of 8 networks of tests/optim/test_geometry_edit.cpp's fast edit, none
+  // with this).
+  const bool racing = last_kind_ == PassKind::Drift || last_kind_ == PassKind::Probe;
+  if (opt_.per_node && !racing) return per_node_pass(model);
   // The band: the nodes near the target, the last crossing edges' and those within the band of 0.
   return partial_pass(model, [&](std::size_t i) { return near_target_[i] || crossing_[i] || std::abs(values_[i]) < opt_.band; }, false);
 }

@@ -19,7 +19,8 @@
 // crossing edges and those within `floor` of 0 are re-evaluated at every pass, a node without a rate yet
 // while within `band` of 0; nothing else (not even the target's neighbourhood, where most of an edit's
 // nodes are). A probe's sign change makes it a full pass, and a full pass comes at least every
-// refresh_every-th pass: what missed_sign_changes audits.
+// refresh_every-th pass: what missed_sign_changes audits. The pass after a full pass the guard called for
+// (drift or probe: the field is racing) takes the band's nodes instead.
 // missed_sign_changes counts the nodes found with a changed sign (by any pass) that the pass before had
 // not re-evaluated: the mesh of that pass used a stale sign there, and may have had a surface too many or
 // too few (a node re-evaluated because a crossing edge made it active counts too; a lower bound: a node
@@ -82,6 +83,7 @@ class NodeCache {
   // added to the drift with probes_in_drift, else only bounding this pass's).
   NodePass partial_pass(const NeusModel& model, const std::function<bool(std::size_t)>& active, bool probes_in_drift);
   NodePass per_node_pass(const NeusModel& model);
+  NodePass next_pass(const NeusModel& model);
   // per_node: node i's rate of change from its value before (if it had one) and v, now.
   void note_rate(std::size_t i, float v, bool had_value);
   // The kept nodes whose probes are due (every stride-th, from an offset that moves each pass).
@@ -96,6 +98,7 @@ class NodeCache {
   std::vector<float> values_;
   std::vector<float> rate_;             // per_node: change per pass (NeuS units; -1: not known yet)
   std::vector<std::uint64_t> at_pass_;  // per_node: the pass of the last evaluation
+  PassKind last_kind_ = PassKind::Fresh;
   float drift_ = 0;
   int since_full_ = 0;
   std::uint64_t passes_ = 0;

@@ -100,9 +100,9 @@ ad::Var<float> PreservationTerm::loss(const NeusModel& model, Random& rng) const
     Tensorf floor_v;
     {
       NoGrad off;
-      floor_v = original_->sdf_forward(constant(F), false).sdf.value().cwiseMin(clearance_);
+      floor_v = original_->sdf_forward(constant(F), false, false).sdf.value().cwiseMin(clearance_);
     }
-    const SdfOutput cur = model.sdf_forward(constant(F), false);
+    const SdfOutput cur = model.sdf_forward(constant(F), false, false);  // the sdf alone
     lp = add(lp, mean(square(relu(sub(constant(floor_v), cur.sdf)))));
   }
   return lp;

@@ -1,8 +1,11 @@
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <map>
 
 #include <mneu/autodiff/ops.hpp>
+#include <mneu/core/error.hpp>
 #include <mneu/extract/extract.hpp>
 #include <mneu/mesh/topology.hpp>
 
@@ -84,6 +87,67 @@ TEST_CASE("vertex-position gradients reach SDF parameters and match finite diffe
     INFO(p.name << " analytic " << analytic << " numeric " << numeric);
     CHECK(std::abs(analytic - numeric) <= 0.02 * std::abs(numeric) + 1e-2);
   }
+}
+
+TEST_CASE("sample_node_grad keeps its budget, the largest gradients for certain and no zero one, and is unbiased") {
+  // 2000 nodes: every 7th gradient zero, eight of +-100, the rest spread over [-1, 1].
+  SparseNodeGrad g;
+  for (int i = 0; i < 2000; ++i) {
+    g.node.push_back(3 * i + 1);
+    const float v = i % 7 == 0 ? 0.f : (i % 200 == 3 ? 100.f * (i % 400 == 3 ? 1.f : -1.f) : std::sin(1.7f * float(i)));
+    g.grad.push_back(v);
+  }
+  const std::int64_t budget = 300;
+  const int n_large = int(std::count_if(g.grad.begin(), g.grad.end(), [](float v) { return std::abs(v) == 100.f; }));
+  REQUIRE(n_large == 8);
+  std::map<std::int64_t, double> exact;
+  for (std::size_t i = 0; i < g.node.size(); ++i) exact[g.node[i]] = g.grad[i];
+  // The sum the backward computes, projected: sum_n w_n g_n for fixed weights w.
+  auto w = [](std::int64_t n) { return std::cos(0.3 * double(n)); };
+  double target = 0;
+  for (const auto& [n, v] : exact) target += w(n) * v;
+  const int draws = 4000;
+  std::map<std::int64_t, double> mean;
+  double proj = 0, proj2 = 0;
+  for (int d = 0; d < draws; ++d) {
+    Random rng(7, 1, std::uint64_t(d));
+    const SparseNodeGrad s = sample_node_grad(g, budget, rng);
+    REQUIRE(std::abs(std::int64_t(s.node.size()) - budget) <= 1);
+    double p = 0;
+    int large = 0;
+    for (std::size_t i = 0; i < s.node.size(); ++i) {
+      const double v = exact.at(s.node[i]);
+      REQUIRE(v != 0);                          // a zero gradient is never drawn
+      REQUIRE((s.grad[i] > 0) == (v > 0));      // reweighted, not flipped
+      REQUIRE(std::abs(s.grad[i]) >= std::abs(v) * (1 - 1e-6));  // g / p with p <= 1
+      if (std::abs(v) == 100) large += (s.grad[i] == float(v));  // p = 1: kept as it is
+      mean[s.node[i]] += s.grad[i] / draws;
+      p += w(s.node[i]) * s.grad[i];
+    }
+    REQUIRE(large == n_large);
+    proj += p / draws;
+    proj2 += p * p / draws;
+  }
+  // The projection's mean is the exact sum within 4 standard errors, and so is every node's mean.
+  const double se = std::sqrt((proj2 - proj * proj) / draws);
+  MESSAGE("projected gradient: exact " << target << ", mean of " << draws << " draws " << proj << " (standard error " << se << ")");
+  CHECK(std::abs(proj - target) < 4 * se);
+  double worst = 0;
+  for (const auto& [n, v] : exact) {
+    if (std::abs(v) < 0.5 || std::abs(v) == 100) continue;
+    // Per node: g / p with probability p, else 0; p = c |g| with c about 0.27 here, so p >= 0.13 and the
+    // relative standard error of the mean is at most sqrt((1 / p - 1) / draws) = 0.04.
+    const double m = mean.count(n) ? mean.at(n) : 0.0;
+    worst = std::max(worst, std::abs(m - v) / std::abs(v));
+  }
+  MESSAGE("worst relative error of a node's mean gradient over the draws (|g| >= 0.5): " << worst);
+  CHECK(worst < 0.25);
+  // A budget that covers every nonzero gradient gives g back; a budget below 1 is an error.
+  Random rng(7, 2);
+  const SparseNodeGrad all = sample_node_grad(g, 2000, rng);
+  CHECK(all.node == g.node);
+  CHECK(all.grad == g.grad);
+  CHECK_THROWS_AS(sample_node_grad(g, 0, rng), Error);
 }
 
 TEST_CASE("banded grid evaluation gives the same mesh as the full grid while evaluating fewer nodes") {

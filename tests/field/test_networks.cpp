@@ -146,6 +146,16 @@ TEST_CASE("parameter gradients of sdf, normal, colour and background losses matc
     ad::backward(L);
     check_group("L1", "sdf.");
   }
+  SUBCASE("L1 on the sdf-only tape (the last layer cut to its sdf row) reaches every sdf parameter as exactly") {
+    const SdfOutput o = m.sdf_forward(ad::constant(pts), true, false);
+    REQUIRE_FALSE(o.feature.defined());
+    CHECK(rel_err(o.sdf.value(), f.ref("f64_sdf")) <= 1e-5);
+    CHECK(rel_err(o.gradient.value(), f.ref("f64_gradient")) <= 1e-5);
+    const ad::Var<float> L = ad::sum(o.sdf * ad::constant(f.in("R1"))) + ad::sum(o.gradient * ad::constant(f.in("R2")));
+    m.params().zero_grad();
+    ad::backward(L);
+    check_group("L1", "sdf.");  // the feature rows of the last layer included: PyTorch's are zero there
+  }
   SUBCASE("L2 = sum(colour R3) reaches the colour network and, through normals and features, the sdf network") {
     const SdfOutput o = m.sdf_forward(ad::constant(pts), true);
     const ad::Var<float> c = m.color_forward(ad::constant(pts), o.gradient, ad::constant(dirs), o.feature);

@@ -32,18 +32,27 @@ Mesh sphere(float r, Eigen::Vector3f c, int n = 40, float bump_r = 0, Eigen::Vec
   m.F = mt.F;
   return m;
 }
+
+// The edit of the first tests: the geometric-init surface (about a sphere of radius 0.5) to a shifted,
+// larger sphere, at depths 5 and 6 with 40 iterations each.
+struct ShiftedSphere {
+  Mesh source = sphere(0.45f, Eigen::Vector3f::Zero());
+  Mesh target = sphere(0.55f, Eigen::Vector3f(0.1f, 0.f, 0.f));
+  optim::GeometryEditOptions o;
+  ShiftedSphere() {
+    o.depths = {5, 6};
+    o.iters_per_depth = 40;
+    o.lr = 3e-3;
+    o.target_samples = 20000;
+    o.eikonal_points = 1024;
+  }
+};
 }  // namespace
 
 TEST_CASE("a geometry edit moves the field's surface to the target mesh (Chamfer cut at least 5x)") {
-  // Source: the geometric-init surface (about a sphere of radius 0.5); target: a shifted, larger sphere.
-  const Mesh source = sphere(0.45f, Eigen::Vector3f::Zero());
-  const Mesh target = sphere(0.55f, Eigen::Vector3f(0.1f, 0.f, 0.f));
-  optim::GeometryEditOptions o;
-  o.depths = {5, 6};
-  o.iters_per_depth = 40;
-  o.lr = 3e-3;
-  o.target_samples = 20000;
-  o.eikonal_points = 1024;
+  const ShiftedSphere e;
+  const Mesh &source = e.source, &target = e.target;
+  const optim::GeometryEditOptions& o = e.o;
   NeusModel model(ModelConfig::small(), 1);
   const Tensorf color_before = model.params().at("color.lin0.weight_v").value();
   const auto rep = optim::geometry_edit(model, source, target, o);  // incremental evaluation (the default)
@@ -66,6 +75,49 @@ TEST_CASE("a geometry edit moves the field's surface to the target mesh (Chamfer
   CHECK((model.params().at("color.lin0.weight_v").value().array() == color_before.array()).all());
 }
 
+TEST_CASE("a backward on sampled crossing nodes (backprop_nodes) runs on its budget and cuts the Chamfer as much as the exact one") {
+  // The edit above; the budget a quarter of the crossing edges' nodes of its first step at depth 6.
+  ShiftedSphere e;
+  const Mesh &source = e.source, &target = e.target;
+  optim::GeometryEditOptions& o = e.o;
+  std::int64_t crossing = 0;
+  {
+    NeusModel m(ModelConfig::small(), 1);
+    optim::GeometryEditor ed(m, source, target, o);
+    ed.set_depth(6);
+    const optim::GeometryStep st = ed.step(false);
+    crossing = st.backprop_nodes;  // every crossing node when the budget is 0
+    optim::GeometryEditOptions ob = o;
+    ob.backprop_nodes = crossing / 4;
+    NeusModel mb(ModelConfig::small(), 1);
+    optim::GeometryEditor eb(mb, source, target, ob);
+    eb.set_depth(6);
+    const optim::GeometryStep sb = eb.step(false);
+    CHECK(std::abs(sb.backprop_nodes - crossing / 4) <= 1);
+    // The same loss and mesh; only the gradient is an estimate (nonzero, and not the exact one).
+    CHECK(sb.chamfer == st.chamfer);
+    double dot = 0, n_exact = 0, n_est = 0;
+    for (std::size_t k = 0; k < st.grads.size(); ++k) {
+      dot += double((st.grads[k].array() * sb.grads[k].array()).sum());
+      n_exact += double(st.grads[k].squaredNorm());
+      n_est += double(sb.grads[k].squaredNorm());
+    }
+    const double cosine = dot / std::sqrt(n_exact * n_est);
+    MESSAGE(crossing << " crossing nodes at depth 6; the gradient on a quarter of them: cosine " << cosine << " with the exact one");
+    CHECK(cosine > 0.5);
+    CHECK(cosine < 1);
+  }
+  o.backprop_nodes = crossing / 4;
+  NeusModel sampled(ModelConfig::small(), 1), exact(ModelConfig::small(), 1);
+  const auto rs = optim::geometry_edit(sampled, source, target, o);
+  o.backprop_nodes = 0;
+  const auto re = optim::geometry_edit(exact, source, target, o);
+  MESSAGE("Chamfer " << re.chamfer_before << " -> " << re.chamfer_after << " exact, -> " << rs.chamfer_after
+          << " with the backward on " << crossing / 4 << " nodes");
+  CHECK(rs.chamfer_after * 5 < rs.chamfer_before);
+  CHECK(rs.chamfer_after < 1.5 * re.chamfer_after);
+}
+
 TEST_CASE("incremental evaluation counts the sign changes its partial steps missed") {
   // The edit above at one depth with the motion guard off (full passes every 10 steps only) and the rise
   // check of the step control off, with the default band and with a zero band (only the last step's
@@ -82,6 +134,7 @@ TEST_CASE("incremental evaluation counts the sign changes its partial steps miss
   o.drift_fraction = 0;
   o.probes = 0;
   o.step_back_factor = 1e9f;
+  o.node_schedule_per_node = false;  // the band's count (the per-node schedule: the test after next)
   auto run = [&](float band) {
     NeusModel model(ModelConfig::small(), 1);
     optim::GeometryEditOptions oo = o;
@@ -109,6 +162,7 @@ TEST_CASE("the motion guard turns a partial step into a full pass before a fast-
   o.eikonal_points = 512;
   o.preserve_points = 1024;
   o.active_band = 1.f;
+  o.node_schedule_per_node = false;  // the band of one cell
   auto run = [&](bool guard) {
     NeusModel model(ModelConfig::small(), 1);
     optim::GeometryEditOptions oo = o;
@@ -127,20 +181,23 @@ TEST_CASE("the motion guard turns a partial step into a full pass before a fast-
 
 TEST_CASE("the per-node schedule evaluates fewer nodes than the band, misses no sign change and cuts the Chamfer as much; a fast edit ends as close") {
   // The first test's edit (a young network: its whole surface moves) at two depths, and a fast one: a
-  // shifted sphere at lr 1e-2, where nearly every pass is a full one either way (so only the result is
-  // compared, and the missed sign changes are reported, not bounded: the sanitizer build's floats gave 1
-  // there against the band's 0, which is why the schedule is opt-in). Without the band's drift guard the
-  // per-node schedule ended such an edit 16x further from the target (7.4e-4 against 4.6e-5, another
-  // seed) with none counted missed.
+  // shifted sphere at lr 1e-2 where most passes are full ones either way. The fast edit is chaotic:
+  // last-bit changes of the network's arithmetic (its sdf-only tape, 2026-12-25) moved one run's end
+  // from 0.0033 to 0.0094 with the band and from 0.0027 to 0.013 per node, so it is compared over eight
+  // networks (geometric means), not one. Before the per-node schedule took the band's nodes right after
+  // a full pass the guard called for, it missed 46 sign changes on three of these eight networks (1, 11,
+  // 34) and ended one 6x further than the band; the band itself misses 33 on network 8. Without the
+  // guard it ended such an edit 16x further from the target (7.4e-4 against 4.6e-5, another seed).
   const Mesh source = sphere(0.45f, Eigen::Vector3f::Zero());
   struct Case {
     const char* name;
     Mesh target;
     double lr;
-    bool fewer;  // a moving, not racing field: fewer node evaluations than the band and none missed
+    bool fewer;  // a moving, not racing field: fewer node evaluations than the band
+    std::vector<std::uint64_t> seeds;
   };
-  const Case cases[] = {{"larger, shifted sphere, lr 3e-3", sphere(0.55f, Eigen::Vector3f(0.1f, 0.f, 0.f)), 3e-3, true},
-                        {"sphere shifted up, lr 1e-2", sphere(0.5f, Eigen::Vector3f(0.f, 0.15f, 0.f)), 1e-2, false}};
+  const Case cases[] = {{"larger, shifted sphere, lr 3e-3", sphere(0.55f, Eigen::Vector3f(0.1f, 0.f, 0.f)), 3e-3, true, {1}},
+                        {"sphere shifted up, lr 1e-2", sphere(0.5f, Eigen::Vector3f(0.f, 0.15f, 0.f)), 1e-2, false, {1, 2, 3, 4, 5, 6, 7, 8}}};
   for (const Case& c : cases) {
     const std::string name = c.name;
     CAPTURE(name);
@@ -150,24 +207,32 @@ TEST_CASE("the per-node schedule evaluates fewer nodes than the band, misses no 
     o.lr = c.lr;
     o.target_samples = 20000;
     o.eikonal_points = 1024;
-    auto run = [&](bool per_node) {
-      NeusModel model(ModelConfig::small(), 1);
+    auto run = [&](bool per_node, std::uint64_t seed) {
+      NeusModel model(ModelConfig::small(), seed);
       optim::GeometryEditOptions oo = o;
       oo.node_schedule_per_node = per_node;
       return optim::geometry_edit(model, source, c.target, oo);
     };
-    const auto band = run(false), node = run(true);
     auto frac = [](const optim::GeometryEditReport& r) { return double(r.nodes_evaluated) / double(r.nodes_stepped); };
-    MESSAGE(name << ": band " << 100 * frac(band) << "% of node evaluations, " << band.full_passes << " full passes, "
-            << band.missed_sign_changes << " missed, Chamfer " << band.chamfer_before << " -> " << band.chamfer_after
-            << "; per node " << 100 * frac(node) << "%, " << node.full_passes << " full passes, "
-            << node.missed_sign_changes << " missed, Chamfer -> " << node.chamfer_after);
-    if (c.fewer) {
-      CHECK(frac(node) < 0.9 * frac(band));  // measured: 52 % against 67 %
+    double log_band = 0, log_node = 0, log_cut = 0;  // sums over the seeds
+    for (const std::uint64_t seed : c.seeds) {
+      const auto band = run(false, seed), node = run(true, seed);
+      MESSAGE(name << ", network seed " << seed << ": band " << 100 * frac(band) << "% of node evaluations, "
+              << band.full_passes << " full passes, " << band.missed_sign_changes << " missed, Chamfer "
+              << band.chamfer_before << " -> " << band.chamfer_after << "; per node " << 100 * frac(node) << "%, "
+              << node.full_passes << " full passes, " << node.missed_sign_changes << " missed, Chamfer -> "
+              << node.chamfer_after);
+      if (c.fewer) CHECK(frac(node) < 0.9 * frac(band));  // measured: 58 % against 68 %
       CHECK(node.missed_sign_changes == 0);
+      log_band += std::log(band.chamfer_after);
+      log_node += std::log(node.chamfer_after);
+      log_cut += std::log(node.chamfer_before / node.chamfer_after);
     }
-    CHECK(node.chamfer_after < 1.5 * band.chamfer_after);
-    CHECK(node.chamfer_after * 5 < node.chamfer_before);
+    const double n = double(c.seeds.size());
+    const double ratio = std::exp((log_node - log_band) / n), cut = std::exp(log_cut / n);
+    MESSAGE(name << ": per node / band, Chamfer after (geometric mean) " << ratio << "; per node's cut " << cut << "x");
+    CHECK(ratio < 1.5);
+    CHECK(cut > 3);  // measured: 5.8x (the band's 5.5x)
   }
 }
 

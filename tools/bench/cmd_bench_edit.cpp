@@ -53,6 +53,7 @@ struct Opts {
   std::string timing_model;
   int refresh_every = optim::GeometryEditOptions{}.refresh_every;
   bool per_node = optim::GeometryEditOptions{}.node_schedule_per_node;
+  std::int64_t backprop_nodes = optim::GeometryEditOptions{}.backprop_nodes;
   int fast_importance = RenderOptions{}.fast_importance;  // the colour edit's renders and cache
   std::vector<std::string> only;  // scripted edits to run (empty: all four)
   int res = 96, views = 32;
@@ -90,6 +91,7 @@ nlohmann::json bench_reference(const Opts& o, const Globals& g) {
       go.lr = o.timing_lr;
       go.refresh_every = refresh;
       go.node_schedule_per_node = o.per_node;
+      go.backprop_nodes = o.backprop_nodes;
       go.seed = g.seed;
       std::vector<double> t;
       std::int64_t verts = 0;
@@ -199,6 +201,7 @@ nlohmann::json bench_edits(const Opts& o, const Globals& g) {
     eo.geometry.iters_per_depth = o.iters;
     eo.geometry.lr = o.lr;
     eo.geometry.node_schedule_per_node = o.per_node;
+    eo.geometry.backprop_nodes = o.backprop_nodes;
     eo.geometry.seed = g.seed;
     eo.colour.iters = o.color_iters;
     eo.colour.seed = g.seed;
@@ -273,6 +276,8 @@ void declare(CLI::App& sub, Opts& o) {
   opt(sub, "--refresh-every", o.refresh_every, "the incremental run's longest interval between full passes").min(1);
   opt_enum(sub, "--node-schedule", o.per_node, {{"band", false}, {"per-node", true}},
            "incremental evaluation between full passes (mneu edit --node-schedule), timing and scripted edits");
+  opt(sub, "--backprop-nodes", o.backprop_nodes, "a step's backward on this many sampled crossing-edge nodes (mneu edit "
+      "--backprop-nodes; 0: all, exact), timing and scripted edits").min(0);
   opt(sub, "--fast-importance", o.fast_importance, "the colour edit's up-sampled samples on rays whose grid render they "
       "do not change (mneu edit --fast-importance; 0: NeuS's 64 on every ray)").min(0);
   opt(sub, "--only", o.only, "scripted edits to run (default all)").list()

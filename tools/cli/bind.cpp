@@ -102,8 +102,11 @@ void bind_geometry_edit(CLI::App& sub, optim::GeometryEditOptions& eo, const std
       "the surface and the target (1: every node every step)").min(1).group(group);
   opt_enum(sub, "--node-schedule", eo.node_schedule_per_node, {{"band", false}, {"per-node", true}},
            "between full passes re-evaluate the nodes near the surface and the target (band) or each node once the "
-           "field's measured motion since its evaluation reaches half its value (per-node)")
+           "field's measured rate of change times the steps since its evaluation reaches a tenth of its value (per-node)")
       .group(group);
+  opt(sub, "--backprop-nodes", eo.backprop_nodes, "a step's backward through the SDF network on at most this many "
+      "crossing-edge nodes, drawn by |gradient| and reweighted: an unbiased estimate of the gradient where a step has "
+      "more (0: every node, exact)").min(0).group(group);
   bind_geometry_loss(sub, eo, group);
   bind_geometry_octree(sub, eo, group);
 }

@@ -175,6 +175,7 @@ Mesh geometry_step(const Opts& o, const Globals& g, NeusModel& model, const Mesh
   optim::GeometryEditOptions eo = o.geometry;
   eo.depths = {o.octree_depth};
   eo.seed = g.seed;
+  eo.backprop_nodes = 0;  // the exact gradient, every crossing node (an edit samples them: GeometryEditOptions)
   optim::GeometryEditor editor(model, source, target, eo);
   editor.set_depth(o.octree_depth);
   optim::GeometryStep st;
