@@ -327,7 +327,9 @@ TEST_CASE("mneu view: sizes are capped, bad requests answer errors, foreign host
     }
   }
   CHECK(refused >= 1);
-  CHECK(jobs.size() >= 5);
+  // The 4 waiting; a fifth when the worker had taken the first before the queue filled (not so on a
+  // loaded machine: 4 measured with the optim suite beside it).
+  CHECK(jobs.size() >= 4);
   for (int j : jobs) CHECK(wait_job(port, j)["state"] == "done");
   CHECK(wait_job(port, start_render(port, good))["state"] == "done");
   CHECK(p.stop(SIGTERM) == 0);
